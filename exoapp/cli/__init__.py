@@ -1,0 +1,60 @@
+"""Command line entry point ``exoapp``.
+
+Each sub-command lives in its own module of this package with a ``register(subparsers)``
+function; the module list below is the only place that names them. Errors derived from
+:class:`exoapp.errors.ExoError` are printed as one line and give a non-zero exit; no
+traceback reaches a user (set ``EXOAPP_DEBUG=1`` to see one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from exoapp import __version__
+from exoapp.errors import ExoError
+
+#: sub-command modules, in the order ``exoapp --help`` lists them
+COMMAND_MODULES = (
+    "exoapp.cli.solve",
+    "exoapp.cli.model_cmd",
+    "exoapp.cli.bank",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="exoapp",
+        description="Muscle-specific force control of a pneumatic leg exoskeleton.",
+    )
+    parser.add_argument("--version", action="version", version=f"exoapp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except ExoError as exc:
+        if os.environ.get("EXOAPP_DEBUG"):
+            raise
+        print(f"exoapp: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("exoapp: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
