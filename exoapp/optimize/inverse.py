@@ -1,0 +1,411 @@
+"""The inverse problem (thesis Ch. 7): the actuator torque that makes the nervous system's
+optimal solution put a desired force into one target muscle.
+
+Given the target muscle j, the desired force f_d, the joint state (q, qd, optionally qdd)
+and the actuated joint, find the actuator torque such that the static optimization of
+:mod:`exoapp.optimize.static_opt` predicts f_j = f_d. Torques follow
+``docs/conventions.md``: the muscle torque at the constrained joints is
+
+    tau_muscle = -p(q, qd, pelvis_acc) - M(q) qdd - tau_actuator        (Eq. 13/14)
+
+and only the actuated joint's actuator torque is free.
+
+``method="exact"`` (default) uses the optimum's structure: f_i = clip((A_c^T lam)_i/(2 w_i),
+0, f_max_i), so f_j = f_d fixes one linear equation on the multipliers lam,
+``a_j . lam = 2 w_j f_d``. With one constrained joint that *is* the answer (closed form,
+no iteration); with several, the remaining rows ``A_r f(lam) = tau_r`` are a piecewise-
+linear system solved by semismooth Newton on a k x k matrix (finite, no QP). The actuator
+torque then follows from the actuated row. At f_d = 0 (or f_max) a whole interval of torques
+gives that force; exact returns the boundary, i.e. the least muscle effort (at f_d = 0 and
+one constrained joint, zero muscle torque).
+
+``method="iterative"`` is the thesis method kept as the reference: guess the actuator torque,
+solve the QP, compare f_j with f_d, adjust (Brent's method on the torque), repeat.
+
+A desired force outside [0, f_max] or beyond what any torque within the muscles' capacity
+yields gives status ``unattainable`` with the nearest attainable force, never a silent
+wrong number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from exoapp.errors import InputError, SolverError
+from exoapp.model.muscles import JOINT_INDEX, JOINTS, MuscleModel
+from exoapp.optimize.static_opt import StaticOptimizer, _newton
+
+OK = "ok"
+UNATTAINABLE = "unattainable"
+
+
+@dataclass(frozen=True)
+class InverseResult:
+    muscle: str
+    desired_force_N: float
+    achieved_force_N: float
+    status: str                       # "ok" | "unattainable"
+    actuated_joint: str
+    actuator_torque_Nm: float         # at the actuated joint, docs/conventions.md sign
+    muscle_torque_Nm: np.ndarray      # (3,) A(q) f
+    passive_torque_Nm: np.ndarray     # (3,) gravity + velocity (+ pelvis) terms
+    forces_N: np.ndarray              # (n_muscles,) predicted muscle forces
+    constrained_joints: tuple[str, ...]
+    method: str
+    qp_solves: int = 0                # how many QPs the method needed (iterative only)
+
+
+class InverseSolver:
+    """Actuator torque for a desired target-muscle force.
+
+    ``leg`` is an object with ``passive_torque(q, qd, pelvis_acc)`` and ``mass_matrix(q)``
+    (:class:`exoapp.model.leg.LegModel`); ``None`` means a massless leg (muscle torque =
+    minus actuator torque), useful for checking the muscle side alone.
+    """
+
+    def __init__(self, model: MuscleModel, leg=None, constrained_joints=("knee",),
+                 actuated_joint: str = "knee", solver: str = "piqp"):
+        self.model = model
+        self.leg = leg
+        self.so = StaticOptimizer(model, constrained_joints, solver)
+        if actuated_joint not in JOINTS:
+            raise InputError(f"actuated joint '{actuated_joint}': must be one of "
+                             f"{', '.join(JOINTS)}")
+        if actuated_joint not in self.so.joints:
+            raise InputError(f"actuated joint '{actuated_joint}' must be one of the "
+                             f"constrained joints {self.so.joints}: otherwise its torque "
+                             "does not reach the muscles' optimization")
+        self.actuated_joint = actuated_joint
+        self.act = JOINT_INDEX[actuated_joint]
+        self.k_act = self.so.joints.index(actuated_joint)
+        self._single = len(self.so.joints) == 1
+        # fast path tables for one constrained joint: (muscle index, arm function)
+        self._row_entries = [(i, fn) for (j, i, fn) in model._entries if j == self.act]
+        self._h = self.so.half_inv_w.tolist()
+        self._fmax = self.so.f_max.tolist()
+
+    # -- public --------------------------------------------------------------------------
+    def passive(self, q, qd, qdd=None, pelvis_acc=(0.0, 0.0)) -> np.ndarray:
+        """p + M qdd at the three joints (the non-muscle, non-actuator side of Eq. 13)."""
+        if self.leg is None:
+            return np.zeros(3)
+        p = np.asarray(self.leg.passive_torque(q, qd, pelvis_acc), dtype=float)
+        if qdd is not None:
+            p = p + self.leg.mass_matrix(q) @ np.asarray(qdd, dtype=float)
+        return p
+
+    def solve(self, muscle: str, force_N: float, q, qd=(0.0, 0.0, 0.0), qdd=None,
+              pelvis_acc=(0.0, 0.0), method: str = "exact") -> InverseResult:
+        q, qd, f_d, j = self._validate(muscle, force_N, q, qd, qdd)
+        p = self.passive(q, qd, qdd, pelvis_acc)
+        if method == "exact":
+            f, status, nqp = self._exact(j, f_d, q, p)
+        elif method == "iterative":
+            f, status, nqp = self._iterative(j, f_d, q, p)
+        else:
+            raise InputError(f"inverse method '{method}': use 'exact' or 'iterative'")
+        arms = self.model.moment_arms(q)
+        tau_m = arms @ f
+        tau_act = -p[self.act] - tau_m[self.act]
+        return InverseResult(muscle, f_d, float(f[j]), status, self.actuated_joint,
+                             float(tau_act), tau_m, p, f, self.so.joints, method, nqp)
+
+    def actuator_torque(self, j: int, f_d: float, q, passive_act: float) -> tuple[float, float]:
+        """Per-tick fast path (one constrained joint, muscle index j, validated inputs).
+
+        Returns (actuator torque at the actuated joint, achieved target force). The target
+        force is clamped to [0, f_max]; callers compare to detect ``unattainable``.
+        """
+        if not self._single:
+            res = self.solve(self.model.names[j], f_d, q)
+            return res.actuator_torque_Nm, res.achieved_force_N
+        theta = q[self.act]
+        h, fmax = self._h, self._fmax
+        f_d = min(max(f_d, 0.0), fmax[j])
+        a_j = 0.0
+        arms = []
+        for i, fn in self._row_entries:
+            a = fn(theta)
+            arms.append((i, a))
+            if i == j:
+                a_j = a
+        if a_j == 0.0:
+            return -passive_act, 0.0
+        lam = f_d / (a_j * h[j])
+        tau_m = 0.0
+        for i, a in arms:
+            u = a * h[i] * lam
+            if u > 0.0:
+                tau_m += a * (u if u < fmax[i] else fmax[i])
+        return -passive_act - tau_m, f_d
+
+    # -- methods -------------------------------------------------------------------------
+    def _exact(self, j, f_d, q, p):
+        arms = self.model.moment_arms(q)
+        so = self.so
+        fmax_j = so.f_max[j]
+        target = min(max(f_d, 0.0), fmax_j)
+        ac = arms[so.rows]
+        a_j = ac[:, j]
+        if self._single:
+            if a_j[0] == 0.0:
+                return np.zeros(len(so.f_max)), (OK if f_d == 0 else UNATTAINABLE), 0
+            lam = np.array([2.0 * so.w[j] * target / a_j[0]])
+            f = so.forces(arms, lam)
+            return f, (OK if target == f_d else UNATTAINABLE), 0
+        lam = self._solve_multi(ac, j, target, -p[so.rows])
+        if lam is None:  # f_d not reachable with the other rows fixed: nearest attainable
+            taus, fj, lams = self._optima_curve(ac, j, -p[so.rows])
+            # nearest attainable force; ties (a flat stretch) go to the least torque
+            i = _nearest(taus, fj - target)
+            lam = lams[i]
+            if abs(fj[i] - target) > 1e-6:
+                # refine to the exact nearest end of the attainable range
+                best = float(fj[i])
+                lam2 = self._solve_multi(ac, j, best, -p[so.rows])
+                lam = lam2 if lam2 is not None else lam
+        f = so.forces(arms, lam)
+        return f, (OK if abs(f[j] - f_d) <= 1e-6 else UNATTAINABLE), 0
+
+    def _solve_multi(self, ac, j, target, tau_fixed):
+        """Solve [A_r f(lam) = tau_r (r != act); a_j.lam = 2 w_j target] for lam."""
+        so = self.so
+        k = ac.shape[0]
+        others = [r for r in range(k) if r != self.k_act]
+        a_j = ac[:, j]
+        if not np.any(a_j):
+            return None
+        c = 2.0 * so.w[j] * target
+        h, fmax = so.half_inv_w, so.f_max
+        # eliminate the linear equation: lam = lam0 + N mu, a_j . N = 0
+        lam0 = a_j * c / float(a_j @ a_j)
+        _, _, vt = np.linalg.svd(a_j.reshape(1, -1))
+        n = vt[1:].T                                     # (k, k-1)
+        # in mu, the rows `others` form a system of the same shape as static opt
+        acn = ac[others]
+        t_r = tau_fixed[others]
+
+        def resid(mu):
+            f = np.clip((ac.T @ (lam0 + n @ mu)) * h, 0.0, fmax)
+            return acn @ f - t_r
+
+        if k == 2:
+            roots = _pl_root_1d(ac, n[:, 0], lam0, h, fmax, acn[0], float(t_r[0]))
+            if not roots:
+                return None
+            # several optima can put f_d in the muscle: take the least actuated-joint effort
+            lams = [lam0 + n[:, 0] * mu for mu in roots]
+            row = ac[self.k_act]
+            return min(lams, key=lambda l: abs(float(row @ np.clip((ac.T @ l) * h, 0, fmax))))
+        mu = np.zeros(k - 1)
+        r = resid(mu)
+        scale = max(1.0, float(np.abs(t_r).max()))
+        for _ in range(80):
+            nr = float(np.abs(r).max())
+            if nr <= 1e-9 * scale:
+                return lam0 + n @ mu
+            u = (ac.T @ (lam0 + n @ mu)) * h
+            act = (u > 0) & (u < fmax)
+            jac = (acn[:, act] * h[act]) @ (ac[:, act].T @ n)
+            try:
+                step = np.linalg.lstsq(jac, r, rcond=None)[0]
+            except np.linalg.LinAlgError:
+                return None
+            if not np.any(step):
+                return None
+            t = 1.0
+            for _ in range(40):
+                cand = mu - t * step
+                rc = resid(cand)
+                if float(np.abs(rc).max()) < nr * (1 - 1e-4 * t):
+                    break
+                t *= 0.5
+            else:
+                return None
+            mu, r = cand, rc
+        return None
+
+    def _optima_curve(self, ac, j, tau_fixed, n: int = 401):
+        """The static-optimization optima as the actuated torque sweeps its feasible range.
+
+        Returns (torques, f_j, multipliers): the set of forces the target muscle can be
+        given at all (the nervous system only ever picks optima), sampled densely.
+        """
+        lo, hi = self._actuated_range(ac, tau_fixed)
+        taus = _grid(lo, hi, n)
+        fj, lams = [], []
+        for t in taus:
+            tc = tau_fixed.copy()
+            tc[self.k_act] = t
+            lam = _newton(ac, self.so.half_inv_w, self.so.f_max, tc)
+            if lam is None:
+                lam = np.zeros(ac.shape[0])
+            lams.append(lam)
+            fj.append(float(np.clip((ac[:, j] @ lam) * self.so.half_inv_w[j], 0,
+                                    self.so.f_max[j])))
+        return taus, np.array(fj), lams
+
+    def _actuated_range(self, ac, tau_c):
+        """Attainable muscle torque at the actuated row with the other rows fixed."""
+        if self._single:
+            af = ac[0] * self.so.f_max
+            return float(np.minimum(af, 0).sum()), float(np.maximum(af, 0).sum())
+        from scipy.optimize import linprog
+
+        others = [r for r in range(ac.shape[0]) if r != self.k_act]
+        bounds = list(zip(np.zeros(len(self.so.f_max)), self.so.f_max))
+        out = []
+        for sign in (1.0, -1.0):
+            res = linprog(sign * ac[self.k_act], A_eq=ac[others], b_eq=tau_c[others],
+                          bounds=bounds, method="highs")
+            if not res.success:
+                from exoapp.errors import InfeasibleTarget
+                raise InfeasibleTarget(
+                    f"the fixed muscle torques {dict(zip(self.so.joints, tau_c.round(2)))} "
+                    "N m cannot be produced at this posture")
+            out.append(float(ac[self.k_act] @ res.x))
+        return out[0], out[1]
+
+    def _iterative(self, j, f_d, q, p):
+        """Thesis method: adjust the actuator torque, one QP per step (Brent's method)."""
+        from scipy.optimize import brentq
+
+        so = self.so
+        arms = self.model.moment_arms(q)
+        rows = so.rows
+        tau_c = -p[rows]
+        count = [0]
+        cap = self._actuated_range(arms[rows], tau_c)
+
+        def qp_at(tau_m_act):
+            t = tau_c.copy()
+            t[self.k_act] = tau_m_act
+            count[0] += 1
+            return so._solve_qp(arms, t)[0]
+
+        # bracket the actuated row's muscle torque by its capacity (shrunk a hair so the QP
+        # stays feasible), evaluate both ends
+        span = cap[1] - cap[0]
+        lo, hi = cap[0] + 1e-9 * span, cap[1] - 1e-9 * span
+        f_lo, f_hi = qp_at(lo), qp_at(hi)
+        g_lo, g_hi = f_lo[j], f_hi[j]
+        fmin, fmax_ = min(g_lo, g_hi), max(g_lo, g_hi)
+        target = min(max(f_d, fmin), fmax_)
+        status = OK if abs(target - f_d) <= 1e-3 else UNATTAINABLE
+        if not self._single:
+            return self._iterative_scan(j, f_d, lo, hi, qp_at, count)
+        if abs(g_hi - g_lo) < 1e-12:
+            return f_lo, status, count[0]
+        increasing = g_hi > g_lo
+        # at a flat end (f = 0 or f_max over an interval), find the boundary by bisection
+        if target <= fmin + 1e-9 or target >= fmax_ - 1e-9:
+            a, b = lo, hi
+            for _ in range(60):
+                mid = 0.5 * (a + b)
+                fm = qp_at(mid)[j]
+                inside = (fm <= target + 1e-6) if target <= fmin + 1e-9 else \
+                    (fm >= target - 1e-6)
+                # move toward the side where f leaves the flat region
+                if inside == increasing ^ (target >= fmax_ - 1e-9):
+                    a = mid
+                else:
+                    b = mid
+                if b - a < 1e-7:
+                    break
+            tm = a if (increasing ^ (target >= fmax_ - 1e-9)) else b
+            return qp_at(tm), status, count[0]
+        tau_m = brentq(lambda t: qp_at(t)[j] - target, lo, hi, xtol=1e-9, rtol=1e-12,
+                       maxiter=200)
+        return qp_at(tau_m), status, count[0]
+
+    def _iterative_scan(self, j, f_d, lo, hi, qp_at, count, n: int = 41):
+        """Several constrained joints: f_j(tau) need not be monotone, so scan then refine."""
+        from scipy.optimize import brentq
+
+        taus = _grid(lo, hi, n)
+        fs = [qp_at(t) for t in taus]
+        g = np.array([f[j] for f in fs]) - f_d
+        cands = [t for t, gi in zip(taus, g) if abs(gi) <= 1e-9]
+        for i in np.flatnonzero(np.sign(g[:-1]) * np.sign(g[1:]) < 0):
+            cands.append(brentq(lambda t: qp_at(t)[j] - f_d, taus[i], taus[i + 1],
+                                xtol=1e-10, rtol=1e-13, maxiter=200))
+        if cands:
+            best = min(cands, key=abs)
+            return qp_at(best), OK, count[0]
+        i = _nearest(taus, g)
+        return fs[i], UNATTAINABLE, count[0]
+
+    # -- validation ----------------------------------------------------------------------
+    def _validate(self, muscle, force_N, q, qd, qdd):
+        try:
+            j = self.model.index(muscle)
+        except Exception as e:
+            raise InputError(str(e).split(": ", 1)[-1]) from None
+        try:
+            f_d = float(force_N)
+        except (TypeError, ValueError):
+            raise InputError(f"desired force {force_N!r} is not a number (N)") from None
+        if not math.isfinite(f_d):
+            raise InputError(f"desired force is {f_d}: must be a finite number (N)")
+        q = _vec3(q, "joint angles (rad)")
+        qd = _vec3(qd, "joint velocities (rad/s)")
+        if qdd is not None:
+            _vec3(qdd, "joint accelerations (rad/s^2)")
+        self.model.check_posture(q)
+        return q, qd, f_d, j
+
+
+def _pl_root_1d(ac, n, lam0, h, fmax, row, target) -> list[float]:
+    """Exact root in mu of  row . clip(h * (ac^T (lam0 + n mu)), 0, fmax) = target.
+
+    The left side is piecewise linear in mu with breakpoints where a muscle starts or stops
+    saturating; evaluate it at every breakpoint, find the first bracket with a sign change
+    and interpolate linearly inside it: exact, no iteration.
+    """
+    base = (ac.T @ lam0) * h
+    slope = (ac.T @ n) * h
+    moving = np.abs(slope) > 1e-12 * max(float(np.abs(slope).max()), 1e-300)
+    slope = np.where(moving, slope, 0.0)
+    bps = np.concatenate([-base[moving] / slope[moving],
+                          (fmax[moving] - base[moving]) / slope[moving]])
+    if bps.size == 0:
+        return []
+    bps = np.unique(bps)
+    pad = 1.0 + float(np.abs(bps).max())
+    mus = np.concatenate([[bps[0] - pad], bps, [bps[-1] + pad]])
+    f = np.clip(base[None, :] + mus[:, None] * slope[None, :], 0.0, fmax)
+    g = f @ row - target
+    tol = 1e-9 * max(1.0, abs(target))
+    roots = [float(m) for m in mus[np.abs(g) <= tol]]
+    for i in np.flatnonzero((np.sign(g[:-1]) * np.sign(g[1:])) < 0):
+        roots.append(float(mus[i] - g[i] * (mus[i + 1] - mus[i]) / (g[i + 1] - g[i])))
+    return roots
+
+
+def _grid(lo: float, hi: float, n: int) -> np.ndarray:
+    """n points over [lo, hi], plus 0 when inside (the zero-effort torque)."""
+    g = np.linspace(lo, hi, n)
+    if lo < 0.0 < hi:
+        g = np.sort(np.append(g, 0.0))
+    return g
+
+
+def _nearest(taus: np.ndarray, gap: np.ndarray, tol_N: float = 1e-3) -> int:
+    """Index of the sample nearest the target force; ties go to the smallest |torque|."""
+    err = np.abs(gap)
+    ok = np.flatnonzero(err <= err.min() + tol_N)
+    return int(ok[np.argmin(np.abs(taus[ok]))])
+
+
+def _vec3(v, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be 3 numbers [hip, knee, ankle], got {v!r}") from None
+    for name, x in zip(JOINTS, a):
+        if not math.isfinite(x):
+            raise InputError(f"{name} {what.split(' (')[0][:-1]} is {x}: must be finite")
+    return a
