@@ -297,8 +297,8 @@ class InverseSolver:
         status = OK if abs(target - f_d) <= 1e-3 else UNATTAINABLE
         if not self._single:
             return self._iterative_scan(j, f_d, lo, hi, qp_at, count)
-        if abs(g_hi - g_lo) < 1e-12:
-            return f_lo, status, count[0]
+        if abs(g_hi - g_lo) < 1e-12:  # the target does not respond: least-effort torque
+            return qp_at(min(max(0.0, lo), hi)), status, count[0]
         increasing = g_hi > g_lo
         # at a flat end (f = 0 or f_max over an interval), find the boundary by bisection
         if target <= fmin + 1e-9 or target >= fmax_ - 1e-9:

@@ -1,0 +1,75 @@
+"""Helpers shared by the sub-commands: common options, building the core objects, output."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+
+from exoapp.errors import InputError
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite float (rejects nan/inf with a one-line message)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
+    return v
+
+
+def add_body_args(p: argparse.ArgumentParser) -> None:
+    """--model, --subject, --joints: what the static optimization runs on."""
+    g = p.add_argument_group("model")
+    g.add_argument("--model", metavar="FILE|NAME", default=None,
+                   help="musculoskeletal model file or built-in name (default: thesis)")
+    g.add_argument("--subject", metavar="FILE", default=None,
+                   help="subject anthropometrics file (default: thesis Table 2)")
+    g.add_argument("--joints", default="knee", metavar="J[,J]",
+                   help="constrained joints of the static optimization "
+                        "(default: knee, as in the thesis experiment)")
+
+
+def add_device_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", metavar="FILE|NAME", default=None,
+                   help="device file or built-in name (default: sim_rig)")
+
+
+def load_body(args):
+    """(model, leg) from --model/--subject, model warnings shown once on stderr."""
+    from exoapp.model.leg import LegModel
+    from exoapp.model.muscles import ModelWarning, load_model
+    from exoapp.model.subject import load_subject
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ModelWarning)
+        model = load_model(args.model)
+    if not getattr(args, "json", False):
+        for w in caught:
+            print(f"exoapp: warning: {w.message}", file=sys.stderr)
+    leg = LegModel(load_subject(args.subject))
+    return model, leg
+
+
+def load_device_arg(args):
+    from exoapp.model.device import load_device
+
+    return load_device(getattr(args, "device", None))
+
+
+def print_json(obj) -> None:
+    json.dump(obj, sys.stdout, separators=(",", ":"), allow_nan=False)
+    sys.stdout.write("\n")
+
+
+def joint_dict(vec) -> dict[str, float]:
+    return {"hip": float(vec[0]), "knee": float(vec[1]), "ankle": float(vec[2])}
+
+
+def require(cond: bool, message: str) -> None:
+    if not cond:
+        raise InputError(message)

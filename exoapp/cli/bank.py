@@ -1,0 +1,101 @@
+"""``exoapp bank build|show``: the thesis' precomputed force bank (Sec. 7.2)."""
+
+from __future__ import annotations
+
+import math
+
+from exoapp.cli._common import (add_body_args, add_device_arg, finite_float, load_body,
+                                load_device_arg, print_json)
+from exoapp.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bank", help="build or inspect a force bank (thesis Sec. 7.2)")
+    s = p.add_subparsers(dest="bank_command", metavar="ACTION", required=True)
+    b = s.add_parser("build", help="fit cylinder force vs knee angle per knee velocity")
+    b.add_argument("--muscle", default="rectus_femoris")
+    src = b.add_mutually_exclusive_group(required=True)
+    src.add_argument("--force", type=finite_float, help="constant desired muscle force (N)")
+    src.add_argument("--profile", help="muscle-profile name or file")
+    b.add_argument("--velocities", default="-0.6,-0.3,0,0.3,0.6",
+                   help="knee velocities (rad/s, comma separated)")
+    b.add_argument("--knee-range", default=f"{-math.pi / 2},{-math.pi / 4}",
+                   help="knee range low,high (rad)")
+    b.add_argument("--out", required=True, help="bank file to write (JSON)")
+    b.add_argument("--json", action="store_true")
+    add_body_args(b)
+    add_device_arg(b)
+    b.set_defaults(func=_build)
+    sh = s.add_parser("show", help="print a bank's key, grid and fit errors")
+    sh.add_argument("file")
+    sh.add_argument("--json", action="store_true")
+    sh.set_defaults(func=_show)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{what} '{text}': expected comma-separated numbers") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"{what} '{text}': expected finite numbers")
+    return vals
+
+
+def _profile_source(args, model):
+    """(callable (knee, velocity) -> N, name, digest) for --force or --profile."""
+    from exoapp.optimize.bank import digest_of
+
+    if args.force is not None:
+        f = float(args.force)
+        return (lambda knee, vel: f), f"constant {f:g} N", digest_of({"constant_N": f})
+    from exoapp.profile.bridge import bank_source  # muscle-profile plugins
+
+    return bank_source(args.profile, args.muscle, model)
+
+
+def _build(args) -> int:
+    from exoapp.model.device import device_hash
+    from exoapp.optimize.bank import BankKey, build_bank, digest_of, save_bank
+    from exoapp.optimize.inverse import InverseSolver
+
+    model, leg = load_body(args)
+    device = load_device_arg(args)
+    vels = _floats(args.velocities, "--velocities")
+    kr = _floats(args.knee_range, "--knee-range")
+    if len(kr) != 2:
+        raise InputError(f"--knee-range '{args.knee_range}': expected low,high")
+    fn, pname, pdigest = _profile_source(args, model)
+    solver = InverseSolver(model, leg, constrained_joints=args.joints)
+    key = BankKey(model.digest, digest_of(leg.subject.to_dict()), device_hash(device), pdigest)
+    bank = build_bank(solver, device.linkage, args.muscle, fn, key, tuple(kr), vels,
+                      profile_name=pname)
+    save_bank(bank, args.out)
+    if args.json:
+        print_json(bank.to_json())
+    else:
+        _print(bank)
+        print(f"written to {args.out}")
+    return 0
+
+
+def _show(args) -> int:
+    from exoapp.optimize.bank import load_bank
+
+    bank = load_bank(args.file)
+    if args.json:
+        print_json(bank.to_json())
+    else:
+        _print(bank)
+    return 0
+
+
+def _print(bank) -> None:
+    lo, hi = bank.knee_range_rad
+    print(f"force bank: {bank.muscle}, profile {bank.profile_name or '?'}; knee "
+          f"[{lo:.4f}, {hi:.4f}] rad; 4th-order fits of cylinder force (N)")
+    print(f"key: model {bank.key.model} subject {bank.key.subject} device {bank.key.device} "
+          f"profile {bank.key.profile}")
+    print(f"  {'velocity rad/s':>14s} {'worst fit error N':>18s}  coefficients (high->low)")
+    for v, e, c in zip(bank.velocities_rad_s, bank.worst_error_N, bank.coeffs):
+        print(f"  {v:14.3f} {e:18.4f}  " + " ".join(f"{x:+.4g}" for x in c))

@@ -1,0 +1,107 @@
+import math
+
+import numpy as np
+import pytest
+
+from exoapp.errors import InputError
+from exoapp.model.leg import LegModel
+from exoapp.model.subject import load_subject
+from exoapp.optimize.inverse import InverseSolver
+from exoapp.optimize.static_opt import StaticOptimizer
+
+
+@pytest.fixture(scope="module")
+def leg():
+    return LegModel(load_subject())
+
+
+def test_sanity_value_massless(model):
+    r = InverseSolver(model).solve("rectus_femoris", 200, [0, -math.pi / 2, 0])
+    assert r.status == "ok"
+    assert r.muscle_torque_Nm[1] == pytest.approx(-127.8, abs=0.1)
+    assert r.actuator_torque_Nm == pytest.approx(127.8, abs=0.1)  # resists extension
+    assert r.forces_N[model.index("vasti")] == pytest.approx(4786, abs=5)
+
+
+def test_forward_static_optimization_reproduces_target(model, leg):
+    """The torque the inverse returns, fed to the static optimization, gives f_d."""
+    inv = InverseSolver(model, leg)
+    so = StaticOptimizer(model)
+    for knee in np.linspace(-2.0, -0.1, 12):
+        for fd in (50.0, 375.0, 800.0):
+            q, qd = [0, knee, 0], [0, 0.4, 0]
+            r = inv.solve("rectus_femoris", fd, q, qd)
+            tau_m = -r.passive_torque_Nm - np.array([0, r.actuator_torque_Nm, 0])
+            f = so.solve(q, tau_m).forces_N
+            assert f[model.index("rectus_femoris")] == pytest.approx(fd, abs=1e-6)
+
+
+def test_exact_and_iterative_agree_on_dense_grid(model, leg):
+    inv = InverseSolver(model, leg)
+    worst = 0.0
+    for knee in np.linspace(-2.05, -0.05, 21):
+        for fd in (0.0, 1.0, 50.0, 200.0, 462.5, 800.0, 999.0, 1000.0, 1300.0):
+            q = [0.0, knee, 0.0]
+            a = inv.solve("rectus_femoris", fd, q, [0, 0.3, 0], method="exact")
+            b = inv.solve("rectus_femoris", fd, q, [0, 0.3, 0], method="iterative")
+            assert a.status == b.status
+            worst = max(worst, float(np.abs(a.forces_N - b.forces_N).max()))
+            assert a.actuator_torque_Nm == pytest.approx(b.actuator_torque_Nm, abs=1e-3)
+    assert worst < 0.1
+
+
+def test_every_muscle_and_two_constrained_joints_agree(model):
+    inv = InverseSolver(model, constrained_joints=("hip", "knee"))
+    inv1 = InverseSolver(model)
+    for name in model.names:
+        for q in ([0.3, -1.2, 0.0], [0.0, -0.6, 0.1], [0.9, -1.8, -0.3]):
+            for fd in (30.0, 300.0):
+                for solver in (inv, inv1):
+                    a = solver.solve(name, fd, q, method="exact")
+                    b = solver.solve(name, fd, q, method="iterative")
+                    assert a.status == b.status, (name, q, fd)
+                    assert a.achieved_force_N == pytest.approx(b.achieved_force_N, abs=0.1)
+                    np.testing.assert_allclose(a.forces_N, b.forces_N, atol=0.1)
+
+
+def test_unattainable_returns_nearest(model):
+    inv = InverseSolver(model)
+    r = inv.solve("rectus_femoris", 1500, [0, -1.0, 0])
+    assert r.status == "unattainable" and r.achieved_force_N == pytest.approx(1000)
+    r = inv.solve("soleus", 100, [0, -1.0, 0])  # does not cross the knee
+    assert r.status == "unattainable" and r.achieved_force_N == 0.0
+    r = inv.solve("rectus_femoris", -5, [0, -1.0, 0])
+    assert r.status == "unattainable" and r.achieved_force_N == 0.0
+    two = InverseSolver(model, constrained_joints=("hip", "knee"))
+    r = two.solve("gluteus", 100, [0.3, -1.0, 0])  # nothing can cancel it at the hip
+    assert r.status == "unattainable" and r.achieved_force_N == pytest.approx(0, abs=1e-6)
+
+
+def test_fast_path_equals_full_solve(model, leg):
+    inv = InverseSolver(model, leg)
+    j = model.index("rectus_femoris")
+    for knee in np.linspace(-2.0, -0.1, 9):
+        q = [0.0, knee, 0.0]
+        r = inv.solve("rectus_femoris", 300, q)
+        tau, f = inv.actuator_torque(j, 300.0, q, float(r.passive_torque_Nm[1]))
+        assert tau == pytest.approx(r.actuator_torque_Nm, abs=1e-9) and f == 300.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(muscle="deltoid"), "unknown muscle 'deltoid'"),
+    (dict(force_N=float("nan")), "finite"),
+    (dict(force_N=float("inf")), "finite"),
+    (dict(q=[0, 0.7, 0]), "knee angle 0.7"),
+    (dict(q=[0, float("nan"), 0]), "finite"),
+    (dict(qd=[0, float("inf"), 0]), "finite"),
+])
+def test_bad_input(model, kwargs, match):
+    args = dict(muscle="rectus_femoris", force_N=200.0, q=[0, -1, 0], qd=[0, 0, 0])
+    args.update(kwargs)
+    with pytest.raises(InputError, match=match):
+        InverseSolver(model).solve(**args)
+
+
+def test_actuated_joint_must_be_constrained(model):
+    with pytest.raises(InputError, match="constrained"):
+        InverseSolver(model, constrained_joints=("hip",), actuated_joint="knee")
