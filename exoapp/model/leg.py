@@ -192,7 +192,7 @@ class LegModel:
         e23 = self._K23 * math.sin(qa + self._delta)
         w1s, w2s, w3s = w1 * w1, w2 * w2, w3 * w3
         c1 = -e12 * w2s - e13 * w3s
-        c2 = e12 * w1s + e23 * w3s
+        c2 = e12 * w1s - e23 * w3s
         c3 = e13 * w1s + e23 * w2s
         return c1 + c2 + c3, c2 + c3, c3
 

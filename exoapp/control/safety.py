@@ -1,0 +1,269 @@
+"""Safety supervisor: sits between every controller and ``backend.write()``.
+
+The loop calls :meth:`SafetySupervisor.filter` itself on every tick, with the sample, the
+controller's command (``None`` if the plugin raised) and the tick's timing; plugins never
+see the backend or the supervisor. On any violation the supervisor returns the safe
+command (both chambers vented = zero actuator force, :data:`SAFE_COMMAND`) *in that same
+tick*, latches a :class:`Fault` naming its cause, and keeps returning the safe command until
+an operator calls :meth:`reset`.
+
+Causes (``Fault.cause``, checked in this order):
+
+============== ================================================================
+plugin_error   the controller raised (its exception is in the message)
+plugin_output  the controller returned no command or a non-finite one
+plugin_budget  the controller ran past ``plugin_budget_s``
+overrun        the tick started more than ``max_lateness_s`` after its deadline
+sensor_nonfinite a required channel is NaN/inf (knee angle may be NaN = not measured)
+sensor_stale   the sample counter or its time did not advance for ``stale_ticks``
+sensor_range   a reading outside its transducer's range (implausible)
+sensor_stuck   a channel bit-identical for ``stuck_ticks`` ticks while commanding
+force_limit    |force| above ``max_force_N``
+pressure_limit a chamber above ``max_pressure_Pa``
+range_of_motion rod or knee outside the allowed range
+velocity_limit |rod velocity| or |knee velocity| above its limit
+watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
+external       :meth:`trip` called by the operator/session (e.g. a stop button)
+============== ================================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from exoapp.errors import ConfigError, SafetyFault
+from exoapp.io.channels import SAFE_COMMAND, Command, Sample
+
+__all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code"]
+
+CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
+          "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",
+          "range_of_motion", "velocity_limit", "watchdog", "external", "signal")
+_CODE = {c: i + 1 for i, c in enumerate(CAUSES)}
+
+
+def cause_code(cause: str | None) -> int:
+    """Integer code of ``cause`` for the recorder (0 = no fault)."""
+    return 0 if cause is None else _CODE.get(cause, len(CAUSES) + 1)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits of the supervisor (SI; ``None`` disables a check).
+
+    Device limits: ``max_force_N`` on |force|; ``max_pressure_Pa`` (absolute) on each
+    chamber; rod range ``rod_min_m``..``rod_max_m``; knee range ``knee_min_rad``..
+    ``knee_max_rad`` (checked when the knee is measured); ``max_rod_velocity_m_s``,
+    ``max_knee_velocity_rad_s``. Sensor plausibility (transducer ranges):
+    ``pressure_range_Pa``, ``force_range_N``, ``rod_range_m``. Staleness: ``stale_ticks``
+    consecutive samples whose ``seq`` or ``t_s`` did not advance; stuck: ``stuck_ticks``
+    bit-identical values of pressure/force while the valves are commanded (0 = off).
+    Timing: ``max_lateness_s`` tick-start lateness, ``plugin_budget_s`` controller time.
+    """
+
+    max_force_N: float | None = 450.0
+    max_pressure_Pa: float | None = 8.5e5
+    rod_min_m: float | None = -0.005
+    rod_max_m: float | None = 0.20
+    knee_min_rad: float | None = -2.2
+    knee_max_rad: float | None = 0.1
+    max_rod_velocity_m_s: float | None = 1.0
+    max_knee_velocity_rad_s: float | None = 6.0
+    pressure_range_Pa: tuple[float, float] | None = (0.0, 1.2e6)
+    force_range_N: tuple[float, float] | None = (-2000.0, 2000.0)
+    rod_range_m: tuple[float, float] | None = (-0.05, 0.5)
+    stale_ticks: int = 1
+    stuck_ticks: int = 0
+    max_lateness_s: float | None = 0.005
+    plugin_budget_s: float | None = 0.002
+    velocity_filter_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        for key in ("max_force_N", "max_pressure_Pa", "max_rod_velocity_m_s",
+                    "max_knee_velocity_rad_s", "max_lateness_s", "plugin_budget_s"):
+            v = getattr(self, key)
+            if v is not None and not (isinstance(v, (int, float)) and v > 0):
+                raise ConfigError(f"must be > 0 or None, got {v!r}", key=key, value=v)
+        for key in ("stale_ticks", "stuck_ticks"):
+            v = getattr(self, key)
+            if not isinstance(v, int) or v < 0:
+                raise ConfigError(f"must be an integer >= 0, got {v!r}", key=key, value=v)
+
+    @classmethod
+    def from_mapping(cls, data: dict, file: str | None = None) -> "SafetyLimits":
+        known = set(cls.__dataclass_fields__)
+        for k in data:
+            if k not in known:
+                raise ConfigError("unknown safety limit", file=file, key=k, value=data[k])
+        conv = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**conv)
+
+
+@dataclass(frozen=True)
+class Fault:
+    cause: str
+    message: str
+    t_s: float
+    seq: int
+
+    def as_error(self) -> SafetyFault:
+        return SafetyFault(self.cause, self.message)
+
+    def __str__(self) -> str:
+        return f"{self.cause}: {self.message} (t={self.t_s:.4f} s, seq {self.seq})"
+
+
+_REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
+
+
+class SafetySupervisor:
+    """Latching safety filter (see the module doc)."""
+
+    def __init__(self, limits: SafetyLimits | None = None) -> None:
+        self.limits = limits or SafetyLimits()
+        self.fault: Fault | None = None
+        self.history: list[Fault] = []
+        self._clear_memory()
+
+    def _clear_memory(self) -> None:
+        self._last: Sample | None = None
+        self._stale = 0
+        self._stuck = 0
+        self.rod_velocity_m_s = 0.0
+        self.knee_velocity_rad_s = 0.0
+
+    # ------------------------------------------------------------------ public
+    @property
+    def latched(self) -> bool:
+        return self.fault is not None
+
+    def trip(self, cause: str, message: str, t_s: float = math.nan, seq: int = -1) -> Fault:
+        """Latch a fault (first cause wins until reset); returns the latched fault."""
+        if self.fault is None:
+            self.fault = Fault(cause, message, t_s, seq)
+            self.history.append(self.fault)
+        return self.fault
+
+    def reset(self) -> None:
+        """Operator reset: clear the latch and the sensor memory (a cause still present
+        trips again on the next tick)."""
+        self.fault = None
+        self._clear_memory()
+
+    def filter(self, sample: Sample, command: Command | None, *, lateness_s: float = 0.0,
+               plugin_elapsed_s: float = 0.0,
+               plugin_error: BaseException | None = None) -> Command:
+        """The command to write this tick: ``command`` if everything is in bounds, else the
+        safe command (and a latched fault)."""
+        problem = self._check(sample, command, lateness_s, plugin_elapsed_s, plugin_error)
+        if problem is not None:
+            self.trip(problem[0], problem[1], sample.t_s, sample.seq)
+        if self.fault is not None:
+            return SAFE_COMMAND
+        return command  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ checks
+    def _check(self, s: Sample, cmd: Command | None, lateness: float, elapsed: float,
+               err: BaseException | None) -> tuple[str, str] | None:
+        lim = self.limits
+        if err is not None:
+            return "plugin_error", f"controller raised {type(err).__name__}: {err}"
+        if cmd is None or not isinstance(cmd, Command):
+            return "plugin_output", f"controller returned {type(cmd).__name__}"
+        if not cmd.is_finite():
+            return "plugin_output", (f"non-finite command valve_a_V={cmd.valve_a_V!r}, "
+                                     f"valve_b_V={cmd.valve_b_V!r}")
+        if lim.plugin_budget_s is not None and elapsed > lim.plugin_budget_s:
+            return "plugin_budget", (f"controller took {elapsed * 1e3:.3f} ms > budget "
+                                     f"{lim.plugin_budget_s * 1e3:.3f} ms")
+        if lim.max_lateness_s is not None and lateness > lim.max_lateness_s:
+            return "overrun", (f"tick started {lateness * 1e3:.3f} ms late > "
+                               f"{lim.max_lateness_s * 1e3:.3f} ms")
+        for ch in _REQUIRED:
+            v = getattr(s, ch)
+            if not math.isfinite(v):
+                return "sensor_nonfinite", f"channel '{ch}' value {v!r}"
+        if math.isinf(s.knee_angle_rad):
+            return "sensor_nonfinite", f"channel 'knee_angle_rad' value {s.knee_angle_rad!r}"
+        problem = self._check_stale_and_stuck(s, cmd)
+        if problem is None:
+            problem = self._check_ranges(s)
+        self._last = s
+        return problem
+
+    def _check_stale_and_stuck(self, s: Sample, cmd: Command) -> tuple[str, str] | None:
+        lim, last = self.limits, self._last
+        if last is None:
+            return None
+        if s.seq <= last.seq or s.t_s <= last.t_s:
+            self._stale += 1
+            if lim.stale_ticks and self._stale >= lim.stale_ticks:
+                return "sensor_stale", (f"sample seq {s.seq} / t_s {s.t_s!r} did not "
+                                        f"advance (previous seq {last.seq}, t_s "
+                                        f"{last.t_s!r}) for {self._stale} tick(s)")
+            return None
+        self._stale = 0
+        dt = s.t_s - last.t_s
+        alpha = dt / (dt + lim.velocity_filter_s) if lim.velocity_filter_s > 0 else 1.0
+        v = (s.rod_position_m - last.rod_position_m) / dt
+        self.rod_velocity_m_s += alpha * (v - self.rod_velocity_m_s)
+        if math.isfinite(s.knee_angle_rad) and math.isfinite(last.knee_angle_rad):
+            w = (s.knee_angle_rad - last.knee_angle_rad) / dt
+            self.knee_velocity_rad_s += alpha * (w - self.knee_velocity_rad_s)
+        if lim.stuck_ticks:
+            same = (s.pressure_a_Pa == last.pressure_a_Pa
+                    and s.pressure_b_Pa == last.pressure_b_Pa and s.force_N == last.force_N)
+            self._stuck = self._stuck + 1 if (same and not cmd.is_safe()) else 0
+            if self._stuck >= lim.stuck_ticks:
+                return "sensor_stuck", (f"channels 'pressure_a_Pa', 'pressure_b_Pa', "
+                                        f"'force_N' unchanged for {self._stuck} ticks "
+                                        f"while commanding")
+        return None
+
+    def _check_ranges(self, s: Sample) -> tuple[str, str] | None:
+        lim = self.limits
+        if lim.pressure_range_Pa is not None:
+            lo, hi = lim.pressure_range_Pa
+            for ch in ("pressure_a_Pa", "pressure_b_Pa"):
+                v = getattr(s, ch)
+                if not lo <= v <= hi:
+                    return "sensor_range", f"channel '{ch}' value {v!r} outside [{lo}, {hi}]"
+        if lim.force_range_N is not None:
+            lo, hi = lim.force_range_N
+            if not lo <= s.force_N <= hi:
+                return "sensor_range", f"channel 'force_N' value {s.force_N!r} outside " \
+                                       f"[{lo}, {hi}]"
+        if lim.rod_range_m is not None:
+            lo, hi = lim.rod_range_m
+            if not lo <= s.rod_position_m <= hi:
+                return "sensor_range", (f"channel 'rod_position_m' value "
+                                        f"{s.rod_position_m!r} outside [{lo}, {hi}]")
+        if lim.max_force_N is not None and abs(s.force_N) > lim.max_force_N:
+            return "force_limit", (f"channel 'force_N' value {s.force_N:.1f} beyond "
+                                   f"+-{lim.max_force_N}")
+        if lim.max_pressure_Pa is not None:
+            for ch in ("pressure_a_Pa", "pressure_b_Pa"):
+                v = getattr(s, ch)
+                if v > lim.max_pressure_Pa:
+                    return "pressure_limit", (f"channel '{ch}' value {v:.0f} above "
+                                              f"{lim.max_pressure_Pa:.0f}")
+        if lim.rod_min_m is not None and s.rod_position_m < lim.rod_min_m or \
+                lim.rod_max_m is not None and s.rod_position_m > lim.rod_max_m:
+            return "range_of_motion", (f"channel 'rod_position_m' value "
+                                       f"{s.rod_position_m!r} outside [{lim.rod_min_m}, "
+                                       f"{lim.rod_max_m}]")
+        k = s.knee_angle_rad
+        if math.isfinite(k) and (lim.knee_min_rad is not None and k < lim.knee_min_rad
+                                 or lim.knee_max_rad is not None and k > lim.knee_max_rad):
+            return "range_of_motion", (f"channel 'knee_angle_rad' value {k!r} outside "
+                                       f"[{lim.knee_min_rad}, {lim.knee_max_rad}]")
+        if lim.max_rod_velocity_m_s is not None and \
+                abs(self.rod_velocity_m_s) > lim.max_rod_velocity_m_s:
+            return "velocity_limit", (f"rod velocity {self.rod_velocity_m_s:.3f} m/s beyond "
+                                      f"+-{lim.max_rod_velocity_m_s}")
+        if lim.max_knee_velocity_rad_s is not None and \
+                abs(self.knee_velocity_rad_s) > lim.max_knee_velocity_rad_s:
+            return "velocity_limit", (f"knee velocity {self.knee_velocity_rad_s:.3f} rad/s "
+                                      f"beyond +-{lim.max_knee_velocity_rad_s}")
+        return None

@@ -1,0 +1,120 @@
+"""``pi``: the thesis' PI force controller (Fig. 6) with the two-valve split.
+
+Effort ``u = Kp e + Ki integral(e)`` (V) on the force error ``e = F_ref' - F`` (N), where the
+effective reference ``F_ref'`` is the requested force plus two options of Sec. 5.4:
+
+* dither: ``+ A sin(2 pi f t)`` (amplitude ``dither_amplitude_N``, frequency
+  ``dither_frequency_Hz``) keeps the rod from sticking;
+* viscous-friction compensation: ``+ C_v * rod velocity`` (``viscous_coefficient_N_s_m``);
+  the load sees the piston force minus ``C_v xdot``, so the piston must add it.
+
+Two-valve split around the 5 V closed centre: ``valve_a = 5 + u``, ``valve_b = 5 - u``
+(positive effort charges A and vents B: the force rises; negative the reverse), each
+clipped to 0-10 V. Output limit: ``|u| <= effort_limit_V``. Anti-windup by conditional
+integration: the integrator does not integrate while the output is saturated in the
+direction the error pushes, and its own contribution is clamped to the output limit.
+
+The gains must satisfy the root-locus condition of Sec. 5.2.1, ``0 < Ki/Kp < 1/tau`` for the
+apparent plant time constant ``plant_tau_s`` (checked at construction,
+:func:`exoapp.control.stability.check_gains`; ConfigError otherwise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from exoapp.control.controller import Controller, ControllerInput
+from exoapp.control.stability import check_gains
+from exoapp.errors import ConfigError
+from exoapp.io.channels import Command
+
+__all__ = ["PIParams", "PIController", "PIState"]
+
+
+@dataclass(frozen=True)
+class PIParams:
+    """Parameters of :class:`PIController` (units in the names).
+
+    kp_V_N: proportional gain, V of effort per N of error.
+    ki_V_Ns: integral gain, V per (N s). Thesis ratio Ki/Kp = 7.5 1/s.
+    effort_limit_V: output limit on |effort| around the 5 V centre (V, (0, 5]).
+    dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off).
+    dither_frequency_Hz: dither frequency (Hz, > 0).
+    viscous_coefficient_N_s_m: C_v of the viscous compensation (N s/m, >= 0; 0 = off).
+    plant_tau_s: apparent plant time constant for the stability check (s, > 0).
+    """
+
+    kp_V_N: float = 0.04
+    ki_V_Ns: float = 0.30
+    effort_limit_V: float = 5.0
+    dither_amplitude_N: float = 0.0
+    dither_frequency_Hz: float = 20.0
+    viscous_coefficient_N_s_m: float = 0.0
+    plant_tau_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for key in ("kp_V_N", "ki_V_Ns", "effort_limit_V", "dither_amplitude_N",
+                    "dither_frequency_Hz", "viscous_coefficient_N_s_m", "plant_tau_s"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"must be a finite number, got {v!r}", key=key, value=v)
+            object.__setattr__(self, key, float(v))
+        if not 0.0 < self.effort_limit_V <= 5.0:
+            raise ConfigError(f"must be in (0, 5] V, got {self.effort_limit_V!r}",
+                              key="effort_limit_V", value=self.effort_limit_V)
+        for key in ("dither_amplitude_N", "viscous_coefficient_N_s_m"):
+            if getattr(self, key) < 0.0:
+                raise ConfigError(f"must be >= 0, got {getattr(self, key)!r}", key=key,
+                                  value=getattr(self, key))
+        if self.dither_frequency_Hz <= 0.0:
+            raise ConfigError(f"must be > 0 Hz, got {self.dither_frequency_Hz!r}",
+                              key="dither_frequency_Hz", value=self.dither_frequency_Hz)
+        check_gains(self.kp_V_N, self.ki_V_Ns, self.plant_tau_s)
+
+
+@dataclass
+class PIState:
+    """Mutable PI integrator (shared by the PI-based plugins)."""
+
+    integral_V: float = 0.0
+
+    def update(self, error_N: float, dt_s: float, kp: float, ki: float, limit_V: float,
+               extra_V: float = 0.0) -> float:
+        """Effort (V) = ``extra + Kp e + integral``, clipped to ``+-limit``; the integral
+        advances by ``Ki e dt`` unless that would push a saturated output further."""
+        p = kp * error_N
+        candidate = self.integral_V + ki * error_N * dt_s
+        candidate = max(-limit_V, min(limit_V, candidate))
+        u = extra_V + p + candidate
+        if (u > limit_V and error_N > 0.0) or (u < -limit_V and error_N < 0.0):
+            candidate = self.integral_V          # conditional integration: hold
+            u = extra_V + p + candidate
+        self.integral_V = candidate
+        return max(-limit_V, min(limit_V, u))
+
+
+class PIController(Controller):
+    """The thesis PI force controller; see the module doc."""
+
+    name = "pi"
+    Params = PIParams
+
+    def _reset(self) -> None:
+        self.state = PIState()
+
+    def effective_reference(self, inp: ControllerInput) -> float:
+        p = self.params
+        ref = inp.force_ref_N
+        if p.dither_amplitude_N > 0.0:
+            ref += p.dither_amplitude_N * math.sin(2.0 * math.pi * p.dither_frequency_Hz
+                                                   * inp.t_s)
+        if p.viscous_coefficient_N_s_m > 0.0 and math.isfinite(inp.rod_velocity_m_s):
+            ref += p.viscous_coefficient_N_s_m * inp.rod_velocity_m_s
+        return ref
+
+    def _step(self, inp: ControllerInput) -> Command:
+        p = self.params
+        err = self.effective_reference(inp) - inp.force_N
+        u = self.state.update(err, inp.dt_s, p.kp_V_N, p.ki_V_Ns, p.effort_limit_V)
+        return Command.from_effort(u, source=self.name)
