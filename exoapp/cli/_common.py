@@ -48,7 +48,9 @@ def load_body(args):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ModelWarning)
         model = load_model(args.model)
-    if not getattr(args, "json", False):
+    # the default model's one sign issue is documented (SEED-NOTES 7.7, `exoapp model
+    # check thesis`); a user's own model file gets its warnings shown on every use
+    if args.model is not None and not getattr(args, "json", False):
         for w in caught:
             print(f"exoapp: warning: {w.message}", file=sys.stderr)
     leg = LegModel(load_subject(args.subject))
