@@ -24,6 +24,8 @@ range_of_motion rod or knee outside the allowed range
 velocity_limit |rod velocity| or |knee velocity| above its limit
 watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
 external       :meth:`trip` called by the operator/session (e.g. a stop button)
+signal         SIGINT/SIGTERM reached the loop (set by the loop on its way out)
+backend_io     the backend failed to read/write (set by the loop on its way out)
 ============== ================================================================
 """
 
@@ -39,7 +41,7 @@ __all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code"]
 
 CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
           "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",
-          "range_of_motion", "velocity_limit", "watchdog", "external", "signal")
+          "range_of_motion", "velocity_limit", "watchdog", "external", "signal", "backend_io")
 _CODE = {c: i + 1 for i, c in enumerate(CAUSES)}
 
 

@@ -69,6 +69,24 @@ class MomentArm:
     form: str
     params: tuple[float, ...]
 
+    def compiled(self) -> Callable[[float], float]:
+        """The same function as a branch-free closure (the per-tick hot path)."""
+        p = self.params
+        exp, sin = math.exp, math.sin
+        if self.form == "poly":
+            if len(p) == 3:
+                c0, c1, c2 = p
+                return lambda t: c0 + t * (c1 + t * c2)
+            return self.__call__
+        if self.form == "const":
+            c = p[0]
+            return lambda t: c
+        if self.form == "expsin":
+            a, b, c = p
+            return lambda t: a * exp(b * t * t) * sin(-t) + c
+        a, s_, c = p
+        return lambda t: a * (t + s_) + c
+
     def __call__(self, theta: float) -> float:
         p = self.params
         if self.form == "poly":
@@ -133,24 +151,29 @@ class MuscleModel:
 
     def moment_arms(self, q) -> np.ndarray:
         """A(q), shape (3, n_muscles), metres, in the joint-torque convention above."""
-        a = np.zeros((3, len(self.muscles)))
+        n = len(self.muscles)
+        flat = [0.0] * (3 * n)
+        q0, q1, q2 = float(q[0]), float(q[1]), float(q[2])
+        qs = (q0, q1, q2)
         for j, i, fn in self._entries:
-            a[j, i] = fn(q[j])
-        return a
+            flat[j * n + i] = fn(qs[j])
+        return np.array(flat).reshape(3, n)
 
     def check_posture(self, q) -> None:
         """Raise :class:`InputError` if ``q`` is non-finite or outside the model's range."""
         from exoapp.errors import InputError
 
+        ranges = self.joint_ranges_rad
         for j, joint in enumerate(JOINTS):
             v = float(q[j])
+            lo, hi = ranges[joint]
+            if lo - 1e-9 <= v <= hi + 1e-9:
+                continue
             if not math.isfinite(v):
                 raise InputError(f"{joint} angle is {v}: must be a finite number (rad)")
-            lo, hi = self.joint_ranges_rad[joint]
-            if not lo - 1e-9 <= v <= hi + 1e-9:
-                raise InputError(
-                    f"{joint} angle {v:.4g} rad is outside the model '{self.name}' range "
-                    f"[{lo:.4g}, {hi:.4g}] rad")
+            raise InputError(
+                f"{joint} angle {v:.4g} rad is outside the model '{self.name}' range "
+                f"[{lo:.4g}, {hi:.4g}] rad")
 
 
 DEFAULT_MODEL = "thesis"
@@ -254,7 +277,7 @@ def _build(data: dict, src: str, digest: str) -> MuscleModel:
             raise ModelError("muscle spans no joint", file=src, key=pre)
         muscles.append(Muscle(mname, str(mt.get("label", mname.replace("_", " "))),
                               fmax, tuple(arms)))
-    entries = tuple((JOINT_INDEX[a.joint], i, a) for i, m in enumerate(muscles)
+    entries = tuple((JOINT_INDEX[a.joint], i, a.compiled()) for i, m in enumerate(muscles)
                     for a in m.arms)
     for n in warns:
         warnings.warn(f"{src}: {n}", ModelWarning, stacklevel=3)

@@ -92,7 +92,7 @@ class InverseSolver:
         """p + M qdd at the three joints (the non-muscle, non-actuator side of Eq. 13)."""
         if self.leg is None:
             return np.zeros(3)
-        p = np.asarray(self.leg.passive_torque(q, qd, pelvis_acc), dtype=float)
+        p = self.leg.passive_torque(q, qd, pelvis_acc)
         if qdd is not None:
             p = p + self.leg.mass_matrix(q) @ np.asarray(qdd, dtype=float)
         return p
@@ -101,13 +101,13 @@ class InverseSolver:
               pelvis_acc=(0.0, 0.0), method: str = "exact") -> InverseResult:
         q, qd, f_d, j = self._validate(muscle, force_N, q, qd, qdd)
         p = self.passive(q, qd, qdd, pelvis_acc)
+        arms = self.model.moment_arms(q)
         if method == "exact":
-            f, status, nqp = self._exact(j, f_d, q, p)
+            f, status, nqp = self._exact(j, f_d, arms, p)
         elif method == "iterative":
-            f, status, nqp = self._iterative(j, f_d, q, p)
+            f, status, nqp = self._iterative(j, f_d, arms, p)
         else:
             raise InputError(f"inverse method '{method}': use 'exact' or 'iterative'")
-        arms = self.model.moment_arms(q)
         tau_m = arms @ f
         tau_act = -p[self.act] - tau_m[self.act]
         return InverseResult(muscle, f_d, float(f[j]), status, self.actuated_joint,
@@ -143,19 +143,27 @@ class InverseSolver:
         return -passive_act - tau_m, f_d
 
     # -- methods -------------------------------------------------------------------------
-    def _exact(self, j, f_d, q, p):
-        arms = self.model.moment_arms(q)
+    def _exact(self, j, f_d, arms, p):
         so = self.so
-        fmax_j = so.f_max[j]
+        fmax_j = self._fmax[j]
         target = min(max(f_d, 0.0), fmax_j)
         ac = arms[so.rows]
         a_j = ac[:, j]
         if self._single:
-            if a_j[0] == 0.0:
-                return np.zeros(len(so.f_max)), (OK if f_d == 0 else UNATTAINABLE), 0
-            lam = np.array([2.0 * so.w[j] * target / a_j[0]])
-            f = so.forces(arms, lam)
-            return f, (OK if target == f_d else UNATTAINABLE), 0
+            a_j = float(a_j[0])
+            n = len(self._fmax)
+            if a_j == 0.0:
+                return np.zeros(n), (OK if f_d == 0 else UNATTAINABLE), 0
+            h, fm = self._h, self._fmax
+            lam = target / (a_j * h[j])           # = 2 w_j f_d / a_j
+            row = arms[self.act].tolist()
+            f = [0.0] * n
+            for i in range(n):
+                u = row[i] * h[i] * lam
+                if u > 0.0:
+                    f[i] = u if u < fm[i] else fm[i]
+            f[j] = target                         # exact by construction
+            return np.array(f), (OK if target == f_d else UNATTAINABLE), 0
         lam = self._solve_multi(ac, j, target, -p[so.rows])
         if lam is None:  # f_d not reachable with the other rows fixed: nearest attainable
             taus, fj, lams = self._optima_curve(ac, j, -p[so.rows])
@@ -269,12 +277,11 @@ class InverseSolver:
             out.append(float(ac[self.k_act] @ res.x))
         return out[0], out[1]
 
-    def _iterative(self, j, f_d, q, p):
+    def _iterative(self, j, f_d, arms, p):
         """Thesis method: adjust the actuator torque, one QP per step (Brent's method)."""
         from scipy.optimize import brentq
 
         so = self.so
-        arms = self.model.moment_arms(q)
         rows = so.rows
         tau_c = -p[rows]
         count = [0]
@@ -400,10 +407,12 @@ def _nearest(taus: np.ndarray, gap: np.ndarray, tol_N: float = 1e-3) -> int:
     return int(ok[np.argmin(np.abs(taus[ok]))])
 
 
-def _vec3(v, what: str) -> np.ndarray:
+def _vec3(v, what: str) -> tuple[float, float, float]:
     try:
-        a = np.asarray(v, dtype=float).reshape(3)
-    except (TypeError, ValueError):
+        a = (float(v[0]), float(v[1]), float(v[2]))
+        if len(v) != 3:
+            raise ValueError
+    except (TypeError, ValueError, IndexError):
         raise InputError(f"{what} must be 3 numbers [hip, knee, ankle], got {v!r}") from None
     for name, x in zip(JOINTS, a):
         if not math.isfinite(x):

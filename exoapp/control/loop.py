@@ -1,0 +1,315 @@
+"""The fixed-rate control loop: read -> controller -> safety supervisor -> write, per tick.
+
+Pacing (real time): tick ``k`` has the absolute deadline ``t0 + k / rate``; the loop sleeps
+until ``spin_s`` before it and busy-waits the rest (``time.sleep`` alone is ~50-100 us
+late). A tick that ends past the next deadline does *not* trigger a catch-up burst: the
+missed deadlines are skipped (counted in the record's ``skipped``) and the loop resumes on
+the grid. ``lateness_s`` of a tick is its start minus the earliest deadline not yet served,
+so an overrun shows up there; the supervisor faults when it exceeds its bound. The
+controller receives the *measured* dt since the previous tick.
+
+Lockstep mode runs the simulator as fast as it can: virtual time advances by exactly one
+period per tick (``backend.sync(k / rate)``), no sleeping, no timing checks.
+
+Safety: every command goes through ``supervisor.filter(sample, command, ...)`` before
+``backend.write()``; a plugin exception becomes a latched fault and the safe command in the
+same tick. SIGINT/SIGTERM (when run in the main thread) and any exception leave through a
+``finally`` that writes the safe command and deactivates the backend. A watchdog thread
+(real time only) vents and latches ``watchdog`` if no tick completes for ``watchdog_s``
+(e.g. a plugin stuck in an endless loop). Garbage collection is frozen during the run.
+
+The non-real-time path: :meth:`ControlLoop.post` (thread-safe) or an ``inbox`` queue polled
+non-blockingly every ``command_poll_ticks`` ticks carries ``{"op": ...}`` messages:
+``stop``, ``reset`` (operator fault reset), ``trip``, ``reference`` (``spec`` mapping).
+"""
+
+from __future__ import annotations
+
+import collections
+import gc
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from exoapp.control.controller import Controller, ControllerInput
+from exoapp.control.record import TickLog
+from exoapp.control.reference import Reference, make_reference
+from exoapp.control.safety import Fault, SafetySupervisor, cause_code
+from exoapp.errors import ConfigError, ExoError
+from exoapp.io.bus import Backend
+
+__all__ = ["LoopConfig", "LoopResult", "ControlLoop", "LoopTerminated"]
+
+
+class LoopTerminated(BaseException):
+    """Raised inside the loop by the SIGTERM handler (like KeyboardInterrupt for SIGINT)."""
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """``rate_hz`` tick rate; ``lockstep`` virtual time as fast as possible; ``spin_s``
+    busy-wait window before each deadline; ``velocity_filter_s`` time constant of the rod
+    velocity estimate; ``watchdog_s`` (real time; None = off); ``stop_on_fault`` end the
+    run when a fault latches (the safe command is written either way);
+    ``command_poll_ticks`` inbox polling period; ``freeze_gc`` disable the cyclic GC."""
+
+    rate_hz: float = 1000.0
+    lockstep: bool = False
+    spin_s: float = 0.0003
+    velocity_filter_s: float = 0.005
+    watchdog_s: float | None = 0.05
+    stop_on_fault: bool = False
+    command_poll_ticks: int = 10
+    freeze_gc: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 20000):
+            raise ConfigError(f"must be in (0, 20000] Hz, got {self.rate_hz!r}",
+                              key="rate_hz", value=self.rate_hz)
+        if self.watchdog_s is not None and self.watchdog_s <= 0:
+            raise ConfigError(f"must be > 0 or None, got {self.watchdog_s!r}",
+                              key="watchdog_s", value=self.watchdog_s)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    ticks: int
+    duration_s: float          # loop time covered (s)
+    wall_s: float              # wall-clock time the run took (s)
+    skipped: int               # deadlines skipped after overruns
+    stopped_by: str            # "duration", "ticks", "stop", "fault", "signal", "error"
+    fault: Fault | None
+    log: TickLog
+
+
+class ControlLoop:
+    def __init__(self, backend: Backend, controller: Controller,
+                 reference: Reference | dict[str, Any], *,
+                 supervisor: SafetySupervisor | None = None,
+                 config: LoopConfig | None = None, log: TickLog | None = None,
+                 telemetry: Any = None, inbox: Any = None, clock=time.perf_counter) -> None:
+        self.backend = backend
+        self.controller = controller
+        self.reference = make_reference(reference)
+        self.supervisor = supervisor or SafetySupervisor()
+        self.config = config or LoopConfig()
+        self.log = log if log is not None else TickLog()
+        self.telemetry = telemetry
+        self.inbox = inbox
+        self._clock = clock
+        self._posted: collections.deque = collections.deque()
+        self._stop = False
+        self._beat = 0.0
+        self._t0 = 0.0
+        self._prev_sample = None
+        self.rod_velocity_m_s = 0.0
+
+    # ------------------------------------------------------------------ control path
+    def post(self, message: dict[str, Any]) -> None:
+        """Queue a message for the loop (thread-safe); handled between ticks."""
+        self._posted.append(message)
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def _handle(self, msg: dict[str, Any]) -> None:
+        op = msg.get("op")
+        if op == "stop":
+            self._stop = True
+        elif op == "reset":
+            self.supervisor.reset()
+            self.controller.reset()
+        elif op == "trip":
+            self.supervisor.trip("external", str(msg.get("reason", "operator stop")))
+        elif op == "reference":
+            self.reference = make_reference(msg["spec"])
+
+    def _poll(self) -> None:
+        while self._posted:
+            self._handle(self._posted.popleft())
+        if self.inbox is not None:
+            for _ in range(16):
+                try:
+                    msg = self.inbox.get_nowait()
+                except Exception:  # queue.Empty (or a closed queue): nothing to do
+                    break
+                self._handle(msg)
+
+    # ------------------------------------------------------------------ run
+    def run(self, duration_s: float | None = None, max_ticks: int | None = None) -> LoopResult:
+        """Run until ``duration_s`` of loop time, ``max_ticks`` ticks, a stop message or (with
+        ``stop_on_fault``) a fault. The backend is activated here and always left vented and
+        deactivated."""
+        cfg = self.config
+        period = cfg.period_s
+        n_max = math.inf if max_ticks is None else max_ticks
+        if duration_s is not None:
+            n_max = min(n_max, int(round(duration_s * cfg.rate_hz)))
+        in_main = threading.current_thread() is threading.main_thread()
+        old_handlers = self._install_signals() if in_main else None
+        gc_was = gc.isenabled()
+        watchdog = None
+        stopped_by = "error"
+        ticks = skipped = 0
+        wall0 = time.perf_counter()
+        k = 0
+        try:
+            if not self.backend.active:
+                self.backend.activate()
+            if cfg.freeze_gc:
+                gc.collect()
+                gc.freeze()
+                gc.disable()
+            t0 = self._clock() + (0.0 if cfg.lockstep else period)
+            self._beat = self._clock()
+            if not cfg.lockstep and cfg.watchdog_s is not None:
+                watchdog = self._start_watchdog()
+            self._t0 = t0
+            prev_start = None
+            last_skip = 0
+            stopped_by = "duration" if duration_s is not None else "ticks"
+            while k < n_max:
+                deadline = t0 + k * period
+                if cfg.lockstep:
+                    start = deadline
+                else:
+                    self._pace(deadline)
+                    start = self._clock()
+                dt = period if (cfg.lockstep or prev_start is None) else start - prev_start
+                self._tick(ticks, deadline - t0, start - t0, dt, start - deadline, last_skip)
+                skipped += last_skip
+                ticks += 1
+                prev_start = start
+                if cfg.lockstep:
+                    k += 1
+                else:
+                    end = self._clock()
+                    self._beat = end
+                    k_next = max(k + 1, math.floor((end - t0) / period) + 1)
+                    last_skip = k_next - (k + 1)
+                    k = k_next
+                if ticks % cfg.command_poll_ticks == 0:
+                    self._poll()
+                if self._stop:
+                    stopped_by = "stop"
+                    break
+                if cfg.stop_on_fault and self.supervisor.latched:
+                    stopped_by = "fault"
+                    break
+        except (KeyboardInterrupt, LoopTerminated):
+            stopped_by = "signal"
+            self.supervisor.trip("signal", "SIGINT/SIGTERM: loop stopped, valves vented")
+        except ExoError as e:
+            self.supervisor.trip("backend_io", str(e))
+            raise
+        finally:
+            self._shutdown(watchdog, old_handlers, gc_was)
+        return LoopResult(ticks=ticks, duration_s=k * period, wall_s=time.perf_counter() - wall0,
+                          skipped=skipped, stopped_by=stopped_by, fault=self.supervisor.fault,
+                          log=self.log)
+
+    def _pace(self, deadline: float) -> None:
+        clock = self._clock
+        remaining = deadline - clock() - self.config.spin_s
+        if remaining > 0:
+            time.sleep(remaining)
+        while clock() < deadline:
+            pass
+
+    def _tick(self, index: int, deadline: float, start: float, dt: float,
+              lateness: float, skipped: int) -> None:
+        cfg = self.config
+        b, sup = self.backend, self.supervisor
+        t = deadline if cfg.lockstep else start
+        b.sync(t)
+        s = b.read()
+        prev = self._prev_sample
+        if prev is not None and s.t_s > prev.t_s and math.isfinite(s.rod_position_m):
+            ds = s.t_s - prev.t_s
+            alpha = ds / (ds + cfg.velocity_filter_s) if cfg.velocity_filter_s > 0 else 1.0
+            v = (s.rod_position_m - prev.rod_position_m) / ds
+            if math.isfinite(v):
+                self.rod_velocity_m_s += alpha * (v - self.rod_velocity_m_s)
+        self._prev_sample = s
+        ref = self.reference.value(t)
+        inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
+                              s.rod_position_m, self.rod_velocity_m_s, self.reference.rate(t))
+        err = cmd = None
+        c0 = self._clock()
+        try:
+            cmd = self.controller.step(inp)
+        except Exception as e:  # a plugin's failure is a safety fault, not a crash
+            err = e
+        elapsed = self._clock() - c0
+        timing = not cfg.lockstep
+        out = sup.filter(s, cmd, lateness_s=lateness if timing else 0.0,
+                         plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err)
+        b.write(out)
+        end = deadline if cfg.lockstep else self._clock() - self._t0
+        fault = sup.fault
+        nan = math.nan
+        row = (index, deadline, start, end, lateness if timing else 0.0, dt, skipped, s.t_s,
+               s.seq, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa, s.rod_position_m,
+               self.rod_velocity_m_s, s.knee_angle_rad,
+               cmd.valve_a_V if cmd is not None else nan,
+               cmd.valve_b_V if cmd is not None else nan, out.valve_a_V, out.valve_b_V,
+               cause_code(fault.cause) if fault is not None else 0, elapsed)
+        self.log.append(row)
+        if self.telemetry is not None:
+            self.telemetry.push(row)
+
+    # ------------------------------------------------------------------ safety exits
+    def _install_signals(self):
+        def on_term(signum, frame):
+            raise LoopTerminated(signum)
+        try:
+            return {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
+                    signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
+        except ValueError:  # pragma: no cover - not in the main thread after all
+            return None
+
+    def _shutdown(self, watchdog, old_handlers, gc_was: bool) -> None:
+        # no signal may interrupt the way out
+        if old_handlers is not None:
+            for sig in old_handlers:
+                signal.signal(sig, signal.SIG_IGN)
+        try:
+            if watchdog is not None:
+                watchdog[1].set()
+                watchdog[0].join(timeout=1.0)
+            try:
+                self.backend.write_safe()
+            finally:
+                self.backend.deactivate()
+        finally:
+            if self.config.freeze_gc:
+                gc.unfreeze()
+                if gc_was:
+                    gc.enable()
+            if old_handlers is not None:
+                for sig, h in old_handlers.items():
+                    signal.signal(sig, h)
+
+    def _start_watchdog(self):
+        stop = threading.Event()
+        limit = self.config.watchdog_s
+
+        def watch() -> None:
+            while not stop.wait(limit / 4):
+                if self._clock() - self._beat > limit:
+                    self.supervisor.trip("watchdog", f"no tick completed for "
+                                         f"{(self._clock() - self._beat) * 1e3:.1f} ms")
+                    try:
+                        self.backend.write_safe()
+                    except ExoError:
+                        pass
+        th = threading.Thread(target=watch, name="exoapp-watchdog", daemon=True)
+        th.start()
+        return th, stop
