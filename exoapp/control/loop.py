@@ -3,10 +3,11 @@
 Pacing (real time): tick ``k`` has the absolute deadline ``t0 + k / rate``; the loop sleeps
 until ``spin_s`` before it and busy-waits the rest (``time.sleep`` alone is ~50-100 us
 late). A tick that ends past the next deadline does *not* trigger a catch-up burst: the
-missed deadlines are skipped (counted in the record's ``skipped``) and the loop resumes on
-the grid. ``lateness_s`` of a tick is its start minus the earliest deadline not yet served,
-so an overrun shows up there; the supervisor faults when it exceeds its bound. The
-controller receives the *measured* dt since the previous tick.
+latest passed deadline is served at once (one late tick), older missed ones are skipped
+(counted in the record's ``skipped``), and the loop resumes on the grid. ``lateness_s`` of
+a tick is its start minus the earliest deadline not yet served (skipped ones included), so
+an overrun shows up there; the supervisor faults when it exceeds its bound. The controller
+receives the *measured* dt since the previous tick.
 
 Lockstep mode runs the simulator as fast as it can: virtual time advances by exactly one
 period per tick (``backend.sync(k / rate)``), no sleeping, no timing checks.
@@ -183,7 +184,9 @@ class ControlLoop:
                     self._pace(deadline)
                     start = self._clock()
                 dt = period if (cfg.lockstep or prev_start is None) else start - prev_start
-                self._tick(ticks, deadline - t0, start - t0, dt, start - deadline, last_skip)
+                # lateness against the earliest deadline not yet served (skips included)
+                lateness = start - deadline + last_skip * period
+                self._tick(ticks, deadline - t0, start - t0, dt, lateness, last_skip)
                 skipped += last_skip
                 ticks += 1
                 prev_start = start
@@ -192,7 +195,9 @@ class ControlLoop:
                 else:
                     end = self._clock()
                     self._beat = end
-                    k_next = max(k + 1, math.floor((end - t0) / period) + 1)
+                    # the most recent passed deadline is served at once (late), older
+                    # missed ones are skipped: at most one late tick, never a burst
+                    k_next = max(k + 1, math.floor((end - t0) / period))
                     last_skip = k_next - (k + 1)
                     k = k_next
                 if ticks % cfg.command_poll_ticks == 0:

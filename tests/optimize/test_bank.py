@@ -1,0 +1,68 @@
+import json
+import math
+
+import pytest
+
+from exoapp.cli import main
+from exoapp.errors import ConfigError
+from exoapp.model.device import load_device
+from exoapp.model.leg import LegModel
+from exoapp.model.subject import load_subject
+from exoapp.optimize.bank import BankKey, build_bank, load_bank, save_bank
+from exoapp.optimize.inverse import InverseSolver
+
+KEY = BankKey("model", "subject", "device", "profile")
+
+
+@pytest.fixture(scope="module")
+def bank(model):
+    inv = InverseSolver(model, LegModel(load_subject()))
+    dev = load_device()
+    prof = lambda knee, vel: 200 + 300 * (knee + math.pi / 2) / (math.pi / 4)  # noqa: E731
+    return build_bank(inv, dev.linkage, "rectus_femoris", prof, KEY,
+                      velocities_rad_s=(-0.5, 0.0, 0.5)), inv, dev, prof
+
+
+def test_fit_is_close_to_exact_and_lookup_modes(bank):
+    b, inv, dev, prof = bank
+    peak = max(abs(b.lookup(k, 0.0)) for k in (-math.pi / 2, -1.2, -math.pi / 4))
+    assert max(b.worst_error_N) < 0.02 * peak  # a 4th-order fit is good to ~1 %
+    for knee in (-1.5, -1.2, -0.9):
+        for vel in (-0.5, 0.0, 0.5):
+            r = inv.solve("rectus_femoris", prof(knee, vel), [0, knee, 0], [0, vel, 0])
+            exact = dev.linkage.force_from_torque(knee, r.actuator_torque_Nm)
+            assert b.lookup(knee, vel) == pytest.approx(exact, abs=max(b.worst_error_N) + 1e-6)
+    # nearest picks a grid velocity, interp blends between neighbours
+    assert b.lookup(-1.2, 0.2) == b.lookup(-1.2, 0.0)
+    mid = b.lookup(-1.2, 0.25, mode="interp")
+    assert mid == pytest.approx(0.5 * (b.lookup(-1.2, 0.0) + b.lookup(-1.2, 0.5)))
+
+
+def test_save_load_and_stale_refusal(bank, tmp_path):
+    b = bank[0]
+    p = tmp_path / "bank.json"
+    save_bank(b, p)
+    again = load_bank(p, expect=KEY)
+    assert again.coeffs == b.coeffs
+    with pytest.raises(ConfigError, match="stale force bank: built for another device"):
+        load_bank(p, expect=BankKey("model", "subject", "other", "profile"))
+    p.write_text("{}")
+    with pytest.raises(ConfigError, match="not a bank file"):
+        load_bank(p)
+    d = b.to_json()
+    d["coeffs"] = d["coeffs"][:1]
+    p.write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="does not match"):
+        load_bank(p)
+
+
+def test_bank_cli(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bank", "build", "--force", "375", "--out", str(out),
+                 "--velocities", "0,0.3"]) == 0
+    assert "worst fit error" in capsys.readouterr().out
+    assert main(["bank", "show", str(out)]) == 0
+    assert "375" in capsys.readouterr().out
+    assert main(["bank", "build", "--force", "375", "--out", str(out),
+                 "--velocities", "a,b"]) == 2
+    assert "--velocities" in capsys.readouterr().err
