@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 from exoapp.control.controller import Controller, ControllerInput
+from exoapp.control.plant import plant_estimate
 from exoapp.control.stability import check_gains
 from exoapp.errors import ConfigError
 from exoapp.io.channels import Command
@@ -36,24 +37,41 @@ __all__ = ["PIParams", "PIController", "PIState"]
 class PIParams:
     """Parameters of :class:`PIController` (units in the names).
 
-    kp_V_N: proportional gain, V of effort per N of error.
-    ki_V_Ns: integral gain, V per (N s). Thesis ratio Ki/Kp = 7.5 1/s.
+    kp_V_N: proportional gain, V of effort per N of error (None: ``crossover_rad_s / k``
+        with ``k`` the device's force-rate gain, :func:`exoapp.control.plant.plant_estimate`).
+    ki_V_Ns: integral gain, V per (N s) (None: ``ki_kp_ratio * Kp``).
+    ki_kp_ratio: Ki/Kp used when ``ki_V_Ns`` is None (1/s; thesis 7.5).
+    crossover_rad_s: loop crossover used when ``kp_V_N`` is None (rad/s).
+    device: device file or shipped name the automatic gains are computed for (None =
+        the default device).
     effort_limit_V: output limit on |effort| around the 5 V centre (V, (0, 5]).
     dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off).
     dither_frequency_Hz: dither frequency (Hz, > 0).
     viscous_coefficient_N_s_m: C_v of the viscous compensation (N s/m, >= 0; 0 = off).
-    plant_tau_s: apparent plant time constant for the stability check (s, > 0).
+    plant_tau_s: apparent plant time constant for the stability check (s, > 0; None: the
+        device's Fig. 4 time constant).
     """
 
-    kp_V_N: float = 0.04
-    ki_V_Ns: float = 0.30
+    kp_V_N: float | None = None
+    ki_V_Ns: float | None = None
+    ki_kp_ratio: float = 7.5
+    crossover_rad_s: float = 30.0
+    device: str | None = None
     effort_limit_V: float = 5.0
     dither_amplitude_N: float = 0.0
     dither_frequency_Hz: float = 20.0
     viscous_coefficient_N_s_m: float = 0.0
-    plant_tau_s: float = 0.1
+    plant_tau_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.kp_V_N is None or self.ki_V_Ns is None or self.plant_tau_s is None:
+            est = plant_estimate(self.device)
+            if self.kp_V_N is None:
+                object.__setattr__(self, "kp_V_N", self.crossover_rad_s / est.gain_N_Vs)
+            if self.ki_V_Ns is None:
+                object.__setattr__(self, "ki_V_Ns", self.ki_kp_ratio * self.kp_V_N)
+            if self.plant_tau_s is None:
+                object.__setattr__(self, "plant_tau_s", est.tau_s)
         for key in ("kp_V_N", "ki_V_Ns", "effort_limit_V", "dither_amplitude_N",
                     "dither_frequency_Hz", "viscous_coefficient_N_s_m", "plant_tau_s"):
             v = getattr(self, key)

@@ -46,7 +46,13 @@ band alone catches the stop. With that, the rod stays still until ``|applied| > 
 Dither (a small sinusoid added to the force reference, Sec. 5.4) breaks stiction because
 the *peak* applied force, not its mean, is compared with Fs: the rod breaks away once
 ``|mean| + amplitude > Fs``, and, once moving, the viscous law takes over, so the user can
-start the motion at a lower mean force. For LuGre, keep ``sqrt(sigma0 / m) dt <~ 0.2``.
+start the motion at a lower mean force.
+
+For LuGre: keep ``sqrt(sigma0 / m) dt <~ 0.2`` and choose ``sigma1 ~ 2 sqrt(sigma0 m)``
+with m the *effective* mass (rod + leg inertia reflected through the linkage, I / B^2),
+else the pre-sliding spring rings. A load applied as a sudden *step* between Fc and Fs can
+break a light rod free (the transient overshoots the Stribeck velocity); a ramped load
+below Fs is held with a sub-millimetre pre-sliding displacement.
 
 Units: N, m, m/s, N s/m, N/m, s.
 """

@@ -149,7 +149,9 @@ def _check_fail(key: str, value: object, why: str) -> None:
     raise err
 
 
-def _check(key: str, value: object, *, positive: bool = True, allow_zero: bool = False) -> float:
+def _check(key: str, value: object, *, positive: bool = True,
+           allow_zero: bool = False) -> float:
+    """Validate a numeric field (finite; > 0, or >= 0 with ``allow_zero``) -> float."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value):
         why = "must be a finite number"
