@@ -273,6 +273,13 @@ def _fail(source: str, key: str | None, message: str, value: object = None) -> C
     return ConfigError(message, file=source, key=key, value=value)
 
 
+def _no_unknown(table: dict, allowed: tuple[str, ...], prefix: str, source: str) -> None:
+    for k, v in table.items():
+        if k not in allowed:
+            raise _fail(source, prefix + k, f"unknown key (value {v!r}); allowed: "
+                        f"{', '.join(allowed)}", v)
+
+
 def _table(data: dict, key: str, source: str, prefix: str = "") -> dict:
     if key not in data:
         raise _fail(source, prefix + key, "missing table")
@@ -285,10 +292,7 @@ def _table(data: dict, key: str, source: str, prefix: str = "") -> dict:
 def _build(cls: type, table: dict, prefix: str, source: str, skip: tuple[str, ...] = ()):
     """Build dataclass ``cls`` from a TOML table: no unknown keys, typed values."""
     init = {f.name: f for f in fields(cls) if f.init}
-    for k, v in table.items():
-        if k not in init and k not in skip:
-            raise _fail(source, prefix + k, f"unknown key (value {v!r}); allowed: "
-                        f"{', '.join(tuple(init) + skip)}", v)
+    _no_unknown(table, tuple(init) + skip, prefix, source)
     kwargs: dict[str, Any] = {}
     for name, f in init.items():
         key = prefix + name
@@ -317,10 +321,7 @@ def device_from_dict(data: dict[str, Any], source: str = "<device>") -> Device:
     """
     if not isinstance(data, dict):
         raise _fail(source, None, f"a device must be a table, got {data!r}", data)
-    for k, v in data.items():
-        if k not in _TOP_KEYS:
-            raise _fail(source, k, f"unknown key (value {v!r}); allowed: "
-                        f"{', '.join(_TOP_KEYS)}", v)
+    _no_unknown(data, _TOP_KEYS, "", source)
     for k in ("name", "description"):
         if k in data and not isinstance(data[k], str):
             raise _fail(source, k, f"must be a string, got {data[k]!r}", data[k])
@@ -336,10 +337,7 @@ def device_from_dict(data: dict[str, Any], source: str = "<device>") -> Device:
     friction = _build(FRICTION_MODELS[kind], {k: v for k, v in ft.items() if k != "model"},
                       "friction.", source, skip=("model",))
     st = _table(data, "sensors", source)
-    for k, v in st.items():
-        if k not in _SENSOR_SECTIONS:
-            raise _fail(source, f"sensors.{k}", f"unknown key (value {v!r}); allowed: "
-                        f"{', '.join(_SENSOR_SECTIONS)}", v)
+    _no_unknown(st, tuple(_SENSOR_SECTIONS), "sensors.", source)
     sensors = SensorSpecs(**{k: _build(cls, _table(st, k, source, "sensors."), f"sensors.{k}.",
                                        source)
                              for k, cls in _SENSOR_SECTIONS.items()})

@@ -1,0 +1,140 @@
+"""``feedforward_pi``: model-based feedforward from the cylinder/valve model, plus PI.
+
+The feedforward inverts the chamber pressure dynamics (Eq. 9 generalized,
+:mod:`exoapp.model.pneumatics`): for the desired force rate ``dF*/dt`` (the reference's
+rate) at the measured pressures, rod position ``x`` and rod velocity ``xdot`` it finds the
+signed valve opening ``f`` of the two-valve split (f > 0: A charges from supply, B vents;
+f < 0 the reverse) with::
+
+    dF/dt = Aa dPa/dt - Ab dPb/dt = D + f G(f)
+    D  = -n Pa Aa^2 xdot / Va - n Pb Ab^2 xdot / Vb            (volume change)
+    G+ = n R T (Aa Aa_max psi(Ps, Pa) / Va + Ab Ab_max psi(Pb, Patm) / Vb)
+    G- = n R T (Aa Aa_max psi(Pa, Patm) / Va + Ab Ab_max psi(Ps, Pb) / Vb)
+
+``f = (dF*/dt - D) / G(sign)``, clipped to [-1, 1], turned into volts with the valve's dead
+band (:func:`exoapp.model.valve.voltage_for_opening`). A first-order lead
+``spool_lead_s * d(effort_ff)/dt`` (default: the valves' spool time constant) undoes the
+spool lag. The PI of :mod:`plugins.pi` (same parameters, same conditional-integration
+anti-windup and output limit, computed on the *total* effort) removes the model error.
+Dither and viscous compensation act on the reference as in ``pi``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from exoapp.control.controller import ControllerInput
+from exoapp.control.plant import resolve_device
+from exoapp.errors import ConfigError
+from exoapp.io.channels import Command
+from exoapp.model.pneumatics import R_AIR_J_kgK, chamber_volumes, psi
+from exoapp.model.valve import CENTRE_VOLTAGE_V, voltage_for_opening
+from plugins.pi import PIController, PIParams, PIState
+
+__all__ = ["FeedforwardPIParams", "FeedforwardPIController"]
+
+
+@dataclass(frozen=True)
+class FeedforwardPIParams(PIParams):
+    """All :class:`plugins.pi.PIParams` fields, plus:
+
+    feedforward_gain: scale of the model feedforward (1 = full inversion, 0 = plain PI).
+    spool_lead_s: lead time constant undoing the spool lag (s, >= 0; None = the device's
+        spool time constant).
+    rate_filter_s: low-pass time constant of the reference differentiation used when the
+        reference's rate is unknown, and of the lead's derivative (s, > 0).
+    """
+
+    feedforward_gain: float = 1.0
+    spool_lead_s: float | None = None
+    rate_filter_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (math.isfinite(self.feedforward_gain) and self.feedforward_gain >= 0):
+            raise ConfigError(f"must be >= 0, got {self.feedforward_gain!r}",
+                              key="feedforward_gain", value=self.feedforward_gain)
+        if not self.rate_filter_s > 0:
+            raise ConfigError(f"must be > 0 s, got {self.rate_filter_s!r}",
+                              key="rate_filter_s", value=self.rate_filter_s)
+        if self.spool_lead_s is not None and not self.spool_lead_s >= 0:
+            raise ConfigError(f"must be >= 0 s, got {self.spool_lead_s!r}",
+                              key="spool_lead_s", value=self.spool_lead_s)
+
+
+class FeedforwardPIController(PIController):
+    """Model-inverting feedforward + PI; see the module doc."""
+
+    name = "feedforward_pi"
+    Params = FeedforwardPIParams
+
+    def __init__(self, params=None, **overrides) -> None:
+        super().__init__(params, **overrides)
+        dev = resolve_device(self.params.device)
+        self.device = dev
+        cyl = dev.cylinder
+        self._aa, self._ab = cyl.area_a_m2, cyl.area_b_m2
+        self._nrt = cyl.polytropic_index * R_AIR_J_kgK * cyl.temperature_K
+        self._n = cyl.polytropic_index
+        self._temp = cyl.temperature_K
+        self._ps, self._patm = dev.supply.pressure_Pa, dev.supply.atmosphere_Pa
+        self._va, self._vb = dev.valve_a, dev.valve_b
+        lead = self.params.spool_lead_s
+        self._lead = max(dev.valve_a.time_constant_s, dev.valve_b.time_constant_s) \
+            if lead is None else lead
+
+    def _reset(self) -> None:
+        self.state = PIState()
+        self._prev_ref = math.nan
+        self._ref_rate = 0.0
+        self._prev_ff = math.nan
+        self._ff_rate = 0.0
+
+    def opening_for_rate(self, force_rate_N_s: float, pa: float, pb: float, x: float,
+                         xdot: float) -> float:
+        """Signed valve opening in [-1, 1] giving ``force_rate_N_s`` (module doc)."""
+        cyl = self.device.cylinder
+        vol_a, vol_b = chamber_volumes(cyl, x)
+        aa, ab, n = self._aa, self._ab, self._n
+        d = -n * pa * aa * aa * xdot / vol_a - n * pb * ab * ab * xdot / vol_b
+        need = force_rate_N_s - d
+        va, vb, t = self._va, self._vb, self._temp
+        ka = self._nrt * aa * va.max_area_m2 / vol_a
+        kb = self._nrt * ab * vb.max_area_m2 / vol_b
+        if need >= 0.0:
+            g = (ka * psi(self._ps, pa, t, va.discharge_coefficient)
+                 + kb * psi(pb, self._patm, t, vb.discharge_coefficient))
+        else:
+            g = (ka * psi(pa, self._patm, t, va.discharge_coefficient)
+                 + kb * psi(self._ps, pb, t, vb.discharge_coefficient))
+        if g <= 0.0:
+            return math.copysign(1.0, need) if need else 0.0
+        return max(-1.0, min(1.0, need / g))
+
+    def _step(self, inp: ControllerInput) -> Command:
+        p = self.params
+        dt = inp.dt_s
+        ref = self.effective_reference(inp)
+        rate = inp.force_ref_rate_N_s
+        if not math.isfinite(rate):  # differentiate the reference ourselves
+            if math.isfinite(self._prev_ref):
+                a = dt / (dt + p.rate_filter_s)
+                self._ref_rate += a * ((ref - self._prev_ref) / dt - self._ref_rate)
+            rate = self._ref_rate
+        self._prev_ref = ref
+        ff = 0.0
+        if p.feedforward_gain > 0.0:
+            f = self.opening_for_rate(p.feedforward_gain * rate, inp.pressure_a_Pa,
+                                      inp.pressure_b_Pa, inp.rod_position_m,
+                                      inp.rod_velocity_m_s)
+            ff = voltage_for_opening(self._va, f) - CENTRE_VOLTAGE_V
+            if self._lead > 0.0:
+                if math.isfinite(self._prev_ff):
+                    a = dt / (dt + p.rate_filter_s)
+                    self._ff_rate += a * ((ff - self._prev_ff) / dt - self._ff_rate)
+                self._prev_ff = ff
+                ff += self._lead * self._ff_rate
+        err = ref - inp.force_N
+        u = self.state.update(err, dt, p.kp_V_N, p.ki_V_Ns, p.effort_limit_V, extra_V=ff)
+        return Command.from_effort(u, source=self.name)
