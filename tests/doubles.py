@@ -83,3 +83,53 @@ class FirstOrderBackend(Backend):
             with open(self.dump_path, "w") as f:
                 json.dump({"last": [self.cmd.valve_a_V, self.cmd.valve_b_V],
                            "n_writes": self.n_writes, "closed": True}, f)
+
+
+class ModelPlantBackend(Backend):
+    """Fixed-rod pneumatic plant built from exoapp.model (valves with spool lag, orifice
+    flows, isothermal chambers), integrated with explicit substeps. No friction/motion."""
+
+    name = "model_double"
+    supports_lockstep = True
+
+    def _configure(self, config):
+        from exoapp.model.device import load_device
+        self.dev = load_device(config.get("device"))
+        c = self.dev.cylinder
+        self.x = float(config.get("rod_position_m", 0.5 * c.stroke_m))
+        self.substep = float(config.get("substep_s", 1e-4))
+        self.pa = self.pb = self.dev.supply.atmosphere_Pa
+        self.spool_a = self.spool_b = 0.0
+        self.t = 0.0
+        self.seq = 0
+        self.cmd = SAFE_COMMAND
+
+    def force(self):
+        from exoapp.model.pneumatics import piston_force
+        return piston_force(self.dev.cylinder, self.pa, self.pb, self.dev.supply.atmosphere_Pa)
+
+    def _sync(self, t_s):
+        from exoapp.model.pneumatics import pressure_derivatives
+        from exoapp.model.valve import spool_step, valve_mass_flow
+        d = self.dev
+        ps, patm = d.supply.pressure_Pa, d.supply.atmosphere_Pa
+        while self.t < t_s - 1e-12:
+            h = min(self.substep, t_s - self.t)
+            self.spool_a = spool_step(self.spool_a, self.cmd.valve_a_V, h,
+                                      d.valve_a.time_constant_s)
+            self.spool_b = spool_step(self.spool_b, self.cmd.valve_b_V, h,
+                                      d.valve_b.time_constant_s)
+            ma = valve_mass_flow(d.valve_a, self.spool_a, self.pa, ps, patm)
+            mb = valve_mass_flow(d.valve_b, self.spool_b, self.pb, ps, patm)
+            dpa, dpb = pressure_derivatives(d.cylinder, self.x, 0.0, self.pa, self.pb, ma, mb)
+            self.pa = max(1.0, self.pa + h * dpa)
+            self.pb = max(1.0, self.pb + h * dpb)
+            self.t += h
+
+    def _read(self):
+        self.seq += 1
+        return Sample(t_s=self.t, pressure_a_Pa=self.pa, pressure_b_Pa=self.pb,
+                      force_N=self.force(), rod_position_m=self.x, seq=self.seq)
+
+    def _write(self, command):
+        self.cmd = command

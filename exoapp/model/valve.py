@@ -29,7 +29,8 @@ step into a fixed volume (Eq. 11, Fig. 4). With the orifice above, the fill of t
 cylinder's own volume already takes 0.09 s (half stroke) to 0.18 s (full stroke) at an
 ideal, instantaneous spool: the measured 0.1 s is the orifice/volume fill time, not the
 spool. The device files therefore give the spool a fast lag (``time_constant_s`` = 5 ms for
-the M5 valve, consistent with the MPYE datasheet's ~100 Hz class response), and
+the M5 valve: Festo quotes millisecond-scale step responses for the MPYE, and 5 ms is a
+conservative first-order stand-in), and
 :func:`pressure_step_t63` reproduces the thesis' apparent ~0.1 s (and slower at lower
 voltage, as Fig. 4). Use the *apparent* time constant from :func:`pressure_step_t63` for the
 root-locus design of Sec. 5.2.1 (plant k/(s (tau s + 1))). Setting ``time_constant_s`` to

@@ -39,7 +39,6 @@ repetition), ``rep`` and ``set`` (from 0), ``s`` (0..1 over the range of motion)
 
 from __future__ import annotations
 
-import bisect
 import difflib
 import math
 import re
@@ -50,6 +49,7 @@ from typing import Iterable, Mapping
 from exoapp.errors import ProfileError
 from exoapp.profile.api import NAME_RE, Profile, ProfileParam, ProfileState
 from exoapp.profile.expr import CONSTANTS, FUNCTIONS, ExprError, compile_expr
+from exoapp.profile.tomlsupport import Ctx, PointTable, toml_error
 
 __all__ = ["DeclarativeProfile", "load_toml_profile", "parse_toml_profile",
            "STATE_VARIABLES"]
@@ -73,108 +73,6 @@ _FORCE_KEYS = ("formula", "knee_deg", "knee_rad", "force_N", "interpolation", "u
 _TOP_KEYS = ("profile", "parameters", "define", "force")
 
 
-class _Locator:
-    """Line numbers of the keys of a TOML text (tomllib gives none)."""
-
-    _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
-    _KEY = re.compile(r"^\s*([A-Za-z0-9_\-\"'. ]+?)\s*=")
-
-    def __init__(self, text: str):
-        self.lines = text.splitlines()
-        self.where: dict[str, int] = {}
-        header: list[str] = []
-        for i, line in enumerate(self.lines, 1):
-            h = self._HEADER.match(line)
-            if h:
-                header = _split_key(h.group(1))
-                self.where.setdefault(".".join(header), i)
-                continue
-            k = self._KEY.match(line)
-            if k:
-                self.where.setdefault(".".join(header + _split_key(k.group(1))), i)
-
-    def line(self, key: str | None, inner_line: int | None = None) -> int | None:
-        if not key:
-            return None
-        parts = key.split(".")
-        while parts and ".".join(parts) not in self.where:
-            parts.pop()
-        if not parts:
-            return None
-        n = self.where[".".join(parts)]
-        if inner_line:
-            rest = self.lines[n - 1].split("=", 1)[-1].strip()
-            if rest in ('"""', "'''"):
-                n += 1  # TOML drops the newline right after an opening """
-            n += inner_line - 1
-        return n
-
-
-def _split_key(k: str) -> list[str]:
-    return [p.strip().strip("\"'") for p in k.split(".")]
-
-
-class _Ctx:
-    def __init__(self, src: str, text: str):
-        self.src = src
-        self.loc = _Locator(text)
-
-    def fail(self, key: str | None, message: str, value: object = None,
-             inner_line: int | None = None) -> ProfileError:
-        line = self.loc.line(key, inner_line)
-        file = f"{self.src}:{line}" if line else self.src
-        err = ProfileError(message, file=file, key=key, value=value)
-        err.line = line  # type: ignore[attr-defined]
-        return err
-
-    def unknown(self, table: Mapping, allowed: Iterable[str], prefix: str) -> None:
-        allowed = tuple(allowed)
-        for k in table:
-            if k not in allowed:
-                close = difflib.get_close_matches(k, allowed, 1)
-                hint = f"did you mean '{close[0]}'? " if close else ""
-                raise self.fail(prefix + k, f"unknown key ({hint}allowed: "
-                                f"{', '.join(allowed)})", table[k])
-
-    def number(self, v, key: str, *, integer: bool = False) -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or \
-                (integer and not isinstance(v, int)):
-            kind = "an integer" if integer else "a number"
-            raise self.fail(key, f"must be {kind}, got {v!r}", v)
-        if not math.isfinite(v):
-            raise self.fail(key, f"must be a finite number, got {v!r}", v)
-        return v if integer else float(v)
-
-    def numbers(self, v, key: str, n: int | None = None) -> list[float]:
-        if not isinstance(v, list) or (n is not None and len(v) != n):
-            want = f"a list of {n} numbers" if n else "a list of numbers"
-            raise self.fail(key, f"must be {want}, got {v!r}", v)
-        return [self.number(x, key) for x in v]
-
-
-class _Table:
-    """Force (N) interpolated over the knee angle (rad); constant beyond the ends."""
-
-    def __init__(self, knee: list[float], force: list[float], method: str):
-        self.knee, self.force, self.method = knee, force, method
-        self._pchip = None
-        if method == "pchip" and len(knee) > 2:
-            from scipy.interpolate import PchipInterpolator
-            self._pchip = PchipInterpolator(knee, force, extrapolate=False)
-
-    def __call__(self, x: float) -> float:
-        k, f = self.knee, self.force
-        if x <= k[0]:
-            return f[0]
-        if x >= k[-1]:
-            return f[-1]
-        if self._pchip is not None:
-            return float(self._pchip(x))
-        i = bisect.bisect_right(k, x)
-        t = (x - k[i - 1]) / (k[i] - k[i - 1])
-        return f[i - 1] + t * (f[i] - f[i - 1])
-
-
 class DeclarativeProfile(Profile):
     """A profile read from a TOML file (see the module docstring for the schema)."""
 
@@ -188,7 +86,7 @@ class DeclarativeProfile(Profile):
                                                                 repetitions, sets)
         self.origin, self.author = origin, author
         self.defines = tuple(defines)      # ((name, Expression), ...)
-        self.forces = tuple(forces)        # ((muscle, Expression | None, _Table | None, key))
+        self.forces = tuple(forces)        # ((muscle, Expression | None, PointTable | None, key))
         super().__init__()
         used: set[str] = set()
         for _, e in self.defines:
@@ -252,8 +150,8 @@ def parse_toml_profile(text: str, source: str = "<profile>",
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise _toml_error(e, text, source) from None
-    cx = _Ctx(source, text)
+        raise toml_error(e, text, source) from None
+    cx = Ctx(source, text)
     cx.unknown(data, _TOP_KEYS, "")
     if muscle_names is None:
         from exoapp.profile.registry import default_muscle_names
@@ -295,22 +193,7 @@ def parse_toml_profile(text: str, source: str = "<profile>",
         raise cx.fail("profile", str(e)) from None
 
 
-def _toml_error(e: tomllib.TOMLDecodeError, text: str, source: str) -> ProfileError:
-    msg = str(e)
-    m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
-    if not m:
-        return ProfileError(f"not valid TOML: {msg}", file=source)
-    line, col = int(m.group(1)), int(m.group(2))
-    lines = text.splitlines()
-    near = lines[line - 1][col - 1:].split() if 0 < line <= len(lines) else []
-    token = f", near '{near[0][:30]}'" if near else ""
-    err = ProfileError(f"not valid TOML: {msg[:m.start()].strip()} (column {col}{token})",
-                       file=f"{source}:{line}")
-    err.line = line  # type: ignore[attr-defined]
-    return err
-
-
-def _table(cx: _Ctx, data: dict, key: str, required: bool = False) -> dict:
+def _table(cx: Ctx, data: dict, key: str, required: bool = False) -> dict:
     if key not in data:
         if required:
             raise cx.fail(None, f"missing [{key}] table")
@@ -321,7 +204,7 @@ def _table(cx: _Ctx, data: dict, key: str, required: bool = False) -> dict:
     return t
 
 
-def _muscles(cx: _Ctx, meta: dict, known: tuple[str, ...]) -> tuple[str, ...]:
+def _muscles(cx: Ctx, meta: dict, known: tuple[str, ...]) -> tuple[str, ...]:
     if ("muscle" in meta) == ("muscles" in meta):
         raise cx.fail("profile", "give exactly one of 'muscle = \"name\"' or "
                       "'muscles = [\"name\", ...]'")
@@ -340,7 +223,7 @@ def _muscles(cx: _Ctx, meta: dict, known: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(ms)
 
 
-def _rom(cx: _Ctx, meta: dict) -> tuple[float, float]:
+def _rom(cx: Ctx, meta: dict) -> tuple[float, float]:
     if ("rom_deg" in meta) == ("rom_rad" in meta):
         raise cx.fail("profile", "give exactly one of rom_deg = [low, high] or "
                       "rom_rad = [low, high] (the knee range of motion)")
@@ -362,7 +245,7 @@ def _rom(cx: _Ctx, meta: dict) -> tuple[float, float]:
     return max(lo, -math.pi), hi
 
 
-def _velocity(cx: _Ctx, meta: dict) -> float:
+def _velocity(cx: Ctx, meta: dict) -> float:
     if "max_velocity_deg_s" in meta and "max_velocity_rad_s" in meta:
         raise cx.fail("profile.max_velocity_rad_s", "give only one of max_velocity_deg_s "
                       "and max_velocity_rad_s")
@@ -380,7 +263,7 @@ def _velocity(cx: _Ctx, meta: dict) -> float:
     return v
 
 
-def _check_new_name(cx: _Ctx, name: str, key: str, taken: set[str]) -> None:
+def _check_new_name(cx: Ctx, name: str, key: str, taken: set[str]) -> None:
     if not NAME_RE.match(name):
         raise cx.fail(key, f"'{name}' is not a valid name (letters, digits, _; starting "
                       "with a letter)", name)
@@ -389,7 +272,7 @@ def _check_new_name(cx: _Ctx, name: str, key: str, taken: set[str]) -> None:
                       "constant, function or definition", name)
 
 
-def _params(cx: _Ctx, data: dict) -> list[ProfileParam]:
+def _params(cx: Ctx, data: dict) -> list[ProfileParam]:
     out = []
     for pname, pt in _table(cx, data, "parameters").items():
         key = f"parameters.{pname}"
@@ -414,7 +297,7 @@ def _params(cx: _Ctx, data: dict) -> list[ProfileParam]:
     return out
 
 
-def _compile(cx: _Ctx, src, key: str, names: set[str]):
+def _compile(cx: Ctx, src, key: str, names: set[str]):
     if not isinstance(src, str):
         raise cx.fail(key, f"must be a formula in quotes, got {src!r}", src)
     try:
@@ -423,7 +306,7 @@ def _compile(cx: _Ctx, src, key: str, names: set[str]):
         raise cx.fail(key, str(e), src, inner_line=e.line) from None
 
 
-def _forces(cx: _Ctx, data: dict, muscles: tuple[str, ...], names: set[str],
+def _forces(cx: Ctx, data: dict, muscles: tuple[str, ...], names: set[str],
             rom: tuple[float, float]) -> list:
     ft = _table(cx, data, "force", required=True)
     if not any(isinstance(v, dict) for v in ft.values()):
@@ -462,7 +345,7 @@ def _forces(cx: _Ctx, data: dict, muscles: tuple[str, ...], names: set[str],
     return out
 
 
-def _points(cx: _Ctx, t: dict, key: str, rom: tuple[float, float]) -> _Table | None:
+def _points(cx: Ctx, t: dict, key: str, rom: tuple[float, float]) -> PointTable | None:
     has = [k for k in ("knee_deg", "knee_rad", "force_N") if k in t]
     if not has:
         if "interpolation" in t:
@@ -497,4 +380,4 @@ def _points(cx: _Ctx, t: dict, key: str, rom: tuple[float, float]) -> _Table | N
     if method not in ("linear", "pchip"):
         raise cx.fail(key + ".interpolation", f"must be 'linear' or 'pchip', got {method!r}",
                       method)
-    return _Table(knee, force, method)
+    return PointTable(knee, force, method)
