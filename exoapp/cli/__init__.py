@@ -21,6 +21,10 @@ COMMAND_MODULES = (
     "exoapp.cli.solve",
     "exoapp.cli.model_cmd",
     "exoapp.cli.bank",
+    "exoapp.cli.profile_cmd",
+    "exoapp.cli.session_cmd",
+    "exoapp.cli.export_cmd",
+    "exoapp.cli.report_cmd",
 )
 
 

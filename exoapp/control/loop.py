@@ -254,7 +254,8 @@ class ControlLoop:
             err = e
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
-        out = sup.filter(s, cmd, lateness_s=lateness if timing else 0.0,
+        # tick 0 is the warm-up (first plant step, caches): not judged for lateness
+        out = sup.filter(s, cmd, lateness_s=lateness if (timing and index) else 0.0,
                          plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err)
         b.write(out)
         end = deadline if cfg.lockstep else self._clock() - self._t0

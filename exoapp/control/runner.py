@@ -146,7 +146,9 @@ class LoopProcess:
 
     @property
     def alive(self) -> bool:
-        return self.process.is_alive()
+        """The process runs and has not delivered its result (poll this, not is_alive():
+        a child with a large log waits for the parent to take the result)."""
+        return self.result(0.0) is None and self.process.is_alive()
 
     @property
     def pid(self) -> int | None:

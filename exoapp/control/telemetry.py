@@ -22,16 +22,6 @@ __all__ = ["SharedRing"]
 _HEADER = 8  # bytes (one int64 counter)
 
 
-def _untrack(shm: shared_memory.SharedMemory) -> None:
-    """An attaching process must not let its resource tracker unlink the owner's block
-    (Python < 3.13 registers attachments too)."""
-    try:
-        from multiprocessing import resource_tracker
-        resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
-    except Exception:  # pragma: no cover
-        pass
-
-
 class SharedRing:
     def __init__(self, capacity: int, n_fields: int, name: str | None = None) -> None:
         size = _HEADER + capacity * n_fields * 8
@@ -41,7 +31,6 @@ class SharedRing:
             self.shm = shared_memory.SharedMemory(create=True, size=size)
         else:
             self.shm = shared_memory.SharedMemory(name=name)
-            _untrack(self.shm)
         self._count = np.ndarray((1,), dtype=np.int64, buffer=self.shm.buf[:_HEADER])
         self._rows = np.ndarray((capacity, n_fields), dtype=np.float64,
                                 buffer=self.shm.buf[_HEADER:size])

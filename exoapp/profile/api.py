@@ -318,13 +318,9 @@ class Profile:
             pairs = [(self.muscles[0], out)]
         forces = []
         for m, f in pairs:
-            if isinstance(f, bool) or not isinstance(f, (int, float)):
-                try:
-                    f = float(f)  # numpy scalars
-                except (TypeError, ValueError):
-                    raise ProfileError(f"{where}: force of {m} is not a number: {f!r}") \
-                        from None
-            f = float(f)
+            if isinstance(f, (bool, str, bytes)) or not hasattr(f, "__float__"):
+                raise ProfileError(f"{where}: force of {m} is not a number: {f!r}")
+            f = float(f)  # int, float, numpy scalars
             if not math.isfinite(f):
                 raise ProfileError(f"{where}: force of {m} is {f}, not a finite number")
             if f < 0.0:

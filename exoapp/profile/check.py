@@ -11,8 +11,9 @@ directions and (if it may depend on them) every repetition and set, and at each 
    the cylinder force ``F = -tau / B(knee)`` within the pneumatic push/pull capacity at the
    supply pressure (the chamber pressure it needs is reported) and within
    ``limits.max_force_N``; is the range of motion inside the device's?
-5. is the force smooth: no change faster than ``max_slope_N_per_deg`` between neighbouring
-   angles (a step would jerk the leg)?
+5. is the force smooth (a step would jerk the leg)? At rest, the force may change by at
+   most ``max_slope_N_per_deg`` between neighbouring angles; in motion, by at most
+   ``max_rate_N_per_s`` over the time between them (so a ramp in ``t`` counts too).
 
 A profile targeting several muscles is validated (it loads and evaluates) but refused: the
 inverse solver takes one target muscle. The session calls :func:`check_profile` and refuses
@@ -47,7 +48,7 @@ DEFAULT = "default"
 
 @dataclass(frozen=True)
 class CheckPoint:
-    """One sampled state where the check failed, and why (``kind``: profile | muscle |
+    """One sampled state where the check failed, and why (``kind``: evaluation | muscle |
     device | smoothness | declaration)."""
 
     kind: str
@@ -97,10 +98,12 @@ class CheckReport:
             return (f"profile '{self.profile}' passes its check: {self.points_checked} points "
                     f"(model {self.model}, device {self.device or 'not checked'})")
         n = len(self.failures)
-        states = sum(1 for f in self.failures if f.knee_rad is not None)
-        what = f"{states} of {self.points_checked} points" if states else "declaration"
-        return (f"profile '{self.profile}' fails its check: {n} problem(s) ({what} "
-                f"unattainable or unsafe); first: {self.failures[0].describe()}")
+        states = len({(f.knee_rad, f.knee_velocity_rad_s, f.repetition, f.set_index)
+                      for f in self.failures if f.knee_rad is not None})
+        what = f" ({states} of {self.points_checked} points unattainable or unsafe)" \
+            if states else ""
+        return (f"profile '{self.profile}' fails its check: {n} problem(s){what}; first: "
+                f"{self.failures[0].describe()}")
 
     def lines(self) -> list[str]:
         out = [f"profile {self.profile} ({self.origin})",
@@ -187,7 +190,8 @@ def _fail(kind: str, reason: str, s: ProfileState | None = None, **kw) -> CheckP
 def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAULT,
                   params: Mapping[str, float] | None = None, hip_rad: float = 0.0,
                   ankle_rad: float = 0.0, constrained_joints=("knee",), n_angles: int = 31,
-                  n_speeds: int = 4, max_slope_N_per_deg: float = 50.0) -> CheckReport:
+                  n_speeds: int = 4, max_slope_N_per_deg: float = 50.0,
+                  max_rate_N_per_s: float = 1000.0) -> CheckReport:
     """Check ``profile`` at every sampled state (module docstring); never raises for a
     failing point, only for bad arguments (e.g. an unreadable device file).
 
@@ -239,7 +243,6 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
     if not varies:
         notes.append("the force does not depend on repetition or set: checked once")
     step_deg = math.degrees(hi - lo) / max(n_angles - 1, 1)
-    max_step = max_slope_N_per_deg * step_deg
     count = 0
     peaks: list[tuple[float, float, float | None]] = []
     for motion in _states(profile, n_angles, n_speeds, reps, sets):
@@ -249,7 +252,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
             try:
                 want = profile.desired(s, pvals)
             except ProfileError as e:
-                failures.append(_fail("profile", _strip(str(e), profile), s))
+                failures.append(_fail("evaluation", _strip(str(e), profile), s))
                 prev = None
                 continue
             over = False
@@ -257,15 +260,15 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
                 fmax = m.muscles[m.index(mu)].f_max_N
                 if f > fmax:
                     over = True
-                    failures.append(_fail("muscle", f"desired {f:.1f} N exceeds f_max "
+                    failures.append(_fail("muscle", f"desired {f:.5g} N exceeds f_max "
                                           f"{fmax:.0f} N of {mu}", s, muscle=mu,
                                           desired_force_N=f))
             mu, f = want.forces_N[0]
-            if single and prev is not None and abs(f - prev) > max_step:
-                failures.append(_fail(
-                    "smoothness", f"desired force jumps by {f - prev:+.1f} N within "
-                    f"{step_deg:.2f} deg (limit {max_slope_N_per_deg:g} N/deg)", s,
-                    muscle=mu, desired_force_N=f))
+            if single and prev is not None:
+                jump = _jump(f - prev, step_deg, s, max_slope_N_per_deg, max_rate_N_per_s)
+                if jump:
+                    failures.append(_fail("smoothness", jump, s, muscle=mu,
+                                          desired_force_N=f))
             prev = f
             if single and not over:
                 here, peak = _point(su, s, mu, f)
@@ -273,6 +276,20 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
                 if peak is not None:
                     peaks.append(peak)
     return _report(profile, su, count, failures, notes, peaks)
+
+
+def _jump(df: float, step_deg: float, s: ProfileState, slope: float, rate: float) -> str:
+    v = abs(s.knee_velocity_rad_s)
+    if v == 0.0:
+        if abs(df) > slope * step_deg:
+            return (f"desired force jumps by {df:+.1f} N within {step_deg:.2f} deg (limit "
+                    f"{slope:g} N/deg)")
+        return ""
+    dt = math.radians(step_deg) / v
+    if abs(df) > rate * dt:
+        return (f"desired force changes by {df:+.1f} N in {dt * 1000:.0f} ms "
+                f"({df / dt:+.0f} N/s, limit {rate:g} N/s)")
+    return ""
 
 
 def _strip(msg: str, profile: Profile) -> str:

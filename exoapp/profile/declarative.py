@@ -151,6 +151,8 @@ def parse_toml_profile(text: str, source: str = "<profile>",
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise toml_error(e, text, source) from None
+    except (RecursionError, MemoryError):
+        raise ProfileError("not valid TOML: nested too deeply", file=source) from None
     cx = Ctx(source, text)
     cx.unknown(data, _TOP_KEYS, "")
     if muscle_names is None:
@@ -158,7 +160,7 @@ def parse_toml_profile(text: str, source: str = "<profile>",
         muscle_names = default_muscle_names()
     meta = _table(cx, data, "profile", required=True)
     cx.unknown(meta, _PROFILE_KEYS, "profile.")
-    name = meta.get("name", default_name)
+    name = meta.get("name", default_name or Path(source).stem)
     if not isinstance(name, str) or not re.match(r"^[A-Za-z][A-Za-z0-9_.-]*$", name):
         raise cx.fail("profile.name", f"name must start with a letter and contain only "
                       f"letters, digits, '_', '-', '.'; got {name!r}", name)

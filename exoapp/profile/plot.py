@@ -60,7 +60,7 @@ def plot_preview(data: PreviewData, path: str | Path, *, dpi: int = 120) -> Path
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
-    who = f"model {data.model}, {data.subject or 'massless leg'}, " \
+    who = f"model {data.model}, subject {data.subject or 'none (massless leg)'}, " \
           f"device {data.device or 'none'}"
     fig.suptitle(f"{data.title}\n{who}; red x = unattainable or unsafe", fontsize=10)
     fig.tight_layout()

@@ -21,14 +21,18 @@ __all__ = ["Locator", "Ctx", "PointTable", "toml_error"]
 class Locator:
     """Line numbers of the keys of a TOML text (tomllib gives none)."""
 
-    _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
-    _KEY = re.compile(r"^\s*([A-Za-z0-9_\-\"'. ]+?)\s*=")
+    # linear-time patterns (no nested or overlapping quantifiers); long lines are skipped
+    _HEADER = re.compile(r"^[ \t]*\[([^\[\]]*)\]")
+    _KEY = re.compile(r"^[ \t]*([A-Za-z0-9_\-\"'.]+)[ \t]*=")
+    _MAX_LINE = 2000
 
     def __init__(self, text: str):
         self.lines = text.splitlines()
         self.where: dict[str, int] = {}
         header: list[str] = []
         for i, line in enumerate(self.lines, 1):
+            if len(line) > self._MAX_LINE:
+                continue
             h = self._HEADER.match(line)
             if h:
                 header = _split_key(h.group(1))
@@ -76,9 +80,10 @@ class Ctx:
         allowed = tuple(allowed)
         for k in table:
             if k not in allowed:
-                close = difflib.get_close_matches(k, allowed, 1)
+                close = difflib.get_close_matches(k[:64], allowed, 1)
                 hint = f"did you mean '{close[0]}'? " if close else ""
-                raise self.fail(prefix + k, f"unknown key ({hint}allowed: "
+                shown = k if len(k) <= 64 else k[:61] + "..."
+                raise self.fail(prefix + shown, f"unknown key ({hint}allowed: "
                                 f"{', '.join(allowed)})", table[k])
 
     def number(self, v, key: str, *, integer: bool = False) -> float:

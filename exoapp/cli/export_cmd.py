@@ -1,0 +1,81 @@
+"""``exoapp export SESSION --format csv|sto``: a recorded session as CSV or OpenSim .sto."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from exoapp.cli._common import print_json
+from exoapp.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("export", help="export a recorded session as CSV or OpenSim .sto",
+                       description="CSV: every recorded column. sto: OpenSim storage files "
+                                   "of the muscle forces and/or the joint angles (rad).")
+    p.add_argument("session", metavar="SESSION", help="session directory")
+    p.add_argument("--format", choices=("csv", "sto"), required=True)
+    p.add_argument("--out", metavar="PATH", default=None,
+                   help="csv: the file (default SESSION/samples.csv); sto: a directory "
+                        "(default SESSION) or, with --which forces|angles, a .sto file")
+    p.add_argument("--which", choices=("forces", "angles", "both"), default="both",
+                   help="sto: muscle forces, joint angles or both (default both)")
+    p.add_argument("--source", choices=("predicted", "true"), default="predicted",
+                   help="sto: the controller model's predicted forces and estimated knee "
+                        "angle (default) or the simulator's true ones")
+    p.add_argument("--side", choices=("r", "l"), default=None,
+                   help="sto: append _r/_l to the names (OpenSim gait2392 coordinates)")
+    p.add_argument("--track-only", action="store_true",
+                   help="only the tracking samples (state TRACK)")
+    p.add_argument("--keep-nan", action="store_true",
+                   help="sto: keep rows with NaN (OpenSim's legacy Storage misreads them)")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from exoapp.session.samples import read_session
+
+    s = read_session(args.session)
+    if not s.complete:
+        print(f"exoapp: warning: session {s.directory} did not end cleanly or is missing "
+              f"data ({len(s)} rows read, {s.missing_rows} missing, "
+              f"{s.truncated_bytes} torn bytes ignored)", file=sys.stderr)
+    try:
+        written = _write(args, s)
+    except OSError as e:
+        raise InputError(f"cannot write the export: {e}") from e
+    if args.json:
+        print_json({"session": str(s.directory), "complete": s.complete,
+                    "written": written})
+    else:
+        for w in written:
+            print(f"wrote {w['path']} ({w['rows']} rows)")
+    return 0
+
+
+def _write(args, s) -> list[dict]:
+    from exoapp.session.export import export_csv, export_sto
+
+    written = []
+    if args.format == "csv":
+        out = Path(args.out) if args.out else s.directory / "samples.csv"
+        written.append({"path": str(out), "rows": export_csv(s, out,
+                                                             track_only=args.track_only)})
+    else:
+        kinds = ("forces", "angles") if args.which == "both" else (args.which,)
+        names = {"forces": "muscle_forces.sto", "angles": "angles.sto"}
+        if args.out and args.out.endswith(".sto"):
+            if len(kinds) != 1:
+                raise InputError(f"--out {args.out}: one .sto file holds one table; give "
+                                 "--which forces or --which angles, or a directory")
+            targets = {kinds[0]: Path(args.out)}
+        else:
+            d = Path(args.out) if args.out else s.directory
+            d.mkdir(parents=True, exist_ok=True)
+            targets = {k: d / names[k] for k in kinds}
+        for k, path in targets.items():
+            rows = export_sto(s, path, k, source=args.source, side=args.side,
+                              track_only=args.track_only, drop_nan=not args.keep_nan)
+            written.append({"path": str(path), "rows": rows, "table": k})
+    return written

@@ -1,0 +1,241 @@
+"""Surface EMG: synthesis for the simulator and the standard envelope processor.
+
+Synthesis (:class:`EmgSynth`, the simulator side)
+-------------------------------------------------
+Per electrode muscle, the raw (amplified) signal is
+
+    emg(t) = mvc_rms_V * a(t)^k * n(t)  +  noise_rms_V * w(t)  +  hum_V sin(2 pi f_hum t + phi)
+
+``n`` unit-variance Gaussian noise shaped by a Butterworth band-pass (``band_Hz``, default
+20-450 Hz: the surface-EMG band), ``a`` the muscle activation (the activation dynamics and
+the electromechanical delay live in the nervous system: the EMG follows the activation,
+the force follows it ``electromechanical_delay_s`` later), ``w`` white measurement noise of
+the amplifier/electrodes, plus optional mains hum. Blocks of ``block_s`` (10 ms) are made
+at once with numpy for the electrode muscles only; the activation is held over a block.
+The band-limited noise is pre-filtered in chunks with carried filter state (continuous
+across chunks). DAQ quantization and faults (electrode lift-off) are applied by the
+sensor layer.
+
+Processing (:class:`EnvelopeProcessor`, usable on raw EMG from any backend)
+--------------------------------------------------------------------------
+The standard linear envelope: band-pass (Butterworth, 20-450 Hz), full-wave rectify,
+low-pass (Butterworth, 6 Hz), normalize to the MVC envelope. Streaming with carried state:
+``process(block)`` uses ``scipy.signal.sosfilt`` with ``zi``; ``update(sample)`` is the
+same filter for one sample in plain Python (transposed direct form II, the state layout of
+``sosfilt``), for a per-tick loop; the two can be mixed. Non-finite samples are processed
+as 0 V and counted in ``bad_samples``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+from exoapp.errors import ConfigError
+
+__all__ = ["EmgParams", "EmgSynth", "EnvelopeProcessor", "mvc_reference_V"]
+
+
+@dataclass(frozen=True)
+class EmgParams:
+    """EMG synthesis parameters (V at the DAQ input, i.e. after the amplifier)."""
+
+    mvc_rms_V: float = 1.0
+    band_Hz: tuple[float, float] = (20.0, 450.0)
+    shaping_order: int = 2
+    amplitude_exponent: float = 1.0
+    noise_rms_V: float = 0.01
+    hum_V: float = 0.0
+    hum_Hz: float = 50.0
+    block_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        for k in ("mvc_rms_V", "amplitude_exponent", "noise_rms_V", "hum_V", "hum_Hz",
+                  "block_s"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0:
+                raise ConfigError(f"must be a finite number >= 0, got {v!r}",
+                                  key=f"emg.{k}", value=v)
+        lo, hi = self.band_Hz
+        if not 0 < lo < hi:
+            raise ConfigError(f"must be (low, high) with 0 < low < high, got {self.band_Hz!r}",
+                              key="emg.band_Hz", value=self.band_Hz)
+        if self.block_s <= 0 or self.amplitude_exponent <= 0:
+            raise ConfigError("block_s and amplitude_exponent must be > 0", key="emg")
+
+
+def _band(band: tuple[float, float], fs: float) -> tuple[float, float]:
+    lo, hi = band
+    hi = min(hi, 0.45 * fs)
+    if lo >= hi:
+        raise ConfigError(f"EMG band {band!r} Hz does not fit the sample rate {fs:g} Hz")
+    return lo, hi
+
+
+class EmgSynth:
+    """Raw-EMG generator for ``n`` electrode channels at sample rate ``fs`` (Hz)."""
+
+    def __init__(self, params: EmgParams, n: int, fs: float, rng: np.random.Generator,
+                 chunk: int = 2048):
+        self.p, self.n, self.fs = params, int(n), float(fs)
+        self.rng = rng
+        self.block = max(1, int(round(params.block_s * fs)))
+        self.sos = signal.butter(params.shaping_order, _band(params.band_Hz, fs),
+                                 btype="bandpass", fs=fs, output="sos")
+        imp = np.zeros(16384)
+        imp[0] = 1.0
+        self.gain = 1.0 / math.sqrt(float(np.sum(signal.sosfilt(self.sos, imp) ** 2)))
+        self.zi = np.zeros((self.sos.shape[0], self.n, 2))
+        self.chunk = max(int(chunk), self.block)
+        self._buf = np.zeros((self.n, 0))
+        self.phase = rng.uniform(0, 2 * math.pi, self.n)
+        self.index = 0       # sample index of the next block
+
+    def _shaped(self, m: int) -> np.ndarray:
+        while self._buf.shape[1] < m:
+            w = self.rng.standard_normal((self.n, self.chunk))
+            y, self.zi = signal.sosfilt(self.sos, w, axis=-1, zi=self.zi)
+            self._buf = np.concatenate([self._buf, y * self.gain], axis=1)
+        out, self._buf = self._buf[:, :m], self._buf[:, m:]
+        return out
+
+    def next_block(self, activations) -> np.ndarray:
+        """The next ``block`` samples, shape (n, block), activation held per channel."""
+        p, m = self.p, self.block
+        a = np.clip(np.asarray(activations, dtype=float), 0.0, 1.0)
+        if p.amplitude_exponent != 1.0:
+            a = a ** p.amplitude_exponent
+        raw = self._shaped(m) * (a * p.mvc_rms_V)[:, None]
+        if p.noise_rms_V > 0:
+            raw += self.rng.standard_normal((self.n, m)) * p.noise_rms_V
+        if p.hum_V > 0:
+            t = (self.index + np.arange(m)) / self.fs
+            raw += p.hum_V * np.sin(2 * math.pi * p.hum_Hz * t[None, :] + self.phase[:, None])
+        self.index += m
+        return raw
+
+
+class EnvelopeProcessor:
+    """Streaming EMG envelope: band-pass, rectify, low-pass, normalize to MVC.
+
+    ``fs_Hz`` sample rate; ``band_Hz`` band-pass corners (the upper one is capped at 0.45
+    fs); ``lowpass_Hz`` envelope low-pass corner; ``*_order`` Butterworth orders (the
+    band-pass has ``2 * band_order`` poles); ``mvc_V`` the envelope at maximal voluntary
+    contraction (set it or :meth:`calibrate` before using the ``*_mvc`` outputs).
+    """
+
+    def __init__(self, fs_Hz: float, band_Hz: tuple[float, float] = (20.0, 450.0),
+                 lowpass_Hz: float = 6.0, band_order: int = 2, lowpass_order: int = 2,
+                 mvc_V: float | None = None):
+        if not fs_Hz > 0 or not 0 < lowpass_Hz < 0.5 * fs_Hz:
+            raise ConfigError(f"envelope: need fs > 0 and 0 < lowpass < fs/2, got fs "
+                              f"{fs_Hz!r} Hz, lowpass {lowpass_Hz!r} Hz")
+        self.fs = float(fs_Hz)
+        self.sos_bp = signal.butter(band_order, _band(band_Hz, fs_Hz), btype="bandpass",
+                                    fs=fs_Hz, output="sos")
+        self.sos_lp = signal.butter(lowpass_order, lowpass_Hz, btype="low", fs=fs_Hz,
+                                    output="sos")
+        self._bp = [tuple(float(c) for c in row) for row in self.sos_bp]
+        self._lp = [tuple(float(c) for c in row) for row in self.sos_lp]
+        self.mvc_V = mvc_V
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the filter state."""
+        self.zi_bp = np.zeros((self.sos_bp.shape[0], 2))
+        self.zi_lp = np.zeros((self.sos_lp.shape[0], 2))
+        self._zbp = [[0.0, 0.0] for _ in self._bp]
+        self._zlp = [[0.0, 0.0] for _ in self._lp]
+        self._scalar = False     # which state copy is current
+        self.last_V = 0.0
+        self.bad_samples = 0
+
+    # the two state copies (numpy for blocks, lists for scalars) are synced lazily
+    def _to_arrays(self) -> None:
+        if self._scalar:
+            self.zi_bp = np.array(self._zbp)
+            self.zi_lp = np.array(self._zlp)
+            self._scalar = False
+
+    def _to_lists(self) -> None:
+        if not self._scalar:
+            self._zbp = self.zi_bp.tolist()
+            self._zlp = self.zi_lp.tolist()
+            self._scalar = True
+
+    def process(self, x) -> np.ndarray:
+        """Envelope (V) of a block of raw samples (1-D), continuing the stream."""
+        x = np.asarray(x, dtype=float)
+        bad = ~np.isfinite(x)
+        if bad.any():
+            self.bad_samples += int(bad.sum())
+            x = np.where(bad, 0.0, x)
+        self._to_arrays()
+        y, self.zi_bp = signal.sosfilt(self.sos_bp, x, zi=self.zi_bp)
+        env, self.zi_lp = signal.sosfilt(self.sos_lp, np.abs(y), zi=self.zi_lp)
+        if env.size:
+            self.last_V = float(env[-1])
+        return env
+
+    def update(self, x: float) -> float:
+        """Envelope (V) after one raw sample (plain Python; same filter as process)."""
+        if not math.isfinite(x):
+            self.bad_samples += 1
+            x = 0.0
+        self._to_lists()
+        for (b0, b1, b2, _, a1, a2), z in zip(self._bp, self._zbp):
+            y = b0 * x + z[0]
+            z[0] = b1 * x - a1 * y + z[1]
+            z[1] = b2 * x - a2 * y
+            x = y
+        x = -x if x < 0.0 else x
+        for (b0, b1, b2, _, a1, a2), z in zip(self._lp, self._zlp):
+            y = b0 * x + z[0]
+            z[0] = b1 * x - a1 * y + z[1]
+            z[1] = b2 * x - a2 * y
+            x = y
+        self.last_V = x
+        return x
+
+    # ---------------------------------------------------------------- normalization
+    def _mvc(self) -> float:
+        if not self.mvc_V:
+            raise ConfigError("EMG envelope: MVC level not set (calibrate() first)")
+        return self.mvc_V
+
+    def process_mvc(self, x) -> np.ndarray:
+        """Envelope of a block as a fraction of MVC."""
+        return self.process(x) / self._mvc()
+
+    def update_mvc(self, x: float) -> float:
+        """Envelope after one sample as a fraction of MVC."""
+        return self.update(x) / self._mvc()
+
+    def calibrate(self, raw_mvc, settle_s: float = 0.5) -> float:
+        """Set ``mvc_V`` to the mean envelope of a raw MVC recording (after ``settle_s``
+        of filter transient) processed by a fresh copy of this filter; returns it."""
+        fresh = EnvelopeProcessor.__new__(EnvelopeProcessor)
+        fresh.__dict__.update(self.__dict__)
+        fresh.reset()
+        env = fresh.process(raw_mvc)
+        k = int(settle_s * self.fs)
+        if env.size <= k:
+            raise ConfigError(f"EMG MVC calibration needs more than {settle_s} s of data")
+        self.mvc_V = float(np.mean(env[k:]))
+        return self.mvc_V
+
+
+def mvc_reference_V(params: EmgParams, fs_Hz: float, seconds: float = 6.0, seed: int = 0,
+                    **processor_kwargs) -> float:
+    """Mean envelope (V) of simulated EMG at full activation (a = 1) through an
+    :class:`EnvelopeProcessor` built with ``processor_kwargs``: the MVC level of a virtual
+    subject, as an MVC trial would measure it."""
+    synth = EmgSynth(params, 1, fs_Hz, np.random.default_rng(seed))
+    blocks = int(math.ceil(seconds * fs_Hz / synth.block))
+    raw = np.concatenate([synth.next_block([1.0])[0] for _ in range(blocks)])
+    proc = EnvelopeProcessor(fs_Hz, **processor_kwargs)
+    return proc.calibrate(raw, settle_s=1.0)

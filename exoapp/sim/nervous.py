@@ -1,0 +1,241 @@
+"""The virtual subject's nervous system at run time (see :mod:`exoapp.sim.subject`).
+
+Every ``1 / ns_rate_Hz`` (5 ms) :meth:`NervousSystem.update`:
+
+1. records the joint state and the felt pad torque; reads them back ``reaction_delay_s`` ago;
+2. advances the intent (:class:`~exoapp.sim.intent.IntentControl`) and gets the intended
+   knee angle/velocity/acceleration;
+3. computes the wanted muscle torque (joint-torque convention, docs/conventions.md):
+   ``tau = -g(q_int) - M qdd_int - (kp e + kd e' + I) - c_load L`` with ``e = q_int - q``
+   on the delayed state, ``L`` the filtered delayed pad torque, clamped to the muscles'
+   capacity at the current posture (``capacity_fraction`` of it);
+4. shares it among the muscles by the static optimization with the subject's true model:
+   knee only (hip/ankle held) by the exact single-joint breakpoint solution in plain Python
+   (the same optimum as :meth:`StaticOptimizer.solve_dual`, tested), or all three joints
+   (leg3) with :meth:`StaticOptimizer.solve_dual`;
+5. activation dynamics of every muscle (excitation = force / f_max, first order, exact);
+6. mechanical force = activation ``electromechanical_delay_s`` ago times f_max; the muscle
+   torque on the leg ``A_true(q) F`` is held until the next update.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from exoapp.errors import InfeasibleTarget, SolverError
+from exoapp.model.muscles import MuscleModel
+from exoapp.optimize.static_opt import StaticOptimizer
+from exoapp.sim.intent import IntentControl, Phase
+from exoapp.sim.subject import VirtualSubject
+
+__all__ = ["NervousSystem", "so_single_joint"]
+
+
+def so_single_joint(arms: list[float], h: list[float], fmax: list[float],
+                    tau: float) -> list[float]:
+    """Exact static optimum for one constrained joint (plain Python).
+
+    minimize sum (f_i / (2 h_i))... i.e. sum w_i f_i^2 with ``h_i = 1 / (2 w_i)``, subject
+    to ``sum arms_i f_i = tau`` and ``0 <= f_i <= fmax_i``: ``f_i = clip(arms_i h_i lam, 0,
+    fmax_i)`` with the multiplier found by a breakpoint search. ``tau`` beyond capacity
+    saturates every engaged muscle.
+    """
+    n = len(arms)
+    f = [0.0] * n
+    if tau == 0.0:
+        return f
+    s = 1.0 if tau > 0.0 else -1.0
+    items = []
+    slope = 0.0
+    for i in range(n):
+        a = arms[i]
+        if a * s > 0.0:
+            k = a * a * h[i]
+            slope += k
+            items.append((fmax[i] / (abs(a) * h[i]), k))
+    if not items:
+        return f
+    items.sort()
+    target = tau * s
+    t_acc = prev = 0.0
+    lam = None
+    for sat, k in items:
+        t_end = t_acc + slope * (sat - prev)
+        if t_end >= target:
+            lam = prev + (target - t_acc) / slope
+            break
+        t_acc, prev = t_end, sat
+        slope -= k
+        if slope <= 1e-300:
+            break
+    if lam is None:
+        lam = prev
+    lam *= s
+    for i in range(n):
+        a = arms[i]
+        if a * s > 0.0:
+            u = a * h[i] * lam
+            f[i] = u if u < fmax[i] else fmax[i]
+    return f
+
+
+class NervousSystem:
+    """Run-time motor control of one virtual subject on one plant.
+
+    ``mech`` the plant's mechanics object (``gravity_torque(knee)``, ``k_imp``, ``b_imp``,
+    ``q_ref``, ``tau_muscle``); ``joints3`` True for the 3-DOF leg; ``posture`` the held
+    (hip, knee, ankle); ``mkk`` the knee inertia of the subject's internal model.
+    """
+
+    def __init__(self, subject: VirtualSubject, model: MuscleModel, mech, *, joints3: bool,
+                 posture, mkk: float, intent_rng, t0: float = 0.0):
+        mo = subject.motor
+        self.subject, self.model, self.mech = subject, model, mech
+        self.motor = mo
+        self.joints3 = joints3
+        self.posture = tuple(posture)
+        self.mkk = mkk
+        self.period = 1.0 / mo.ns_rate_Hz
+        self.intent = IntentControl(subject.intent, intent_rng, t0)
+        self.next_t = t0
+        self.names = model.names
+        self.fmax = [m.f_max_N for m in model.muscles]
+        sig = model.specific_tension_N_per_cm2
+        self.h = [0.5 * f * f / (sig * sig) for f in self.fmax]
+        self.n = len(self.fmax)
+        self.knee_arms = [(i, a) for i, m in enumerate(model.muscles) for a in m.arms
+                          if a.joint == "knee"]
+        self._k_idx = [i for i, _ in self.knee_arms]
+        self._k_h = [self.h[i] for i in self._k_idx]
+        self._k_fmax = [self.fmax[i] for i in self._k_idx]
+        self.so3 = StaticOptimizer(model, ("hip", "knee", "ankle")) if joints3 else None
+        self.delay_steps = max(0, int(round(mo.reaction_delay_s / self.period)))
+        self.emd_steps = max(0, int(round(mo.electromechanical_delay_s / self.period)))
+        self.f_up = 1.0 - math.exp(-self.period / mo.activation_tau_s)
+        self.f_down = 1.0 - math.exp(-self.period / mo.deactivation_tau_s)
+        self.f_load = 1.0 - math.exp(-self.period / mo.load_tau_s)
+        self.reset(t0)
+
+    def reset(self, t0: float) -> None:
+        self.next_t = t0
+        self._hist: list[tuple] = []
+        self.excitation = [0.0] * self.n
+        self.activation = [0.0] * self.n
+        self._emd: list[list[float]] = [[0.0] * self.n for _ in range(self.emd_steps)]
+        self.forces = [0.0] * self.n
+        self.integral = [0.0, 0.0, 0.0]
+        self.load = 0.0
+        self.tau_command = [0.0, 0.0, 0.0]
+        self.q_int = (self.posture[0], self.intent.params.start_rad, self.posture[2])
+        self.saturated = False
+
+    # ------------------------------------------------------------------ one update
+    def update(self, t: float, q, qd, pad_torque: float) -> None:
+        mo, mech = self.motor, self.mech
+        hist = self._hist
+        hist.append((q[0], q[1], q[2], qd[0], qd[1], qd[2], pad_torque))
+        if len(hist) > self.delay_steps + 1:
+            del hist[0]
+        d = hist[0]
+        intent = self.intent
+        intent.update(t, q[1])
+        phase = intent.phase
+        qi, qdi, qddi = intent.reference(t)
+        if phase is Phase.HOLD or phase is Phase.MOVING:
+            self.load += (d[6] - self.load) * self.f_load
+        active = phase is not Phase.RELAXED
+        # knee moment arms (true model) at the current posture, and the capacity
+        knee = q[1]
+        arms = [a(knee) for _, a in self.knee_arms]
+        lo = hi = 0.0
+        for a, fm in zip(arms, self._k_fmax):
+            if a > 0.0:
+                hi += a * fm
+            else:
+                lo += a * fm
+        frac = mo.capacity_fraction
+        lo, hi = lo * frac, hi * frac
+        if phase is Phase.RELAXED:
+            tau_k = 0.0
+            self.integral = [0.0, 0.0, 0.0]
+        elif phase is Phase.MVC:
+            tau_k = lo
+        else:
+            e, ed = qi - d[1], qdi - d[4]
+            tau_k = (-mech.gravity_torque(qi) - self.mkk * qddi
+                     - (mo.kp_Nm_rad * e + mo.kd_Nms_rad * ed + self.integral[1])
+                     - mo.load_compensation * self.load)
+            if phase is Phase.ENGAGE:
+                tau_k -= intent.engage_effort(t)
+            sat = tau_k < lo or tau_k > hi
+            if not sat and phase is not Phase.ENGAGE:
+                self.integral[1] += mo.ki_Nm_rad_s * e * self.period
+        tau_k = lo if tau_k < lo else hi if tau_k > hi else tau_k
+        self.saturated = tau_k == lo or tau_k == hi
+        self.q_int = (self.posture[0], qi, self.posture[2])
+        if self.joints3:
+            forces = self._so3(q, d, tau_k, active)
+        else:
+            fk = so_single_joint(arms, self._k_h, self._k_fmax, tau_k)
+            forces = [0.0] * self.n
+            for i, f in zip(self._k_idx, fk):
+                forces[i] = f
+            self.tau_command = [0.0, tau_k, 0.0]
+        # activation dynamics, electromechanical delay
+        act, exc = self.activation, self.excitation
+        fmax = self.fmax
+        up, down = self.f_up, self.f_down
+        for i in range(self.n):
+            u = forces[i] / fmax[i]
+            exc[i] = u
+            a = act[i]
+            act[i] = a + (u - a) * (up if u > a else down)
+        emd = self._emd
+        emd.append(list(act))
+        mech_act = emd.pop(0)
+        self.forces = [mech_act[i] * fmax[i] for i in range(self.n)]
+        # muscle torque on the leg (held until the next update)
+        if self.joints3:
+            tau = self.model.moment_arms(q) @ np.array(self.forces)
+            mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
+        else:
+            tk = 0.0
+            for i, a in zip(self._k_idx, arms):
+                tk += self.forces[i] * a
+            mech.tau_muscle = [0.0, tk, 0.0]
+        # intrinsic impedance of the active muscles about the intended posture
+        if active:
+            mech.k_imp = list(mo.intrinsic_stiffness)
+            mech.b_imp = list(mo.intrinsic_damping)
+        else:
+            mech.k_imp = [0.0, 0.0, 0.0]
+            mech.b_imp = [0.0, 0.0, 0.0]
+        mech.q_ref = list(self.q_int)
+
+    def _so3(self, q, d, tau_k: float, active: bool) -> list[float]:
+        """Hip and ankle hold + knee torque, shared by the 3-joint static optimization."""
+        mo = self.motor
+        tau = [0.0, tau_k, 0.0]
+        if active:
+            g = self.mech.leg.gravity(list(self.q_int))
+            for j, k in ((0, 0), (2, 1)):
+                e, ed = self.posture[j] - d[j], -d[3 + j]
+                tau[j] = -float(g[j]) - (mo.hold_kp_Nm_rad[k] * e + mo.hold_kd_Nms_rad[k] * ed)
+        arms = self.model.moment_arms(q)
+        cap = self.so3.capacity(q, arms) * mo.capacity_fraction
+        tc = np.clip(np.array(tau), cap[:, 0], cap[:, 1])
+        self.tau_command = [float(v) for v in tc]
+        for _ in range(6):
+            try:
+                f, _lam = self.so3.solve_dual(arms, tc)
+                return [float(v) for v in f]
+            except (InfeasibleTarget, SolverError):
+                tc = tc * 0.8      # jointly infeasible corner: back off
+        return [0.0] * self.n
+
+    # ------------------------------------------------------------------ read-outs
+    def muscle_torque(self, q) -> np.ndarray:
+        """A_true(q) F at all three joints (N m)."""
+        return self.model.moment_arms(q) @ np.array(self.forces)

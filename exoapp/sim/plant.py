@@ -1,0 +1,415 @@
+"""The simulated plant: device (valves, cylinder, linkage, friction) + leg + virtual subject
++ EMG + sensors, advanced tick by tick behind the ``sim`` backend.
+
+::
+
+    plant = SimPlant(load_device(), VirtualSubject(), PlantConfig())
+    plant.step(Command(7.0, 3.0), 0.001)     # advance 1 ms with these valve voltages
+    s = plant.sample()                       # exoapp.io.channels.Sample (sensor readings)
+    plant.state()                            # PlantState: the full true state
+    plant.intent.start()                     # the session's hook into the subject
+
+One :meth:`step` (see the component modules for the physics):
+
+1. the subject's nervous system updates if due (every 5 ms: feedback on the delayed state,
+   static optimization with the subject's true model, activation, EMD) -> muscle torque;
+2. ``n`` substeps ``h = dt / n``: spools (exact first order) -> piston force -> mechanics
+   (semi-implicit Euler: leg, rod, stops, seal friction) -> chambers (exact volume change,
+   exponential secant flow update). ``n`` is the smallest count with ``omega h <= 0.3``
+   for the stiffest active spring (air, end stop, range-of-motion stop) and
+   ``c h / m <= 0.3`` for the dampers, and ``h <= max_substep_s``;
+3. sensors sample the true values (latency, noise, range, 16-bit quantization), EMG is
+   synthesized in 10 ms blocks for the electrode muscles, faults are applied.
+
+Deterministic: every random stream derives from ``(config.seed, subject.seed)`` (or the seed
+given to :meth:`reset`).
+
+Ground truth for tests/reports: ``knee_angle_rad``, ``knee_velocity_rad_s``, ``q``,
+``qd``, ``muscle_forces_N`` (``muscle_names``), ``actuator_force_N`` (through the rod into
+the leg), ``actuator_torque_Nm``, ``piston_force_N``, ``pressure_a_Pa``/``pressure_b_Pa``
+and :meth:`state`.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+from exoapp.errors import ConfigError, InputError
+from exoapp.io.channels import Command, Sample
+from exoapp.model.device import Device, load_device
+from exoapp.model.leg import LegModel
+from exoapp.model.muscles import ModelWarning, MuscleModel, load_model
+from exoapp.model.valve import clamp_voltage
+from exoapp.sim.config import PlantConfig
+from exoapp.sim.emg import EmgParams, EmgSynth
+from exoapp.sim.faults import FaultInjector, FaultSpec
+from exoapp.sim.mechanics import (ClampedMechanics, FreeRodMechanics, KneeMechanics,
+                                  Leg3Mechanics, ViscousFriction)
+from exoapp.sim.nervous import NervousSystem
+from exoapp.sim.noise import stream
+from exoapp.sim.pneumatic import ChamberPair
+from exoapp.sim.sensors import CHANNELS, SensorBank
+from exoapp.sim.state import PlantState
+from exoapp.sim.subject import VirtualSubject
+
+__all__ = ["SimPlant"]
+
+
+class SimPlant:
+    """The simulated plant (see the module doc).
+
+    ``device`` None = the default device (``sim_rig``); ``subject`` None = no subject (the
+    leg is passive, EMG channels carry electrode noise only); ``model`` the nominal muscle
+    model the subject's true model derives from (None = the default model).
+    """
+
+    def __init__(self, device: Device | None = None, subject: VirtualSubject | None = None,
+                 config: PlantConfig | None = None, *, model: MuscleModel | None = None):
+        self.device = device if device is not None else load_device()
+        self.config = config if config is not None else PlantConfig()
+        self.subject = subject
+        cfg = self.config
+        if subject is not None and not cfg.has_leg:
+            raise ConfigError(f"mechanics '{cfg.mechanics}' has no leg: a virtual subject "
+                              f"needs 'knee' or 'leg3'", key="sim.mechanics",
+                              value=cfg.mechanics)
+        if model is None and (subject is not None or cfg.mechanics == "leg3"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ModelWarning)
+                model = load_model()
+        self.nominal_model = model
+        self.true_model = subject.muscle_model(model) if subject is not None else None
+        names = self.true_model.names if self.true_model is not None else \
+            (model.names if model is not None else ())
+        for m in cfg.emg_muscles:
+            if names and m not in names:
+                raise ConfigError(f"unknown EMG muscle {m!r} (known: {', '.join(names)})",
+                                  key="sim.emg_muscles", value=m)
+        self.emg_muscles: tuple[str, ...] = cfg.emg_muscles
+        self.channels = CHANNELS + tuple(f"emg_{m}_V" for m in self.emg_muscles)
+        self._extra_faults: list[FaultSpec] = []
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+    def _friction(self):
+        f = self.device.friction
+        if self.config.friction == "none":
+            return None
+        if self.config.friction == "viscous":
+            return ViscousFriction(f.viscous_N_s_m)
+        return f
+
+    def _build_mechanics(self):
+        cfg, dev = self.config, self.device
+        cyl, link = dev.cylinder, dev.linkage
+        posture = list(cfg.posture_rad)
+        lim = dev.limits
+        knee_rom = cfg.knee_rom_rad or (lim.knee_min_rad, lim.knee_max_rad)
+        self.leg = None
+        if cfg.has_leg:
+            body = self.subject.anthropometrics() if self.subject is not None else None
+            if body is None:
+                from exoapp.model.subject import load_subject
+                body = load_subject()
+            self.leg = LegModel(body, cfg.pelvis_angle_rad, g_mps2=cfg.gravity_mps2)
+        attached = cyl if cfg.attach_actuator else None
+        if cfg.mechanics == "knee":
+            return KneeMechanics(self.leg, link, attached, self._friction(), posture,
+                                 knee_rom, cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad,
+                                 cfg.joint_damping_Nms_rad, cfg.gravity_mps2)
+        if cfg.mechanics == "leg3":
+            ranges = (self.nominal_model or self.true_model).joint_ranges_rad
+            roms = (cfg.hip_rom_rad or ranges["hip"], knee_rom,
+                    cfg.ankle_rom_rad or ranges["ankle"])
+            return Leg3Mechanics(self.leg, link, attached, self._friction(), posture, roms,
+                                 cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad,
+                                 cfg.joint_damping_Nms_rad)
+        x = cfg.clamp_rod_m
+        if x is None:
+            x = min(max(link.rod_length(posture[1]), 0.0), cyl.stroke_m)
+        if x > cyl.stroke_m:
+            raise ConfigError(f"must be within the stroke [0, {cyl.stroke_m}] m",
+                              key="sim.clamp_rod_m", value=x)
+        if cfg.mechanics == "clamped":
+            return ClampedMechanics(cyl, x)
+        return FreeRodMechanics(cyl, self._friction(), x, cfg.free_rod_load_N)
+
+    def reset(self, seed: int | None = None, *, knee_rad: float | None = None,
+              pressure_a_Pa: float | None = None, pressure_b_Pa: float | None = None) -> None:
+        """Back to t = 0: leg at ``posture_rad`` (or ``knee_rad``), chambers at the
+        configured pressures (default atmosphere), spools at ``initial_spool_V``, all random
+        streams re-seeded from ``seed`` (default ``config.seed``) and the subject's seed.
+        Faults added with :meth:`inject_fault` are kept."""
+        cfg, dev = self.config, self.device
+        self.seed = cfg.seed if seed is None else int(seed)
+        sseed = self.subject.seed if self.subject is not None else 0
+        seeds = (self.seed, sseed)
+        self.t = 0.0
+        self.seq = 0
+        self.substeps = 1
+        self.command = Command(cfg.initial_spool_V, cfg.initial_spool_V, source="reset")
+        self._ua = self._ub = clamp_voltage(cfg.initial_spool_V)
+        self.mech = self._build_mechanics()
+        if knee_rad is not None:
+            if not cfg.has_leg:
+                raise InputError(f"knee_rad given but mechanics '{cfg.mechanics}' has no leg")
+            self.mech.set_knee(float(knee_rad), 0.0)
+        patm = dev.supply.atmosphere_Pa
+        self.chambers = ChamberPair(dev.cylinder, dev.valve_a, dev.valve_b,
+                                    dev.supply.pressure_Pa, patm,
+                                    dev.supply.line_resistance_Pa_s_kg)
+        pa = pressure_a_Pa if pressure_a_Pa is not None else cfg.initial_pressure_a_Pa
+        pb = pressure_b_Pa if pressure_b_Pa is not None else cfg.initial_pressure_b_Pa
+        self.chambers.reset(patm if pa is None else pa, patm if pb is None else pb,
+                            self._ua, self._ub, self.mech.x)
+        self._mass0 = self.chambers.masses_kg(self.mech.x)
+        # subject
+        self.ns = None
+        if self.subject is not None:
+            mkk = float(self.leg.mass_matrix(cfg.posture_rad)[1, 1])
+            self.ns = NervousSystem(self.subject, self.true_model, self.mech,
+                                    joints3=cfg.mechanics == "leg3",
+                                    posture=cfg.posture_rad, mkk=mkk,
+                                    intent_rng=stream(seeds, "intent"))
+            self.mech.q_ref = [cfg.posture_rad[0], self.mech.q[1], cfg.posture_rad[2]]
+        # sensors, EMG, faults
+        self.sensors = SensorBank(dev, cfg, seeds,
+                                  measure_knee=cfg.has_leg and cfg.position_measures == "knee")
+        fs = 1.0 / cfg.control_period_s
+        emg_params = self.subject.emg if self.subject is not None else EmgParams()
+        n = len(self.emg_muscles)
+        self.emg = EmgSynth(emg_params, n, fs, stream(seeds, "emg")) if n else None
+        self._emg_idx = [self.true_model.index(m) for m in self.emg_muscles] \
+            if (n and self.true_model is not None) else []
+        self._emg_lat = cfg.latency_ticks(cfg.daq_latency_s)
+        blk = self.emg.block if self.emg else 1
+        self._emg_ring_n = blk * (2 + (self._emg_lat + blk) // blk)
+        self._emg_ring = [[0.0] * self._emg_ring_n for _ in range(n)]
+        self._emg_next = 0       # sample index of the next block to generate
+        self.faults = FaultInjector(self.channels, self.sensors.channel_limits,
+                                    stream(seeds, "faults"))
+        for spec in tuple(cfg.faults) + tuple(self._extra_faults):
+            self.faults.add(spec)
+        self._readings = self.sensors.update(0.0, self.mech.load_N, self.chambers.pa,
+                                             self.chambers.pb, self.mech.x, self.mech.q[1])
+        self._emg_sample(0)
+        self._sample: Sample | None = None
+
+    # ------------------------------------------------------------------ faults
+    def inject_fault(self, channel: str | FaultSpec, mode: str | None = None,
+                     start_s: float = 0.0, duration_s: float | None = None,
+                     magnitude: float | None = None, probability: float = 1.0) -> FaultSpec:
+        """Add a sensor fault by channel name and time (see :mod:`exoapp.sim.faults`)."""
+        spec = channel if isinstance(channel, FaultSpec) else FaultSpec(
+            channel, mode, start_s, duration_s, magnitude, probability)
+        self.faults.add(spec)
+        self._extra_faults.append(spec)
+        return spec
+
+    def clear_faults(self, channel: str | None = None) -> None:
+        self.faults.clear(channel)
+        self._extra_faults = [f for f in self._extra_faults
+                              if channel is not None and f.channel != channel]
+
+    # ------------------------------------------------------------------ stepping
+    def _substep_count(self, dt: float) -> int:
+        cfg = self.config
+        omega, rate = self.mech.omega_max(self.chambers.stiffness())
+        h = cfg.max_substep_s
+        sf = cfg.stability_factor
+        if omega * h > sf:
+            h = sf / omega
+        if rate * h > sf:
+            h = sf / rate
+        n = int(math.ceil(dt / h - 1e-9))
+        return n if n > 0 else 1
+
+    def step(self, command: Command, dt: float) -> None:
+        """Advance by ``dt`` seconds with ``command`` held (voltages clamped to 0-10 V,
+        NaN -> the safe voltage, as the valve would see it)."""
+        if not dt > 0.0 or dt == math.inf:
+            raise InputError(f"plant step dt must be a positive finite number (s), got {dt!r}")
+        self.command = command
+        ua = clamp_voltage(command.valve_a_V)
+        ub = clamp_voltage(command.valve_b_V)
+        mech, ch = self.mech, self.chambers
+        t = self.t
+        ns = self.ns
+        if ns is not None:
+            while t >= ns.next_t - 1e-12:
+                pad = -mech._b * mech.load_N if mech.attached else 0.0
+                ns.update(t, mech.q, mech.qd, pad)
+                ns.next_t += ns.period
+        n = self._substep_count(dt)
+        self.substeps = n
+        h = dt / n
+        for _ in range(n):
+            x0 = mech.x
+            sa, sb = ch.advance_spools(h, ua, ub)
+            mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
+            ch.advance(h, x0, mech.x, sa, sb)
+        self.t = t = t + dt
+        self.seq += 1
+        self._readings = self.sensors.update(t, mech.load_N, ch.pa, ch.pb, mech.x, mech.q[1])
+        if self.emg is not None:
+            self._emg_sample(self.seq)
+        self._sample = None
+
+    def _emg_sample(self, k: int) -> None:
+        """Make sure EMG sample ``k`` exists; keep the delayed reading in ``_emg_now``."""
+        if self.emg is None:
+            self._emg_now = ()
+            return
+        emg = self.emg
+        while k >= self._emg_next:
+            if self.ns is not None:
+                act = self.ns.activation
+                a = [act[i] for i in self._emg_idx]
+            else:
+                a = [0.0] * len(self.emg_muscles)
+            blk = self.sensors.quantize_emg(emg.next_block(a))
+            start = self._emg_next % self._emg_ring_n
+            for ring, row in zip(self._emg_ring, blk.tolist()):
+                ring[start:start + emg.block] = row
+            self._emg_next += emg.block
+        j = (k - self._emg_lat) % self._emg_ring_n if k >= self._emg_lat else 0
+        ring = self._emg_ring
+        self._emg_now = (ring[0][j],) if len(ring) == 1 else tuple(r[j] for r in ring)
+
+    def sample(self) -> Sample:
+        """The sensor readings at the current time (what the DAQ returns), faults applied."""
+        s = self._sample
+        if s is not None:
+            return s
+        v = self._readings
+        emg = self._emg_now
+        if self.faults.next_start <= self.t:
+            vals = list(v) + list(emg)
+            self.faults.apply(self.t, vals)
+            v, emg = vals, tuple(vals[5:])
+        s = Sample(self.t, v[0], v[1], v[2], v[3], v[4], emg, self.seq)
+        self._sample = s
+        return s
+
+    # ------------------------------------------------------------------ ground truth
+    @property
+    def intent(self):
+        """The subject's :class:`~exoapp.sim.intent.IntentControl` (None: no subject)."""
+        return self.ns.intent if self.ns is not None else None
+
+    @property
+    def t_s(self) -> float:
+        return self.t
+
+    @property
+    def q(self) -> tuple[float, float, float]:
+        return tuple(self.mech.q)
+
+    @property
+    def qd(self) -> tuple[float, float, float]:
+        return tuple(self.mech.qd)
+
+    @property
+    def knee_angle_rad(self) -> float:
+        return self.mech.q[1]
+
+    @property
+    def knee_velocity_rad_s(self) -> float:
+        return self.mech.qd[1]
+
+    @property
+    def rod_position_m(self) -> float:
+        return self.mech.x
+
+    @property
+    def pressure_a_Pa(self) -> float:
+        return self.chambers.pa
+
+    @property
+    def pressure_b_Pa(self) -> float:
+        return self.chambers.pb
+
+    @property
+    def piston_force_N(self) -> float:
+        return self.chambers.force()
+
+    @property
+    def actuator_force_N(self) -> float:
+        """True force through the rod into the leg (load-cell quantity; N, + = push)."""
+        return self.mech.load_N
+
+    @property
+    def actuator_torque_Nm(self) -> float:
+        """True actuator torque on the knee, ``-B F`` (N m, + = flexion)."""
+        if not self.config.has_leg or not self.config.attach_actuator:
+            return 0.0
+        return -self.mech._b * self.mech.load_N
+
+    @property
+    def muscle_names(self) -> tuple[str, ...]:
+        return self.true_model.names if self.true_model is not None else ()
+
+    @property
+    def muscle_forces_N(self) -> tuple[float, ...]:
+        """The subject's true muscle forces (N), order ``muscle_names``."""
+        return tuple(self.ns.forces) if self.ns is not None else ()
+
+    def muscle_force(self, name: str) -> float:
+        return self.ns.forces[self.true_model.index(name)] if self.ns is not None else 0.0
+
+    def activation(self, name: str) -> float:
+        return self.ns.activation[self.true_model.index(name)] if self.ns is not None else 0.0
+
+    def mechanical_energy_J(self) -> float:
+        """Leg kinetic + potential energy (pelvis frame, V = 0 at hip height) plus the rod's
+        kinetic energy, J (energy checks)."""
+        m = self.mech
+        e = self.leg.energy(m.q, m.qd) if self.leg is not None else 0.0
+        if m.cyl is not None and getattr(m, "attached", True):
+            mass = m.cyl.moving_mass_kg
+            e += 0.5 * mass * m.v * m.v
+        return e
+
+    def state(self) -> PlantState:
+        """The full true state now."""
+        m, ch, ns = self.mech, self.chambers, self.ns
+        ma, mb = ch.masses_kg(m.x)
+        has_leg = self.config.has_leg
+        b = m._b if has_leg else 0.0
+        names = self.muscle_names
+        tau_m = tuple(float(v) for v in ns.muscle_torque(m.q)) if ns is not None \
+            else (0.0, 0.0, 0.0)
+        return PlantState(
+            t_s=self.t, seq=self.seq, mechanics=self.config.mechanics,
+            q_rad=tuple(m.q), qd_rad_s=tuple(m.qd), qdd_rad_s2=tuple(m.qdd),
+            rod_position_m=m.x, rod_velocity_m_s=m.v, pressure_a_Pa=ch.pa,
+            pressure_b_Pa=ch.pb, spool_a_V=ch.spool_a, spool_b_V=ch.spool_b,
+            command_a_V=self.command.valve_a_V, command_b_V=self.command.valve_b_V,
+            supply_pressure_Pa=ch.ps, piston_force_N=ch.force(), friction_force_N=m.friction_N,
+            end_stop_force_N=m.stop_N, actuator_force_N=m.load_N,
+            actuator_torque_Nm=self.actuator_torque_Nm, moment_arm_m=b,
+            friction_stuck=m.stuck, mass_a_kg=ma, mass_b_kg=mb,
+            supply_mass_kg=ch.supply_a_kg + ch.supply_b_kg,
+            exhaust_mass_kg=ch.exhaust_a_kg + ch.exhaust_b_kg,
+            phase=ns.intent.phase.value if ns is not None else "none",
+            intended_knee_rad=ns.q_int[1] if ns is not None else math.nan,
+            muscle_names=names, muscle_forces_N=tuple(ns.forces) if ns else (),
+            activations=tuple(ns.activation) if ns else (),
+            excitations=tuple(ns.excitation) if ns else (),
+            muscle_torque_Nm=tau_m,
+            repetitions_done=ns.intent.repetitions_done if ns else 0,
+            substeps=self.substeps)
+
+    def air_mass_balance_kg(self) -> float:
+        """(chamber masses now) - (at reset) - (supplied - exhausted): 0 for n = 1."""
+        ch = self.chambers
+        ma, mb = ch.masses_kg(self.mech.x)
+        return (ma + mb - sum(self._mass0)
+                - (ch.supply_a_kg + ch.supply_b_kg - ch.exhaust_a_kg - ch.exhaust_b_kg))
+
+    def __repr__(self) -> str:
+        subj = self.subject.name if self.subject is not None else "none"
+        return (f"SimPlant(device={self.device.name!r}, subject={subj!r}, "
+                f"mechanics={self.config.mechanics!r}, t={self.t:.3f} s)")
+

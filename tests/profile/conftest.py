@@ -1,0 +1,25 @@
+import textwrap
+
+import pytest
+
+
+@pytest.fixture
+def write(tmp_path):
+    """write(name, toml_text) -> path of a profile file in a fresh directory."""
+    def _write(name, text):
+        p = tmp_path / name
+        p.write_text(textwrap.dedent(text).lstrip(), encoding="utf-8")
+        return p
+    return _write
+
+
+HEADER = """\
+[profile]
+muscle = "rectus_femoris"
+rom_deg = [-90, -45]
+"""
+
+
+def formula_file(formula: str) -> str:
+    return HEADER + f"\n[force]\nformula = {formula!r}\n".replace("'", '"') \
+        if '"' not in formula else HEADER + f"\n[force]\nformula = '{formula}'\n"
