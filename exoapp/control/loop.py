@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exoapp.control.controller import Controller, ControllerInput
+from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
 from exoapp.control.safety import Fault, SafetySupervisor, cause_code
@@ -60,7 +61,7 @@ class LoopConfig:
     rate_hz: float = 1000.0
     lockstep: bool = False
     spin_s: float = 0.0003
-    velocity_filter_s: float = 0.005
+    velocity_filter_s: float = 0.01
     watchdog_s: float | None = 0.05
     stop_on_fault: bool = False
     command_poll_ticks: int = 10
@@ -109,7 +110,10 @@ class ControlLoop:
         self._stop = False
         self._beat = 0.0
         self._t0 = 0.0
-        self._prev_sample = None
+        #: loop time already covered by earlier run() calls (time continues across runs)
+        self.elapsed_s = 0.0
+        self.total_ticks = 0
+        self._velocity = VelocityEstimator(self.config.velocity_filter_s)
         self.rod_velocity_m_s = 0.0
 
     # ------------------------------------------------------------------ control path
@@ -172,7 +176,8 @@ class ControlLoop:
             self._beat = self._clock()
             if not cfg.lockstep and cfg.watchdog_s is not None:
                 watchdog = self._start_watchdog()
-            self._t0 = t0
+            base = self.elapsed_s
+            self._t0 = t0 - base
             prev_start = None
             last_skip = 0
             stopped_by = "duration" if duration_s is not None else "ticks"
@@ -186,9 +191,11 @@ class ControlLoop:
                 dt = period if (cfg.lockstep or prev_start is None) else start - prev_start
                 # lateness against the earliest deadline not yet served (skips included)
                 lateness = start - deadline + last_skip * period
-                self._tick(ticks, deadline - t0, start - t0, dt, lateness, last_skip)
+                self._tick(self.total_ticks, ticks > 0, base + deadline - t0, base + start - t0, dt, lateness,
+                           last_skip)
                 skipped += last_skip
                 ticks += 1
+                self.total_ticks += 1
                 prev_start = start
                 if cfg.lockstep:
                     k += 1
@@ -215,6 +222,7 @@ class ControlLoop:
             self.supervisor.trip("backend_io", str(e))
             raise
         finally:
+            self.elapsed_s += k * period
             self._shutdown(watchdog, old_handlers, gc_was)
         return LoopResult(ticks=ticks, duration_s=k * period, wall_s=time.perf_counter() - wall0,
                           skipped=skipped, stopped_by=stopped_by, fault=self.supervisor.fault,
@@ -228,21 +236,14 @@ class ControlLoop:
         while clock() < deadline:
             pass
 
-    def _tick(self, index: int, deadline: float, start: float, dt: float,
+    def _tick(self, index: int, judge_timing: bool, deadline: float, start: float, dt: float,
               lateness: float, skipped: int) -> None:
         cfg = self.config
         b, sup = self.backend, self.supervisor
         t = deadline if cfg.lockstep else start
         b.sync(t)
         s = b.read()
-        prev = self._prev_sample
-        if prev is not None and s.t_s > prev.t_s and math.isfinite(s.rod_position_m):
-            ds = s.t_s - prev.t_s
-            alpha = ds / (ds + cfg.velocity_filter_s) if cfg.velocity_filter_s > 0 else 1.0
-            v = (s.rod_position_m - prev.rod_position_m) / ds
-            if math.isfinite(v):
-                self.rod_velocity_m_s += alpha * (v - self.rod_velocity_m_s)
-        self._prev_sample = s
+        self.rod_velocity_m_s = self._velocity.update(s.t_s, s.rod_position_m)
         ref = self.reference.value(t)
         inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
                               s.rod_position_m, self.rod_velocity_m_s, self.reference.rate(t))
@@ -255,7 +256,7 @@ class ControlLoop:
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
         # tick 0 is the warm-up (first plant step, caches): not judged for lateness
-        out = sup.filter(s, cmd, lateness_s=lateness if (timing and index) else 0.0,
+        out = sup.filter(s, cmd, lateness_s=lateness if (timing and judge_timing) else 0.0,
                          plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err)
         b.write(out)
         end = deadline if cfg.lockstep else self._clock() - self._t0

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from exoapp.control.estimate import VelocityEstimator
 from exoapp.errors import ConfigError, SafetyFault
 from exoapp.io.channels import SAFE_COMMAND, Command, Sample
 
@@ -80,6 +81,26 @@ class SafetyLimits:
     max_lateness_s: float | None = 0.005
     plugin_budget_s: float | None = 0.002
     velocity_filter_s: float = 0.005
+
+    @classmethod
+    def for_device(cls, device=None, **overrides) -> "SafetyLimits":
+        """Limits from a device (:class:`exoapp.model.device.Device`, a shipped name or a
+        file; None = the default device): its force/pressure limits and knee range, the rod
+        within the stroke (+-5 mm), the transducers' ranges."""
+        from exoapp.model.device import Device, load_device
+        dev = device if isinstance(device, Device) else load_device(device)
+        lim, sen = dev.limits, dev.sensors
+        patm = dev.supply.atmosphere_Pa
+        lc = sen.load_cell.range_N
+        stroke = dev.cylinder.stroke_m
+        values = dict(
+            max_force_N=lim.max_force_N, max_pressure_Pa=lim.max_pressure_Pa,
+            rod_min_m=-0.005, rod_max_m=stroke + 0.005,
+            knee_min_rad=lim.knee_min_rad - 0.05, knee_max_rad=lim.knee_max_rad + 0.05,
+            pressure_range_Pa=(0.0, patm + 1.05 * sen.pressure.range_Pa_gauge),
+            force_range_N=(-1.05 * lc, 1.05 * lc), rod_range_m=(-0.05, stroke + 0.05))
+        values.update(overrides)
+        return cls(**values)
 
     def __post_init__(self) -> None:
         for key in ("max_force_N", "max_pressure_Pa", "max_rod_velocity_m_s",
@@ -132,6 +153,8 @@ class SafetySupervisor:
         self._last: Sample | None = None
         self._stale = 0
         self._stuck = 0
+        self._rod_v = VelocityEstimator(self.limits.velocity_filter_s)
+        self._knee_v = VelocityEstimator(self.limits.velocity_filter_s)
         self.rod_velocity_m_s = 0.0
         self.knee_velocity_rad_s = 0.0
 
@@ -206,13 +229,8 @@ class SafetySupervisor:
                                         f"{last.t_s!r}) for {self._stale} tick(s)")
             return None
         self._stale = 0
-        dt = s.t_s - last.t_s
-        alpha = dt / (dt + lim.velocity_filter_s) if lim.velocity_filter_s > 0 else 1.0
-        v = (s.rod_position_m - last.rod_position_m) / dt
-        self.rod_velocity_m_s += alpha * (v - self.rod_velocity_m_s)
-        if math.isfinite(s.knee_angle_rad) and math.isfinite(last.knee_angle_rad):
-            w = (s.knee_angle_rad - last.knee_angle_rad) / dt
-            self.knee_velocity_rad_s += alpha * (w - self.knee_velocity_rad_s)
+        self.rod_velocity_m_s = self._rod_v.update(s.t_s, s.rod_position_m)
+        self.knee_velocity_rad_s = self._knee_v.update(s.t_s, s.knee_angle_rad)
         if lim.stuck_ticks:
             same = (s.pressure_a_Pa == last.pressure_a_Pa
                     and s.pressure_b_Pa == last.pressure_b_Pa and s.force_N == last.force_N)

@@ -4,7 +4,8 @@
 (knee angle, knee velocity), so it takes a profile as a function of those two only. The
 time in the repetition is derived as in :func:`exoapp.profile.check.check_profile` (a
 repetition extends from the low end of the range of motion and returns); a profile that
-depends on the repetition or set index cannot be banked and is refused.
+depends on the repetition or set index cannot be banked and is refused (a Python profile,
+whose dependencies are unknown, is banked at repetition 0 of set 0).
 """
 
 from __future__ import annotations

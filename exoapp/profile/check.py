@@ -148,6 +148,8 @@ def _setup(profile: Profile, model, subject, device, hip_rad, ankle_rad,
             warnings.simplefilter("ignore", ModelWarning)
             model = load_model(model)
     notes += [f"model: {w}" for w in model.warnings]
+    klo, khi = model.joint_ranges_rad["knee"]
+    model.check_posture((hip_rad, 0.5 * (klo + khi), ankle_rad))  # InputError if outside
     leg, subject_name = None, None
     if subject is not None:
         subj = subject if isinstance(subject, Subject) else load_subject(
@@ -166,7 +168,8 @@ def _setup(profile: Profile, model, subject, device, hip_rad, ankle_rad,
 
 
 def _states(profile: Profile, n_angles: int, n_speeds: int, reps, sets):
-    """(velocity group key, [ProfileState along the knee]) for every sampled motion."""
+    """One list of states along the knee per sampled motion (rest, then each speed
+    extending and flexing), for every repetition and set."""
     lo, hi = profile.rom_rad
     span = hi - lo
     knees = np.linspace(lo, hi, max(n_angles, 2))
@@ -293,9 +296,12 @@ def _jump(df: float, step_deg: float, s: ProfileState, slope: float, rate: float
 
 
 def _strip(msg: str, profile: Profile) -> str:
-    for pre in (f"{profile.origin}: ", f"profile '{profile.name}' "):
-        msg = msg.removeprefix(pre)
-    return msg
+    """Drop the file name (the report names it once) but keep a line number."""
+    if msg.startswith(f"{profile.origin}:"):
+        rest = msg[len(profile.origin) + 1:]
+        head, sep, tail = rest.partition(": ")
+        msg = f"line {head}: {tail}" if head.isdigit() and sep else rest.lstrip()
+    return msg.removeprefix(f"profile '{profile.name}' ")
 
 
 def _point(su: _Setup, s: ProfileState, mu: str, f: float):

@@ -79,12 +79,14 @@ class DeclarativeProfile(Profile):
     kind = "toml"
 
     def __init__(self, *, name, title, description, muscles, params, rom_rad,
-                 max_velocity_rad_s, repetitions, sets, origin, defines, forces, author=""):
+                 max_velocity_rad_s, repetitions, sets, origin, defines, forces, author="",
+                 lines=None):
         self.name, self.title, self.description = name, title, description
         self.muscles, self.params, self.rom_rad = muscles, params, rom_rad
         self.max_velocity_rad_s, self.repetitions, self.sets = (max_velocity_rad_s,
                                                                 repetitions, sets)
         self.origin, self.author = origin, author
+        self._lines = dict(lines or {})      # formula key -> line in the file
         self.defines = tuple(defines)      # ((name, Expression), ...)
         self.forces = tuple(forces)        # ((muscle, Expression | None, PointTable | None, key))
         super().__init__()
@@ -120,9 +122,11 @@ class DeclarativeProfile(Profile):
         try:
             return e(env)
         except ExprError as x:
+            line = self._lines.get(key)
             raise ProfileError(f"{x} at knee {state.knee_rad:.4f} rad "
                                f"({math.degrees(state.knee_rad):.1f} deg)",
-                               file=self.origin, key=key) from None
+                               file=f"{self.origin}:{line}" if line else self.origin,
+                               key=key) from None
 
 
 def load_toml_profile(path: str | Path, muscle_names: Iterable[str] | None = None
@@ -190,7 +194,9 @@ def parse_toml_profile(text: str, source: str = "<profile>",
             name=name, title=strings["title"], description=strings["description"],
             author=strings["author"], muscles=muscles, params=tuple(params), rom_rad=rom,
             max_velocity_rad_s=vmax, repetitions=reps, sets=sets, origin=source,
-            defines=defines, forces=forces)
+            defines=defines, forces=forces,
+            lines={k: cx.loc.line(k) for k in [f"define.{d}" for d, _ in defines]
+                   + [f[3] for f in forces]})
     except ProfileError as e:
         raise cx.fail("profile", str(e)) from None
 

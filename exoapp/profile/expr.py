@@ -116,6 +116,8 @@ _CMPOPS: dict[type, Callable[[float, float], bool]] = {
     ast.GtE: lambda a, b: a >= b, ast.Eq: lambda a, b: a == b, ast.NotEq: lambda a, b: a != b,
 }
 _ARITH_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
+_DOMAIN = ("math domain error (e.g. sqrt or log of a negative number, or a negative "
+           "number to a fractional power)")
 _WHAT = {
     ast.Attribute: "attribute access", ast.Subscript: "subscripts", ast.Lambda: "lambdas",
     ast.ListComp: "comprehensions", ast.SetComp: "comprehensions",
@@ -144,9 +146,8 @@ class Expression:
             raise ExprError("division by zero") from None
         except OverflowError:
             raise ExprError("overflow: the result is too large") from None
-        except ValueError as e:
-            raise ExprError("math domain error (e.g. sqrt or log of a negative number, "
-                            "or a negative number to a fractional power)") from None
+        except ValueError:
+            raise ExprError(_DOMAIN) from None
         except KeyError as e:
             raise ExprError(f"variable {e} has no value") from None
         if not math.isfinite(v):
@@ -234,10 +235,12 @@ class _Compiler:
             return fn, None
         try:
             v = fn({})
+        except ExprError as e:
+            raise self.fail(n, e.reason) from None
         except _ARITH_ERRORS as e:
             what = "division by zero" if isinstance(e, ZeroDivisionError) else (
-                "overflow: too large" if isinstance(e, OverflowError) else
-                "math domain error")
+                "overflow: the result is too large" if isinstance(e, OverflowError) else
+                _DOMAIN)
             raise self.fail(n, what) from None
         if not math.isfinite(v):
             raise self.fail(n, f"constant is {v}, not a finite number")
@@ -312,13 +315,34 @@ class _Compiler:
             if bc is not None and abs(bc) > MAX_EXPONENT:
                 raise self.fail(n.right, f"exponent too large (at most {MAX_EXPONENT:g})")
 
+            seg = ast.get_source_segment(self.src, n) or "**"
+
             def power(env, a=a, b=b):
                 y = b(env)
                 if abs(y) > MAX_EXPONENT:
-                    raise ExprError(f"exponent {y:g} too large (at most {MAX_EXPONENT:g})")
+                    raise ExprError(f"exponent {y:g} too large (at most {MAX_EXPONENT:g})",
+                                    token=seg)
                 return math.pow(a(env), y)
-            return power
-        return lambda env: op(a(env), b(env))
+            return self._guarded(n, power)
+        fn = lambda env: op(a(env), b(env))  # noqa: E731
+        return self._guarded(n, fn) if sym in ("/", "%") else fn
+
+    def _guarded(self, n: ast.AST, fn: Fn) -> Fn:
+        """Wrap an operation that can fail so the error names its piece of the formula."""
+        seg = ast.get_source_segment(self.src, n) or ""
+
+        def guarded(env):
+            try:
+                return fn(env)
+            except ExprError:
+                raise
+            except ZeroDivisionError:
+                raise ExprError("division by zero", token=seg) from None
+            except OverflowError:
+                raise ExprError("overflow: the result is too large", token=seg) from None
+            except ValueError:
+                raise ExprError(_DOMAIN, token=seg) from None
+        return guarded
 
     def _unary(self, n: ast.UnaryOp) -> Fn:
         a, _ = self.node(n.operand)
@@ -370,8 +394,8 @@ class _Compiler:
         args = [self.node(a)[0] for a in n.args]
         if len(args) == 1:
             a0 = args[0]
-            return lambda env: float(f(a0(env)))
-        return lambda env: float(f(*[a(env) for a in args]))
+            return self._guarded(n, lambda env: float(f(a0(env))))
+        return self._guarded(n, lambda env: float(f(*[a(env) for a in args])))
 
 
 def _op_token(src: str, n: ast.BinOp) -> str:

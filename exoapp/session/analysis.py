@@ -31,6 +31,7 @@ noise. The spread is about the mean, so it is meant for constant profiles (as Fi
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -211,7 +212,9 @@ def ttest(a: SetData, b: SetData, measure: str = "emg", equal_var: bool = True) 
     if va.size < 2 or vb.size < 2:
         out["note"] = "fewer than 2 repetitions with data in a set"
         return out
-    r = stats.ttest_ind(va, vb, equal_var=equal_var, alternative=alt)
+    with warnings.catch_warnings():   # identical values (a perfect simulation): p 0/nan
+        warnings.simplefilter("ignore", RuntimeWarning)
+        r = stats.ttest_ind(va, vb, equal_var=equal_var, alternative=alt)
     out.update(t=_f(r.statistic), df=_f(r.df), p=_f(r.pvalue),
                confidence=_f(1 - r.pvalue))
     return out

@@ -1,14 +1,18 @@
 """The session recorder: per-tick samples, events and a manifest, crash-safe, non-blocking.
 
 The real-time loop calls :meth:`Recorder.append` once per tick and :meth:`Recorder.event`
-on transitions, faults and alarms. Neither blocks, allocates more than one block of rows
-at a time, or raises: a row is packed into an in-memory block (a preallocated
-``bytearray``) and a background writer thread appends every committed row to
-``samples.bin`` as a CRC-checked frame every ``flush_interval_s / 4`` and whenever a block
-of ``block_rows`` rows fills (so a ``kill -9`` loses about a quarter of the flush interval
-of rows; see :mod:`exoapp.session.samples` for the file format). Nothing is locked: the loop stores a
-row, then publishes it by advancing the block's row counter, and the writer only reads
-rows below that counter (CPython's GIL orders the two).
+on transitions, faults and alarms. Neither does I/O, waits or raises: a row is packed
+into an in-memory block (a preallocated ``bytearray`` of ``block_rows`` rows) and a
+background writer thread appends every committed row to ``samples.bin`` as CRC-checked
+frames (see :mod:`exoapp.session.samples`), every ``flush_interval_s / 4`` and whenever a
+block fills. So a ``kill -9`` loses about a quarter of the flush interval of rows, never
+more than the flush interval while the disk keeps up. The loop stores a row, then
+publishes it by advancing the block's row counter; the writer only reads rows below that
+counter (CPython's GIL orders the two). The loop takes no lock except setting a
+``threading.Event`` once per full block (uncontended). Cost: about 2-5 us per row of 45
+columns (``struct.pack_into``). A loop that never sleeps shares the GIL with the writer
+in 5 ms slices (``sys.getswitchinterval``); a loop that sleeps between ticks does not
+notice the writer.
 
 Trouble on the disk never reaches the loop as an exception or a stall. The loop polls
 :attr:`Recorder.alarm` (a string cause, or None) every tick and stops cleanly when it is
@@ -49,6 +53,7 @@ __all__ = ["Recorder", "read_session", "SessionData", "BASE_COLUMNS", "TIMING_CO
 
 _os_write = os.write        # module attribute so tests can simulate a full or slow disk
 _os_fsync = os.fsync
+_MAX_PENDING_EVENTS = 100_000
 
 
 class _Block:
@@ -71,7 +76,8 @@ class Recorder:
     ``versions`` (exoapp, numpy, scipy, python, platform), ``recorder`` (its settings),
     ``outcome`` ("running" until closed), ``ended_cleanly`` (false until closed) and at
     :meth:`close`: ``ended_at``, ``ended_unix_s``, ``faults``, ``rows_appended``,
-    ``rows_written``, ``dropped_rows``, ``bad_rows``, ``alarm``, ``data_complete``.
+    ``rows_written``, ``dropped_rows``, ``dropped_events``, ``bad_rows``, ``alarm``,
+    ``data_complete`` (false if a row or event was lost or the writer failed).
 
     Threading: ``append``, ``event`` and ``alarm`` are for the loop's thread;
     :meth:`close` after the loop's last ``append`` (any thread).
@@ -106,6 +112,7 @@ class Recorder:
         self._failed = False
         self._closed = False
         self._appended = self._written = self._dropped = self._bad = 0
+        self._dropped_events = 0
         self._events: collections.deque = collections.deque()
         self._manifest_updates: collections.deque = collections.deque()
 
@@ -163,8 +170,12 @@ class Recorder:
 
     def event(self, kind: str, t_s: float, **data) -> None:
         """Record an event (state transition, fault, alarm, ...) at loop time ``t_s``."""
-        if not self._closed:
+        if self._closed:
+            return
+        if len(self._events) < _MAX_PENDING_EVENTS:
             self._events.append((kind, t_s, data))
+        else:                   # the writer is stuck: keep memory bounded
+            self._dropped_events += 1
 
     @property
     def alarm(self) -> str | None:
@@ -371,8 +382,9 @@ class Recorder:
             "outcome": str(outcome), "faults": list(faults), "ended_at": iso_time(now),
             "ended_unix_s": now, "ended_cleanly": True,
             "rows_appended": self._appended, "rows_written": self._written,
-            "dropped_rows": self._dropped, "bad_rows": self._bad, "alarm": self._alarm,
-            "data_complete": (not self._failed and not stuck
+            "dropped_rows": self._dropped, "dropped_events": self._dropped_events,
+            "bad_rows": self._bad, "alarm": self._alarm,
+            "data_complete": (not self._failed and not stuck and not self._dropped_events
                               and self._written == self._appended),
         }))
         try:

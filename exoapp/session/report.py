@@ -35,7 +35,7 @@ from exoapp.errors import InputError
 from exoapp.session.analysis import (DEFAULT_PAIRS, SetData, analyze, extract_sets,
                                      target_muscle)
 from exoapp.session.manifest import jsonable
-from exoapp.session.samples import SessionData, is_session_dir, read_session
+from exoapp.session.samples import is_session_dir, read_session
 
 __all__ = ["find_sessions", "write_report"]
 

@@ -77,7 +77,12 @@ def _band(band: tuple[float, float], fs: float) -> tuple[float, float]:
 
 
 class EmgSynth:
-    """Raw-EMG generator for ``n`` electrode channels at sample rate ``fs`` (Hz)."""
+    """Raw-EMG generator for ``n`` electrode channels at sample rate ``fs`` (Hz).
+
+    Noise (band-limited, white, hum) is generated ``chunk`` samples at a time with numpy
+    and kept as lists; a block is then assembled in plain Python (cheaper than numpy for
+    a 10-sample block).
+    """
 
     def __init__(self, params: EmgParams, n: int, fs: float, rng: np.random.Generator,
                  chunk: int = 2048):
@@ -91,32 +96,58 @@ class EmgSynth:
         self.gain = 1.0 / math.sqrt(float(np.sum(signal.sosfilt(self.sos, imp) ** 2)))
         self.zi = np.zeros((self.sos.shape[0], self.n, 2))
         self.chunk = max(int(chunk), self.block)
-        self._buf = np.zeros((self.n, 0))
         self.phase = rng.uniform(0, 2 * math.pi, self.n)
         self.index = 0       # sample index of the next block
+        self._pos = self.chunk
+        self._shaped: list[list[float]] = []
+        self._base: list[list[float]] = []
 
-    def _shaped(self, m: int) -> np.ndarray:
-        while self._buf.shape[1] < m:
-            w = self.rng.standard_normal((self.n, self.chunk))
-            y, self.zi = signal.sosfilt(self.sos, w, axis=-1, zi=self.zi)
-            self._buf = np.concatenate([self._buf, y * self.gain], axis=1)
-        out, self._buf = self._buf[:, :m], self._buf[:, m:]
+    def _refill(self) -> None:
+        p, c = self.p, self.chunk
+        w = self.rng.standard_normal((self.n, c))
+        y, self.zi = signal.sosfilt(self.sos, w, axis=-1, zi=self.zi)
+        self._shaped = (y * (self.gain * p.mvc_rms_V)).tolist()
+        base = self.rng.standard_normal((self.n, c)) * p.noise_rms_V
+        if p.hum_V > 0:
+            t = (self.index + np.arange(c)) / self.fs
+            base += p.hum_V * np.sin(2 * math.pi * p.hum_Hz * t[None, :]
+                                     + self.phase[:, None])
+        self._base = base.tolist()
+        self._pos = 0
+
+    def next_lists(self, activations) -> list[list[float]]:
+        """The next ``block`` samples per channel (lists), activation held per channel."""
+        m = self.block
+        out = []
+        if self._pos + m > self.chunk:
+            # finish the chunk sample by sample across the boundary
+            rows = [[] for _ in range(self.n)]
+            for _ in range(m):
+                if self._pos >= self.chunk:
+                    self._refill()
+                j = self._pos
+                for c, a in enumerate(activations):
+                    rows[c].append(self._amp(a) * self._shaped[c][j] + self._base[c][j])
+                self._pos += 1
+            self.index += m
+            return rows
+        j0, j1 = self._pos, self._pos + m
+        for c, a in enumerate(activations):
+            g = self._amp(a)
+            sh, ba = self._shaped[c], self._base[c]
+            out.append([g * sh[j] + ba[j] for j in range(j0, j1)])
+        self._pos = j1
+        self.index += m
         return out
 
+    def _amp(self, a: float) -> float:
+        a = 0.0 if a < 0.0 else 1.0 if a > 1.0 else a
+        k = self.p.amplitude_exponent
+        return a if k == 1.0 else a ** k
+
     def next_block(self, activations) -> np.ndarray:
-        """The next ``block`` samples, shape (n, block), activation held per channel."""
-        p, m = self.p, self.block
-        a = np.clip(np.asarray(activations, dtype=float), 0.0, 1.0)
-        if p.amplitude_exponent != 1.0:
-            a = a ** p.amplitude_exponent
-        raw = self._shaped(m) * (a * p.mvc_rms_V)[:, None]
-        if p.noise_rms_V > 0:
-            raw += self.rng.standard_normal((self.n, m)) * p.noise_rms_V
-        if p.hum_V > 0:
-            t = (self.index + np.arange(m)) / self.fs
-            raw += p.hum_V * np.sin(2 * math.pi * p.hum_Hz * t[None, :] + self.phase[:, None])
-        self.index += m
-        return raw
+        """The next ``block`` samples as an array of shape (n, block)."""
+        return np.array(self.next_lists(list(activations)), dtype=float)
 
 
 class EnvelopeProcessor:

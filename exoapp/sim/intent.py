@@ -90,7 +90,7 @@ class IntentParams:
 class Stroke:
     """One smoothed-trapezoid move from ``q0`` to ``q1`` starting at ``t0``."""
 
-    __slots__ = ("t0", "q0", "q1", "v", "ta", "duration", "sign")
+    __slots__ = ("t0", "q0", "q1", "v", "ta", "duration", "sign", "t_done")
 
     def __init__(self, t0: float, q0: float, q1: float, velocity: float, ramp: float):
         self.t0, self.q0, self.q1 = t0, q0, q1
@@ -101,6 +101,7 @@ class Stroke:
         self.ta = ta
         self.v = velocity
         self.duration = dist / velocity + ta if dist > 0 else 0.0
+        self.t_done = t0 + self.duration     # + the dwell after it (set by the planner)
 
     def at(self, t: float) -> tuple[float, float, float]:
         """(q, qd, qdd) at absolute time ``t`` (clamped to the stroke)."""
@@ -196,8 +197,7 @@ class IntentControl:
             self._pending = None
             self._enter(phase, arg, t, knee_rad)
         if self.phase is Phase.MOVING:
-            while self._strokes and t >= self._strokes[0].t0 + self._strokes[0].duration \
-                    + (p.dwell_end_s if self._strokes[0].q1 == p.end_rad else p.dwell_start_s):
+            while self._strokes and t >= self._strokes[0].t_done:
                 done = self._strokes.pop(0)
                 if done.q1 == p.start_rad:
                     self.repetitions_done += 1
@@ -232,6 +232,7 @@ class IntentControl:
                 v = p.velocity_rad_s * max(0.3, 1.0 + p.velocity_jitter
                                            * float(self._rng.standard_normal()))
                 s = Stroke(t0, q, target, v, p.ramp_s)
+                s.t_done += dwell
                 strokes.append(s)
                 t0 += s.duration + dwell
                 q = target

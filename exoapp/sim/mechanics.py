@@ -241,7 +241,7 @@ class KneeMechanics(_Base):
         self._b = b
         self._bp = (-self.l1l2 * c - b * b) / d
         self.x, self.v = x, b * w_new
-        self.in_contact = fstop != 0.0
+        self.in_contact = fstop != 0.0 or q > self.hi or q < self.lo
 
 
 class Leg3Mechanics(_Base):
@@ -351,7 +351,8 @@ class Leg3Mechanics(_Base):
         self._x, self._b, self._bp = KneeMechanics.rod(self.knee, self.q[1])
         if self.attached:
             self.x, self.v = self._x, self._b * w_new[1]
-        self.in_contact = fstop != 0.0
+        self.in_contact = fstop != 0.0 or any(
+            not lo <= qj <= hi for qj, (lo, hi) in zip(self.q, self.roms))
 
     def gravity_torque(self, knee: float) -> float:
         q = list(self.q)

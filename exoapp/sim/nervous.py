@@ -25,12 +25,12 @@ import math
 import numpy as np
 
 from exoapp.errors import InfeasibleTarget, SolverError
-from exoapp.model.muscles import MuscleModel
+from exoapp.model.muscles import MomentArm, MuscleModel
 from exoapp.optimize.static_opt import StaticOptimizer
 from exoapp.sim.intent import IntentControl, Phase
 from exoapp.sim.subject import VirtualSubject
 
-__all__ = ["NervousSystem", "so_single_joint"]
+__all__ = ["NervousSystem", "so_single_joint", "compile_arm"]
 
 
 def so_single_joint(arms: list[float], h: list[float], fmax: list[float],
@@ -81,6 +81,31 @@ def so_single_joint(arms: list[float], h: list[float], fmax: list[float],
     return f
 
 
+def compile_arm(arm: MomentArm):
+    """A plain closure equal to ``arm(theta)`` (the forms of :mod:`exoapp.model.muscles`)."""
+    p = arm.params
+    if arm.form == "poly":
+        if len(p) == 3:
+            c0, c1, c2 = p
+            return lambda t: c0 + t * (c1 + t * c2)
+        rev = tuple(reversed(p))
+
+        def poly(t, rev=rev):
+            acc = 0.0
+            for c in rev:
+                acc = acc * t + c
+            return acc
+        return poly
+    if arm.form == "const":
+        v = p[0]
+        return lambda t: v
+    if arm.form == "expsin":
+        a, b, c = p
+        return lambda t, e=math.exp, s=math.sin: a * e(b * t * t) * s(-t) + c
+    a, sh, c = p
+    return lambda t: a * (t + sh) + c
+
+
 class NervousSystem:
     """Run-time motor control of one virtual subject on one plant.
 
@@ -99,17 +124,19 @@ class NervousSystem:
         self.mkk = mkk
         self.period = 1.0 / mo.ns_rate_Hz
         self.intent = IntentControl(subject.intent, intent_rng, t0)
-        self.next_t = t0
         self.names = model.names
         self.fmax = [m.f_max_N for m in model.muscles]
         sig = model.specific_tension_N_per_cm2
         self.h = [0.5 * f * f / (sig * sig) for f in self.fmax]
         self.n = len(self.fmax)
-        self.knee_arms = [(i, a) for i, m in enumerate(model.muscles) for a in m.arms
-                          if a.joint == "knee"]
-        self._k_idx = [i for i, _ in self.knee_arms]
+        knee = [(i, a) for i, m in enumerate(model.muscles) for a in m.arms
+                if a.joint == "knee"]
+        self._k_idx = [i for i, _ in knee]
+        self._k_fns = [compile_arm(a) for _, a in knee]
         self._k_h = [self.h[i] for i in self._k_idx]
         self._k_fmax = [self.fmax[i] for i in self._k_idx]
+        # muscles that can ever be active: knee muscles (1-DOF) or all (3-DOF)
+        self._play = list(range(self.n)) if joints3 else list(self._k_idx)
         self.so3 = StaticOptimizer(model, ("hip", "knee", "ankle")) if joints3 else None
         self.delay_steps = max(0, int(round(mo.reaction_delay_s / self.period)))
         self.emd_steps = max(0, int(round(mo.electromechanical_delay_s / self.period)))
@@ -130,6 +157,7 @@ class NervousSystem:
         self.tau_command = [0.0, 0.0, 0.0]
         self.q_int = (self.posture[0], self.intent.params.start_rad, self.posture[2])
         self.saturated = False
+        self._active = None
 
     # ------------------------------------------------------------------ one update
     def update(self, t: float, q, qd, pad_torque: float) -> None:
@@ -148,7 +176,7 @@ class NervousSystem:
         active = phase is not Phase.RELAXED
         # knee moment arms (true model) at the current posture, and the capacity
         knee = q[1]
-        arms = [a(knee) for _, a in self.knee_arms]
+        arms = [f(knee) for f in self._k_fns]
         lo = hi = 0.0
         for a, fm in zip(arms, self._k_fmax):
             if a > 0.0:
@@ -156,63 +184,71 @@ class NervousSystem:
             else:
                 lo += a * fm
         frac = mo.capacity_fraction
-        lo, hi = lo * frac, hi * frac
+        lo *= frac
+        hi *= frac
         if phase is Phase.RELAXED:
             tau_k = 0.0
-            self.integral = [0.0, 0.0, 0.0]
+            self.integral[1] = 0.0
         elif phase is Phase.MVC:
             tau_k = lo
         else:
-            e, ed = qi - d[1], qdi - d[4]
+            e = qi - d[1]
             tau_k = (-mech.gravity_torque(qi) - self.mkk * qddi
-                     - (mo.kp_Nm_rad * e + mo.kd_Nms_rad * ed + self.integral[1])
+                     - (mo.kp_Nm_rad * e + mo.kd_Nms_rad * (qdi - d[4]) + self.integral[1])
                      - mo.load_compensation * self.load)
             if phase is Phase.ENGAGE:
                 tau_k -= intent.engage_effort(t)
-            sat = tau_k < lo or tau_k > hi
-            if not sat and phase is not Phase.ENGAGE:
+            elif lo < tau_k < hi:
                 self.integral[1] += mo.ki_Nm_rad_s * e * self.period
-        tau_k = lo if tau_k < lo else hi if tau_k > hi else tau_k
-        self.saturated = tau_k == lo or tau_k == hi
+        if tau_k <= lo:
+            tau_k = lo
+            self.saturated = True
+        elif tau_k >= hi:
+            tau_k = hi
+            self.saturated = True
+        else:
+            self.saturated = False
         self.q_int = (self.posture[0], qi, self.posture[2])
+        fmax, exc, act = self.fmax, self.excitation, self.activation
         if self.joints3:
             forces = self._so3(q, d, tau_k, active)
+            for i in self._play:
+                exc[i] = forces[i] / fmax[i]
         else:
-            fk = so_single_joint(arms, self._k_h, self._k_fmax, tau_k)
-            forces = [0.0] * self.n
-            for i, f in zip(self._k_idx, fk):
-                forces[i] = f
-            self.tau_command = [0.0, tau_k, 0.0]
-        # activation dynamics, electromechanical delay
-        act, exc = self.activation, self.excitation
-        fmax = self.fmax
+            for i, f in zip(self._k_idx, so_single_joint(arms, self._k_h, self._k_fmax,
+                                                          tau_k)):
+                exc[i] = f / fmax[i]
+            self.tau_command[1] = tau_k
+        # activation dynamics (exact first order), electromechanical delay
         up, down = self.f_up, self.f_down
-        for i in range(self.n):
-            u = forces[i] / fmax[i]
-            exc[i] = u
-            a = act[i]
+        for i in self._play:
+            u, a = exc[i], act[i]
             act[i] = a + (u - a) * (up if u > a else down)
         emd = self._emd
-        emd.append(list(act))
-        mech_act = emd.pop(0)
-        self.forces = [mech_act[i] * fmax[i] for i in range(self.n)]
-        # muscle torque on the leg (held until the next update)
+        if emd:
+            emd.append(act[:])
+            mech_act = emd.pop(0)
+        else:
+            mech_act = act
+        fo = self.forces
         if self.joints3:
-            tau = self.model.moment_arms(q) @ np.array(self.forces)
+            for i in self._play:
+                fo[i] = mech_act[i] * fmax[i]
+            tau = self.model.moment_arms(q) @ np.array(fo)
             mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
         else:
             tk = 0.0
             for i, a in zip(self._k_idx, arms):
-                tk += self.forces[i] * a
-            mech.tau_muscle = [0.0, tk, 0.0]
+                f = mech_act[i] * fmax[i]
+                fo[i] = f
+                tk += f * a
+            mech.tau_muscle[1] = tk
         # intrinsic impedance of the active muscles about the intended posture
-        if active:
-            mech.k_imp = list(mo.intrinsic_stiffness)
-            mech.b_imp = list(mo.intrinsic_damping)
-        else:
-            mech.k_imp = [0.0, 0.0, 0.0]
-            mech.b_imp = [0.0, 0.0, 0.0]
-        mech.q_ref = list(self.q_int)
+        if active is not self._active:
+            self._active = active
+            mech.k_imp = list(mo.intrinsic_stiffness) if active else [0.0, 0.0, 0.0]
+            mech.b_imp = list(mo.intrinsic_damping) if active else [0.0, 0.0, 0.0]
+        mech.q_ref[1] = qi
 
     def _so3(self, q, d, tau_k: float, active: bool) -> list[float]:
         """Hip and ankle hold + knee torque, shared by the 3-joint static optimization."""

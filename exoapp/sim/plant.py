@@ -55,6 +55,9 @@ from exoapp.sim.subject import VirtualSubject
 
 __all__ = ["SimPlant"]
 
+#: ticks between re-evaluations of the substep count (contact changes act at once)
+_RESUB_TICKS = 8
+
 
 class SimPlant:
     """The simulated plant (see the module doc).
@@ -148,6 +151,7 @@ class SimPlant:
         self.t = 0.0
         self.seq = 0
         self.substeps = 1
+        self._resub, self._contact, self._dt = 0, None, None
         self.command = Command(cfg.initial_spool_V, cfg.initial_spool_V, source="reset")
         self._ua = self._ub = clamp_voltage(cfg.initial_spool_V)
         self.mech = self._build_mechanics()
@@ -228,27 +232,37 @@ class SimPlant:
     def step(self, command: Command, dt: float) -> None:
         """Advance by ``dt`` seconds with ``command`` held (voltages clamped to 0-10 V,
         NaN -> the safe voltage, as the valve would see it)."""
-        if not dt > 0.0 or dt == math.inf:
+        if not 0.0 < dt < math.inf:
             raise InputError(f"plant step dt must be a positive finite number (s), got {dt!r}")
         self.command = command
-        ua = clamp_voltage(command.valve_a_V)
-        ub = clamp_voltage(command.valve_b_V)
+        ua, ub = command.valve_a_V, command.valve_b_V
+        if not 0.0 <= ua <= 10.0:
+            ua = clamp_voltage(ua)
+        if not 0.0 <= ub <= 10.0:
+            ub = clamp_voltage(ub)
         mech, ch = self.mech, self.chambers
         t = self.t
         ns = self.ns
-        if ns is not None:
+        if ns is not None and t >= ns.next_t - 1e-12:
             while t >= ns.next_t - 1e-12:
-                pad = -mech._b * mech.load_N if mech.attached else 0.0
-                ns.update(t, mech.q, mech.qd, pad)
+                ns.update(t, mech.q, mech.qd, -mech._b * mech.load_N if mech.attached else 0.0)
                 ns.next_t += ns.period
-        n = self._substep_count(dt)
-        self.substeps = n
-        h = dt / n
-        for _ in range(n):
+        # substep count: re-evaluated every few ticks, and at once on a change of contact
+        self._resub -= 1
+        if self._resub <= 0 or mech.in_contact is not self._contact or dt != self._dt:
+            self._contact, self._dt, self._resub = mech.in_contact, dt, _RESUB_TICKS
+            self.substeps = self._substep_count(dt)
+        n = self.substeps
+        if n == 1:
             x0 = mech.x
-            sa, sb = ch.advance_spools(h, ua, ub)
-            mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
-            ch.advance(h, x0, mech.x, sa, sb)
+            mech.advance(dt, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
+            ch.advance(dt, x0, mech.x, ua, ub)
+        else:
+            h = dt / n
+            for _ in range(n):
+                x0 = mech.x
+                mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
+                ch.advance(h, x0, mech.x, ua, ub)
         self.t = t = t + dt
         self.seq += 1
         self._readings = self.sensors.update(t, mech.load_N, ch.pa, ch.pb, mech.x, mech.q[1])
@@ -268,10 +282,10 @@ class SimPlant:
                 a = [act[i] for i in self._emg_idx]
             else:
                 a = [0.0] * len(self.emg_muscles)
-            blk = self.sensors.quantize_emg(emg.next_block(a))
             start = self._emg_next % self._emg_ring_n
-            for ring, row in zip(self._emg_ring, blk.tolist()):
-                ring[start:start + emg.block] = row
+            q = self.sensors.quantize_emg
+            for ring, row in zip(self._emg_ring, emg.next_lists(a)):
+                ring[start:start + emg.block] = q(row)
             self._emg_next += emg.block
         j = (k - self._emg_lat) % self._emg_ring_n if k >= self._emg_lat else 0
         ring = self._emg_ring

@@ -164,14 +164,26 @@ class ChamberPair:
                 for t in (self.valve_a.time_constant_s, self.valve_b.time_constant_s))
         (fa, ma), (fb, mb) = self._spool_f
         ua, ub = clamp_voltage(command_a), clamp_voltage(command_b)
+        self._sa0, self._sb0 = self.spool_a, self.spool_b
         da, db = self.spool_a - ua, self.spool_b - ub
         self.spool_a, self.spool_b = ua + da * fa, ub + db * fb
         return ua + da * ma, ub + db * mb
 
-    def advance(self, h: float, x0: float, x1: float, spool_a: float,
-                spool_b: float) -> None:
-        """Advance both chambers by ``h`` (s): rod ``x0 -> x1`` (m), spool positions
-        (equivalent V) held at ``spool_a``/``spool_b`` over the substep."""
+    def advance(self, h: float, x0: float, x1: float, command_a: float,
+                command_b: float) -> None:
+        """Advance spools and chambers by ``h`` (s): rod ``x0 -> x1`` (m), valve commands
+        (V, already clamped to 0-10 V) held. The flows use the spool positions at
+        mid-substep (the spool moves exactly, first order)."""
+        if h != self._spool_h:
+            self.advance_spools(h, command_a, command_b)    # also caches the factors
+            (fa, ma), (fb, mb) = self._spool_f
+            spool_a = command_a + (self._sa0 - command_a) * ma
+            spool_b = command_b + (self._sb0 - command_b) * mb
+        else:
+            (fa, ma), (fb, mb) = self._spool_f
+            da, db_ = self.spool_a - command_a, self.spool_b - command_b
+            self.spool_a, self.spool_b = command_a + da * fa, command_b + db_ * fb
+            spool_a, spool_b = command_a + da * ma, command_b + db_ * mb
         if x1 != x0:
             va0, vb0 = self.va, self.vb
             va, vb = self.volumes(x1)
@@ -188,47 +200,54 @@ class ChamberPair:
             if ps < self.patm:
                 ps = self.patm
             self.ps = ps
-        ms = 0.0
         # valve areas (as exoapp.model.valve.valve_areas), inlined
-        for k in (0, 1):
-            db, amax, leak, scale = self._vk[k]
-            u = (spool_a if k == 0 else spool_b) - CENTRE_VOLTAGE_V
+        db, amax, leak, scale = self._vk[0]
+        u = spool_a - CENTRE_VOLTAGE_V
+        ms = 0.0
+        if u > db or u < -db or leak > 0.0:
             if u > db:
                 a_s, a_e = leak + (u - db) * amax, leak
             elif u < -db:
-                a_s, a_e = leak, leak + (-u - db) * amax
+                a_s, a_e = leak, leak - (u + db) * amax
             else:
-                if leak == 0.0:
-                    continue
                 a_s = a_e = leak
-            if k == 0:
-                self.pa, m_s, m_e = self._flow(h, self.pa, self.va, a_s, a_e, ps, scale)
-                self.supply_a_kg += m_s
-                self.exhaust_a_kg += m_e
+            self.pa, m_s, m_e = _chamber_step(h, self.pa, self.nrt / self.va, a_s, a_e, ps,
+                                              self.patm, scale, self.midpoint)
+            self.supply_a_kg += m_s
+            self.exhaust_a_kg += m_e
+            ms = m_s
+        db, amax, leak, scale = self._vk[1]
+        u = spool_b - CENTRE_VOLTAGE_V
+        if u > db or u < -db or leak > 0.0:
+            if u > db:
+                a_s, a_e = leak + (u - db) * amax, leak
+            elif u < -db:
+                a_s, a_e = leak, leak - (u + db) * amax
             else:
-                self.pb, m_s, m_e = self._flow(h, self.pb, self.vb, a_s, a_e, ps, scale)
-                self.supply_b_kg += m_s
-                self.exhaust_b_kg += m_e
+                a_s = a_e = leak
+            self.pb, m_s, m_e = _chamber_step(h, self.pb, self.nrt / self.vb, a_s, a_e, ps,
+                                              self.patm, scale, self.midpoint)
+            self.supply_b_kg += m_s
+            self.exhaust_b_kg += m_e
             ms += m_s
         self.supply_flow_kg_s = ms / h
 
-    def _flow(self, h: float, p: float, v: float, a_s: float, a_e: float, ps: float,
-              scale: float) -> tuple[float, float, float]:
-        """Exponential secant update of one chamber at fixed volume.
 
-        Returns (new pressure, mass from the supply, mass to the exhaust) over ``h``.
-        """
-        patm = self.patm
-        gs = _conductance(a_s, ps, p, scale) if a_s > 0.0 else 0.0
-        ge = _conductance(a_e, p, patm, scale) if a_e > 0.0 else 0.0
-        k = self.nrt / v
+def _chamber_step(h: float, p: float, k: float, a_s: float, a_e: float, ps: float,
+                  patm: float, scale: float, midpoint: bool) -> tuple[float, float, float]:
+    """Exponential secant update of one chamber at fixed volume (``k = n R T / V``).
+
+    Returns (new pressure, mass from the supply, mass to the exhaust) over ``h``.
+    """
+    gs = _conductance(a_s, ps, p, scale) if a_s > 0.0 else 0.0
+    ge = _conductance(a_e, p, patm, scale) if a_e > 0.0 else 0.0
+    p1, ip = _exp_update(h, p, gs, ge, ps, patm, k)
+    if midpoint:
+        pm = 0.5 * (p + p1)
+        gs = _conductance(a_s, ps, pm, scale) if a_s > 0.0 else 0.0
+        ge = _conductance(a_e, pm, patm, scale) if a_e > 0.0 else 0.0
         p1, ip = _exp_update(h, p, gs, ge, ps, patm, k)
-        if self.midpoint:
-            pm = 0.5 * (p + p1)
-            gs = _conductance(a_s, ps, pm, scale) if a_s > 0.0 else 0.0
-            ge = _conductance(a_e, pm, patm, scale) if a_e > 0.0 else 0.0
-            p1, ip = _exp_update(h, p, gs, ge, ps, patm, k)
-        return p1, gs * (ps * h - ip), ge * (ip - patm * h)
+    return p1, gs * (ps * h - ip), ge * (ip - patm * h)
 
 
 def _exp_update(h: float, p: float, gs: float, ge: float, ps: float, patm: float,

@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from exoapp.model.device import Device
 from exoapp.sim.config import PlantConfig
 from exoapp.sim.noise import NormalBlock, stream
@@ -149,7 +147,9 @@ class SensorBank:
         return vals
 
     # ------------------------------------------------------------------ EMG through the DAQ
-    def quantize_emg(self, raw: np.ndarray) -> np.ndarray:
-        """Clip to the DAQ range and quantize (volts, vectorized)."""
+    def quantize_emg(self, raw) -> list[float]:
+        """One EMG block (volts, a list) clipped to the DAQ range and quantized."""
         r, lsb = self.daq_range_V, self.lsb_V
-        return np.floor(np.clip(raw, -r, r) / lsb + 0.5) * lsb
+        inv = 1.0 / lsb
+        fl = math.floor
+        return [lsb * fl((r if v > r else -r if v < -r else v) * inv + 0.5) for v in raw]

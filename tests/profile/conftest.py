@@ -11,15 +11,3 @@ def write(tmp_path):
         p.write_text(textwrap.dedent(text).lstrip(), encoding="utf-8")
         return p
     return _write
-
-
-HEADER = """\
-[profile]
-muscle = "rectus_femoris"
-rom_deg = [-90, -45]
-"""
-
-
-def formula_file(formula: str) -> str:
-    return HEADER + f"\n[force]\nformula = {formula!r}\n".replace("'", '"') \
-        if '"' not in formula else HEADER + f"\n[force]\nformula = '{formula}'\n"

@@ -155,3 +155,18 @@ def test_desired_force_container():
     assert d.force_N == 3.0 and d.muscles == ("rectus_femoris",)
     with pytest.raises(KeyError):
         d["vasti"]
+
+
+def test_layering_profile_imports_only_model_and_optimize():
+    import ast
+    import pathlib
+
+    pkg = pathlib.Path(__file__).parents[2] / "exoapp" / "profile"
+    forbidden = ("exoapp.io", "exoapp.sim", "exoapp.control", "exoapp.session",
+                 "exoapp.cli", "exoapp.tui")
+    for f in pkg.glob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            for n in names:
+                assert not n.startswith(forbidden), f"{f.name} imports {n}"

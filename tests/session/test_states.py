@@ -317,11 +317,23 @@ class SessionRules(RuleBasedStateMachine):
 
     def __init__(self) -> None:
         super().__init__()
+        self._new_session()
+
+    def _new_session(self) -> None:
         self.seen: list = []
         self.ctx = SessionContext(reps_per_set=(2, 1, 3), rest_s=(0.5,), dither_s=0.3,
                                   hold_s=0.2, max_stiction_N=80.0)
         self.m = SessionMachine(self.ctx, on_transition=self._on_transition)
         self.dirty = False          # context changed since the last poll()
+
+    @precondition(lambda self: self.m.state in FINAL_STATES)
+    @rule()
+    def next_session(self):
+        """A finished session stays finished; the operator starts a new one."""
+        for trig in TRIGGERS:
+            if trig != "fault":
+                assert not self.m.allowed(trig)
+        self._new_session()
 
     def _on_transition(self, rec) -> None:
         # entering a force state that relies on the friction calibration needs a valid one
@@ -354,7 +366,7 @@ class SessionRules(RuleBasedStateMachine):
             assert self._fire(data.draw(st.sampled_from(allowed)), reason="allowed")
 
     @rule(stiction=st.sampled_from([10.0, 10.0, 79.0, None, 200.0, math.nan]),
-          emg=st.sampled_from([None, "now", "earlier"]))
+          emg=st.sampled_from([None, "now", "earlier", "earlier"]))
     def change_context(self, stiction, emg):
         """The engine updates measurements (its own triggers may follow before a poll)."""
         c = self.ctx

@@ -1,0 +1,204 @@
+"""Safety supervisor: every trigger -> vented in the same (or next) tick, latched, logged."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import pytest
+
+from exoapp.control.loop import ControlLoop, LoopConfig
+from exoapp.control.record import COL
+from exoapp.control.reference import ConstantReference
+from exoapp.control.safety import (CAUSES, SafetyLimits, SafetySupervisor, cause_code)
+from exoapp.errors import BackendIOError, ConfigError, SafetyFault
+from exoapp.io.bus import BusState
+from exoapp.io.channels import Command, Sample
+from tests.control.helpers import FakeClock, InjectingBackend, ScriptedController
+
+INJECT_AT = 0.1            # s: injection time (tick 100 at 1 kHz)
+RUN = dict(duration_s=0.25)
+
+
+def _run(action=None, on_step=None, limits=None, lockstep=True, clock=None, **cfg):
+    b = InjectingBackend().configure({"at_s": INJECT_AT, "action": action})
+    c = ScriptedController(on_step)
+    loop_cfg = LoopConfig(lockstep=lockstep, watchdog_s=cfg.pop("watchdog_s", None), **cfg)
+    sup = SafetySupervisor(limits or SafetyLimits())
+    kw = {"clock": clock} if clock else {}
+    loop = ControlLoop(b, c, ConstantReference(150.0), supervisor=sup, config=loop_cfg, **kw)
+    res = loop.run(**RUN)
+    return b, loop, res
+
+
+def _assert_vented_within_one_tick(b, res, cause, max_ticks_after=1):
+    d = res.log.data
+    assert res.fault is not None and res.fault.cause == cause, res.fault
+    # nothing recorded lost: one row per tick, contiguous
+    assert len(d) == res.ticks and np.array_equal(d[:, COL["tick"]], np.arange(res.ticks))
+    fault_rows = np.flatnonzero(d[:, COL["fault"]] == cause_code(cause))
+    first = fault_rows[0]
+    first_injected = int(round(INJECT_AT * 1000))
+    assert first_injected <= first <= first_injected + max_ticks_after, (first, cause)
+    # before: the controller's commands went out; from the fault on: vented, every tick
+    assert not np.all(d[first - 1, [COL["out_a_V"], COL["out_b_V"]]] == 0.0)
+    assert np.all(d[first:, COL["out_a_V"]] == 0.0) and np.all(d[first:, COL["out_b_V"]] == 0)
+    assert np.all(d[first:, COL["fault"]] == cause_code(cause))
+    assert b.cmd.is_safe() and b.state is BusState.CONFIGURED
+
+
+def _override(**kw):
+    return lambda b: b.overrides.update(kw)
+
+
+@pytest.mark.parametrize("cause, action, limits", [
+    ("sensor_nonfinite", _override(force_N=math.nan), None),
+    ("sensor_nonfinite", _override(pressure_b_Pa=math.inf), None),
+    ("sensor_range", _override(pressure_a_Pa=2.0e6), None),
+    ("sensor_range", _override(force_N=-5000.0), None),
+    ("force_limit", _override(force_N=500.0), None),
+    ("pressure_limit", _override(pressure_a_Pa=9.0e5), None),
+    ("range_of_motion", _override(rod_position_m=0.3), None),
+    ("range_of_motion", _override(knee_angle_rad=0.5), None),
+    ("velocity_limit", lambda b: setattr(b, "rod_m", b.rod_m + 0.01), None),
+    ("sensor_stale", lambda b: setattr(b, "freeze", True), None),
+])
+def test_sensor_triggers_vent_in_the_same_tick(cause, action, limits):
+    b, loop, res = _run(action, limits=limits)
+    _assert_vented_within_one_tick(b, res, cause, max_ticks_after=1)
+
+
+def test_stuck_sensor_trips_after_its_window():
+    frozen = {}
+
+    def freeze_values(b):
+        frozen.setdefault("v", (b.pa, b.pb, b.force()))
+        b.overrides.update(pressure_a_Pa=frozen["v"][0], pressure_b_Pa=frozen["v"][1],
+                           force_N=frozen["v"][2])
+    lim = SafetyLimits(stuck_ticks=5)
+    b, loop, res = _run(freeze_values, limits=lim)
+    _assert_vented_within_one_tick(b, res, "sensor_stuck", max_ticks_after=5)
+
+
+def test_plugin_exception_vents_in_the_same_tick():
+    def boom(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            raise ZeroDivisionError("bug in plugin")
+    b, loop, res = _run(on_step=boom)
+    _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
+    assert "ZeroDivisionError" in res.fault.message
+    assert np.isnan(res.log.data[100, COL["ctrl_a_V"]])
+
+
+def test_plugin_nan_output_vents():
+    def nan_out(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            return Command(math.nan, 5.0)
+    b, loop, res = _run(on_step=nan_out)
+    _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
+    assert "non-finite" in res.fault.message
+
+
+def test_plugin_over_budget_vents_in_the_same_tick():
+    clock = FakeClock()
+
+    def slow(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            clock.jump(0.003)           # 3 ms > 2 ms budget
+    b, loop, res = _run(on_step=slow, lockstep=False, clock=clock,
+                        limits=SafetyLimits(max_lateness_s=0.5))
+    _assert_vented_within_one_tick(b, res, "plugin_budget", max_ticks_after=0)
+
+
+def test_overrun_vents_on_the_next_tick_without_catch_up_burst():
+    clock = FakeClock()
+    hit = []
+
+    def stall(b):
+        if not hit:
+            hit.append(b.t)
+            clock.jump(0.0083)          # the loop stalls 8.3 ms inside this tick
+    b, loop, res = _run(stall, lockstep=False, clock=clock,
+                        limits=SafetyLimits(plugin_budget_s=None))
+    d = res.log.data
+    _assert_vented_within_one_tick(b, res, "overrun", max_ticks_after=1)
+    i = np.flatnonzero(d[:, COL["fault"]])[0]
+    # the stalled deadlines were skipped, not replayed: one late tick, then on the grid
+    assert d[i, COL["skipped"]] == 7
+    assert np.all(np.diff(d[i:, COL["deadline_s"]])[1:] == pytest.approx(1e-3))
+    assert np.all(d[i + 1:, COL["lateness_s"]] < 2e-4)
+
+
+def test_watchdog_vents_while_a_plugin_hangs():
+    seen = []
+    b_ref = []
+
+    def hang(inp, n):
+        if n == 30:
+            time.sleep(0.25)             # longer than the 50 ms watchdog
+            seen.append(b_ref[0].last_command)
+    b = InjectingBackend().configure({})
+    b_ref.append(b)
+    sup = SafetySupervisor(SafetyLimits(max_lateness_s=None, plugin_budget_s=None))
+    loop = ControlLoop(b, ScriptedController(hang), ConstantReference(150.0),
+                       supervisor=sup, config=LoopConfig(watchdog_s=0.05))
+    res = loop.run(duration_s=0.1)
+    assert seen and seen[0].is_safe()    # vented while the plugin was still stuck
+    assert res.fault.cause == "watchdog"
+    assert b.cmd.is_safe()
+
+
+def test_latched_until_operator_reset_then_commands_flow_again():
+    b = InjectingBackend().configure({"at_s": INJECT_AT, "action": _override(force_N=500.)})
+    sup = SafetySupervisor()
+    loop = ControlLoop(b, ScriptedController(), ConstantReference(150.0), supervisor=sup,
+                       config=LoopConfig(lockstep=True))
+    loop.run(duration_s=0.15)
+    assert sup.latched and sup.fault.cause == "force_limit"
+    b.overrides.clear()
+    b.at_s = math.inf
+    loop.run(duration_s=0.05)            # still latched: vented although sensors are fine
+    assert sup.latched and np.all(loop.log.data[-50:, COL["out_a_V"]] == 0.0)
+    loop.post({"op": "reset"})
+    loop.config = dataclasses.replace(loop.config, command_poll_ticks=1)
+    loop.run(duration_s=0.05)
+    assert not sup.latched and loop.log.data[-1, COL["out_a_V"]] > 5.0
+    assert [f.cause for f in sup.history] == ["force_limit"]
+
+
+def test_backend_failure_on_the_way_out_leaves_valves_safe():
+    def fail(b):
+        b.fail_read = True
+    b = InjectingBackend().configure({"at_s": INJECT_AT, "action": fail})
+    loop = ControlLoop(b, ScriptedController(), ConstantReference(150.0),
+                       config=LoopConfig(lockstep=True))
+    with pytest.raises(BackendIOError, match="injected read failure"):
+        loop.run(duration_s=0.3)
+    assert b.cmd.is_safe() and b.state is BusState.CONFIGURED
+    assert loop.supervisor.fault.cause == "backend_io"
+    assert len(loop.log) == 100          # every completed tick kept
+
+
+def test_filter_unit_checks_and_fault_error():
+    sup = SafetySupervisor()
+    s = Sample(0.0, 2e5, 2e5, 10.0, 0.1, seq=1)
+    ok = Command(6.0, 4.0)
+    assert sup.filter(s, ok) is ok
+    out = sup.filter(dataclasses.replace(s, seq=2, t_s=0.001), None)
+    assert out.is_safe() and sup.fault.cause == "plugin_output"
+    err = sup.fault.as_error()
+    assert isinstance(err, SafetyFault) and err.cause == "plugin_output"
+    sup.reset()
+    assert sup.filter(dataclasses.replace(s, seq=3, t_s=0.002), ok, lateness_s=0.01).is_safe()
+    assert sup.fault.cause == "overrun"
+    assert cause_code(None) == 0 and len(set(cause_code(c) for c in CAUSES)) == len(CAUSES)
+
+
+def test_limits_validation():
+    with pytest.raises(ConfigError, match="max_force_N"):
+        SafetyLimits(max_force_N=-1.0)
+    with pytest.raises(ConfigError, match="bogus"):
+        SafetyLimits.from_mapping({"bogus": 1})
+    assert SafetyLimits.from_mapping({"pressure_range_Pa": [0, 1e6]}).pressure_range_Pa == (0, 1e6)

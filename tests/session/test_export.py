@@ -1,0 +1,129 @@
+"""Export of recorded sessions: CSV, OpenSim .sto (read back by OpenSim itself), CLI."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from exoapp.cli import main
+from exoapp.errors import InputError
+from exoapp.session.export import export_csv, export_sto, sto_table
+from exoapp.session.recorder import Recorder, read_session
+from tests.session.synth import MUSCLES, SetSpec, write_session
+
+
+@pytest.fixture
+def session(tmp_path):
+    spec = SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3])
+    write_session(tmp_path / "s", [spec])
+    return tmp_path / "s"
+
+
+def _read_sto(path):
+    lines = path.read_text().splitlines()
+    end = lines.index("endheader")
+    header = dict(x.split("=", 1) for x in lines[1:end] if "=" in x)
+    labels = lines[end + 1].split("\t")
+    data = np.array([[float(v) for v in ln.split("\t")] for ln in lines[end + 2:]])
+    return lines[0], header, labels, data
+
+
+def test_csv_round_trip(session, tmp_path):
+    s = read_session(session)
+    n = export_csv(session, tmp_path / "x.csv")
+    assert n == len(s)
+    with open(tmp_path / "x.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == list(s.columns)
+    data = np.array(rows[1:], dtype=float)
+    np.testing.assert_allclose(data, s.data, rtol=1e-11, atol=0)
+    assert rows[1][s.index("state")] == "0"                 # codes print as integers
+    n_track = export_csv(session, tmp_path / "t.csv", track_only=True)
+    assert n_track == int(np.sum(s.column("state") == 4))
+
+
+def test_sto_forces_and_angles(session, tmp_path):
+    s = read_session(session)
+    n = export_sto(session, tmp_path / "f.sto", "forces")
+    name, header, labels, data = _read_sto(tmp_path / "f.sto")
+    assert name == "exoapp_s_muscle_forces"
+    assert header == {"version": "1", "nRows": str(n), "nColumns": str(len(MUSCLES) + 1),
+                      "inDegrees": "no"}
+    assert labels == ["time"] + MUSCLES and n == len(s) == data.shape[0]
+    np.testing.assert_allclose(data[:, 0], s.column("t_s"), rtol=1e-9)
+    np.testing.assert_allclose(data[:, 1], s.column("f_pred_rectus_femoris"), rtol=1e-9)
+    n = export_sto(session, tmp_path / "a.sto", "angles", side="r")
+    _, header, labels, data = _read_sto(tmp_path / "a.sto")
+    assert labels == ["time", "hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    np.testing.assert_allclose(data[:, 2], s.column("knee_angle_rad"), rtol=1e-9)
+    assert np.all(data[:, 1] == 0.1) and np.all(data[:, 3] == -0.05)   # manifest posture
+    assert header["inDegrees"] == "no"
+    export_sto(session, tmp_path / "at.sto", "angles", source="true")
+    _, _, _, dt = _read_sto(tmp_path / "at.sto")
+    np.testing.assert_allclose(dt[:, 2], s.column("true_knee_angle_rad"), rtol=1e-9)
+
+
+def test_sto_rows_left_out(tmp_path):
+    rec = Recorder(tmp_path / "s", ["t_s", "state", "knee_angle_rad", "f_pred_vasti",
+                                    "f_true_vasti"], {})
+    for row in [(0.0, 4, -1.5, 10, math.nan), (0.1, 4, -1.4, math.nan, math.nan),
+                (0.1, 4, -1.3, 30, math.nan), (0.05, 4, -1.3, 40, math.nan),
+                (0.2, 5, -1.2, 50, math.nan)]:
+        rec.append(row)
+    rec.close()
+    labels, t, v, left = sto_table(tmp_path / "s", "forces")
+    assert labels == ["vasti"] and list(t) == [0.0, 0.1, 0.2] and left == 2
+    assert list(v[:, 0]) == [10, 30, 50]            # NaN row, then non-increasing time out
+    _, t, _, _ = sto_table(tmp_path / "s", "forces", drop_nan=False)
+    assert list(t) == [0.0, 0.1, 0.2]
+    _, t, _, _ = sto_table(tmp_path / "s", "forces", track_only=True)
+    assert list(t) == [0.0, 0.1]
+    with pytest.raises(InputError, match="all NaN"):
+        sto_table(tmp_path / "s", "forces", source="true")
+    with pytest.raises(InputError, match="which="):
+        sto_table(tmp_path / "s", "emg")
+
+
+def test_opensim_reads_the_sto(session, tmp_path):
+    opensim = pytest.importorskip("opensim")
+    s = read_session(session)
+    n = export_sto(session, tmp_path / "f.sto", "forces")
+    table = opensim.TimeSeriesTable(str(tmp_path / "f.sto"))
+    assert table.getNumRows() == n == len(s)
+    assert list(table.getColumnLabels()) == MUSCLES
+    times = np.array(list(table.getIndependentColumn()))
+    np.testing.assert_allclose(times, s.column("t_s"), rtol=1e-9)
+    col = table.getDependentColumn("rectus_femoris")
+    vals = np.array([col[i] for i in range(col.size())])
+    np.testing.assert_allclose(vals, s.column("f_pred_rectus_femoris"), rtol=1e-9)
+    export_sto(session, tmp_path / "a.sto", "angles", side="r")
+    storage = opensim.Storage(str(tmp_path / "a.sto"))     # the legacy reader too
+    assert storage.getSize() == n and not storage.isInDegrees()
+    labels = storage.getColumnLabels()
+    assert [labels.get(i) for i in range(labels.getSize())] == [
+        "time", "hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+    knee = opensim.ArrayDouble()
+    storage.getDataColumn("knee_angle_r", knee)
+    got = np.array([knee.get(i) for i in range(knee.getSize())])
+    np.testing.assert_allclose(got, s.column("knee_angle_rad"), rtol=1e-9)
+
+
+def test_cli_export(session, tmp_path, capsys):
+    assert main(["export", str(session), "--format", "csv", "--out",
+                 str(tmp_path / "o.csv")]) == 0
+    assert "wrote" in capsys.readouterr().out and (tmp_path / "o.csv").is_file()
+    assert main(["export", str(session), "--format", "sto", "--out", str(tmp_path / "sto"),
+                 "--json"]) == 0
+    o = json.loads(capsys.readouterr().out)
+    assert {w["table"] for w in o["written"]} == {"forces", "angles"} and o["complete"]
+    assert (tmp_path / "sto" / "muscle_forces.sto").is_file()
+    assert (tmp_path / "sto" / "angles.sto").is_file()
+    assert main(["export", str(session), "--format", "sto", "--out",
+                 str(tmp_path / "x.sto")]) == 2
+    assert "one .sto file holds one table" in capsys.readouterr().err
+    assert main(["export", str(session), "--format", "sto", "--which", "forces",
+                 "--out", str(tmp_path / "x.sto")]) == 0
+    assert main(["export", str(tmp_path / "nope"), "--format", "csv"]) == 2
+    assert "no such directory" in capsys.readouterr().err

@@ -1,0 +1,160 @@
+"""The session report: statistics of synthetic sessions with known numbers, figures, CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from exoapp.cli import main
+from exoapp.errors import InputError
+from exoapp.session.analysis import extract_sets
+from exoapp.session.recorder import read_session
+from exoapp.session.report import find_sessions, write_report
+from tests.session.synth import N_EXT, SetSpec, thesis_like_sets, write_session
+
+
+def _by_index(entries):
+    return {e["index"]: e for e in entries}
+
+
+def _test(entries, a, b, measure):
+    (t,) = [e for e in entries if e["a"] == a and e["b"] == b and e["measure"] == measure]
+    return t
+
+
+@pytest.fixture(scope="module")
+def single(tmp_path_factory):
+    root = tmp_path_factory.mktemp("single")
+    specs = thesis_like_sets(np.random.default_rng(7))
+    truth = write_session(root / "subject1", specs)
+    summary = write_report(root / "subject1", root / "out")
+    return root, specs, truth, summary
+
+
+def test_selects_extending_tracking_samples(single):
+    root, specs, truth, _ = single
+    sets = {d.index: d for d in extract_sets(read_session(root / "subject1"))}
+    assert sorted(sets) == [1, 3, 5, 10]
+    for i, tr in truth.items():
+        np.testing.assert_array_equal(sets[i].achieved, tr["achieved"])  # f_true used
+        np.testing.assert_array_equal(sets[i].emg, tr["emg"])
+        assert sets[i].achieved_source == "true"
+    assert sets[10].mode == "indirect" and sets[3].profile == "constant_375"
+
+
+def test_per_set_mean_sd_rms(single):
+    _, specs, truth, summary = single
+    sets = _by_index(summary["combined"]["sets"])
+    assert summary["combined"] == {k: v for k, v in summary["sessions"][0].items()
+                                   if k in summary["combined"]} | {"n_sessions": 1}
+    for spec in specs:
+        e, tr = sets[spec.index], truth[spec.index]
+        n = len(spec.emg_rep) * N_EXT
+        assert e["n_samples"] == n and e["n_reps"] == len(spec.emg_rep)
+        assert e["force_desired_mean_N"] == pytest.approx(spec.desired)
+        assert e["force_achieved_mean_N"] == pytest.approx(spec.desired)
+        # alternating +-a about the desired: SD = a sqrt(n/(n-1)), RMS error = a
+        assert e["force_achieved_sd_N"] == pytest.approx(spec.force_alt * math.sqrt(n / (n - 1)))
+        assert e["rms_error_N"] == pytest.approx(spec.force_alt)
+        assert e["rms_error_pct"] == pytest.approx(100 * spec.force_alt / spec.desired)
+        assert e["emg_mean"] == pytest.approx(np.mean(spec.emg_rep))
+        assert e["emg_sd"] == pytest.approx(np.std(tr["emg"], ddof=1))
+        assert e["emg_rep_sd"] == pytest.approx(np.std(spec.emg_rep, ddof=1))
+        c = e["curve"]
+        assert len(c["angle_rad"]) == 15
+        assert c["desired_N"] == pytest.approx([spec.desired] * 15)
+
+
+def test_one_tailed_t_tests_on_repetition_means(single):
+    _, specs, _, summary = single
+    emg = {s.index: np.array(s.emg_rep) for s in specs}
+    tests = summary["combined"]["ttests"]
+    for a, b in ((1, 5), (1, 3), (3, 5)):
+        t = _test(tests, a, b, "emg")
+        ref = stats.ttest_ind(emg[a], emg[b], alternative="less")   # lower force: lower EMG
+        assert t["alternative"] == "less" and t["unit"] == "repetition"
+        assert t["n_a"] == t["n_b"] == 10
+        assert t["p"] == pytest.approx(ref.pvalue) and t["t"] == pytest.approx(ref.statistic)
+        assert t["confidence"] == pytest.approx(1 - ref.pvalue)
+        # Student's t by hand
+        sp = math.sqrt((9 * emg[a].var(ddof=1) + 9 * emg[b].var(ddof=1)) / 18)
+        t_hand = (emg[a].mean() - emg[b].mean()) / (sp * math.sqrt(2 / 10))
+        assert t["t"] == pytest.approx(t_hand) and t["df"] == 18
+        assert t["p"] == pytest.approx(stats.t.cdf(t_hand, 18))
+        f = _test(tests, a, b, "force")
+        assert f["mean_a"] < f["mean_b"] and f["p"] < 1e-10
+
+
+def test_direct_vs_indirect_spread_ratio(single):
+    _, specs, truth, summary = single
+    (di,) = summary["combined"]["direct_indirect"]
+    assert di["profile"] == "constant_375"
+    assert di["direct_sets"] == [3] and di["indirect_sets"] == [10]
+    assert di["force_spread_ratio"] == pytest.approx(2.0 / 10.0)      # +-2 N vs +-10 N
+    ed, ei = np.std(truth[3]["emg"], ddof=1), np.std(truth[10]["emg"], ddof=1)
+    assert di["emg_spread_ratio"] == pytest.approx(ed / ei)
+    assert di["emg_sd_reduction_pct"] == pytest.approx(100 * (1 - ed / ei))
+    assert di["force_sd_direct_N"] == pytest.approx(np.std(truth[3]["achieved"], ddof=1))
+
+
+def test_files_written(single):
+    root, _, _, summary = single
+    out = root / "out"
+    assert json.loads((out / "summary.json").read_text()) == summary
+    md = (out / "report.md").read_text()
+    assert "| 1 | constant_200 | direct | 10 |" in md and "1 vs 5" in md
+    for name in ("force_by_set", "emg_by_angle", "emg_by_set", "direct_indirect"):
+        p = out / f"{name}.png"
+        assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"{name}.png" in summary["figures"]
+
+
+def test_sloped_profile_and_predicted_fallback(tmp_path):
+    spec = SetSpec(7, "table4_set7", "direct", lambda s: 200 + 600 * s, 0.0, [0.3, 0.4, 0.5])
+    write_session(tmp_path / "hw", [spec], true_forces=False, manifest_sets=False)
+    (d,) = extract_sets(read_session(tmp_path / "hw"))
+    assert d.achieved_source == "predicted" and d.profile is None
+    s = write_report(tmp_path / "hw", tmp_path / "rep", figures=False)
+    (e,) = s["combined"]["sets"]
+    # predicted = desired + 1 N in the synthetic recording
+    assert e["rms_error_N"] == pytest.approx(1.0)
+    assert e["rms_error_pct"] == pytest.approx(100 / 500)
+    assert e["curve"]["desired_N"][0] == pytest.approx(200 + 600 / 30, rel=0.05)
+    assert all(t["p"] is None for t in s["combined"]["ttests"])  # sets 1, 3, 5 not run
+    assert s["combined"]["direct_indirect"] == []
+
+
+def test_batch_pools_subjects(tmp_path):
+    rng = np.random.default_rng(3)
+    specs = {f"subject{k}": thesis_like_sets(rng) for k in (1, 2, 3)}
+    for name, sp in specs.items():
+        write_session(tmp_path / name, sp)
+    assert [p.name for p in find_sessions(tmp_path)] == ["subject1", "subject2", "subject3"]
+    rc = main(["report", str(tmp_path), "--out", str(tmp_path / "rep"), "--json"])
+    assert rc == 0
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert len(summary["sessions"]) == 3 and summary["combined"]["n_sessions"] == 3
+    emg = {i: np.concatenate([[s.emg_rep for s in sp if s.index == i][0]
+                              for sp in specs.values()]) for i in (1, 3, 5)}
+    t = _test(summary["combined"]["ttests"], 1, 5, "emg")
+    assert t["n_a"] == 30
+    assert t["p"] == pytest.approx(stats.ttest_ind(emg[1], emg[5], alternative="less").pvalue)
+    e1 = _by_index(summary["combined"]["sets"])[1]
+    assert e1["n_reps"] == 30 and e1["emg_mean"] == pytest.approx(emg[1].mean())
+    assert e1["rms_error_pct"] == pytest.approx(2.0)
+    # each subject has its own numbers and figures; the pooled figures are *_all.png
+    s2 = _by_index(summary["sessions"][1]["sets"])[1]
+    assert s2["emg_mean"] == pytest.approx(np.mean(specs["subject2"][0].emg_rep))
+    assert (tmp_path / "rep" / "subject2" / "emg_by_set.png").is_file()
+    assert (tmp_path / "rep" / "emg_by_set_all.png").is_file()
+    assert "All sessions (3)" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_report_errors(tmp_path, capsys):
+    with pytest.raises(InputError, match="neither a session"):
+        find_sessions(tmp_path)
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no such directory" in capsys.readouterr().err
+    assert main(["report", str(tmp_path), "--pairs", "1:5"]) == 2
