@@ -25,6 +25,8 @@ COMMAND_MODULES = (
     "exoapp.cli.session_cmd",
     "exoapp.cli.export_cmd",
     "exoapp.cli.report_cmd",
+    "exoapp.cli.control_cmd",
+    "exoapp.cli.track_cmd",
 )
 
 

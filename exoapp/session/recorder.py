@@ -138,6 +138,8 @@ class Recorder:
         self._efd = os.open(self.directory / EVENTS_FILE, flags, 0o644)
         self._write_all(self._fd, file_header(cols))
         if self._failed:
+            os.close(self._fd)
+            os.close(self._efd)
             raise OSError(errno.EIO, f"cannot write {self.directory / SAMPLES_FILE}: "
                                      f"{self._alarm}")
         self._cur: _Block | None = _Block(self.block_rows, self._ncol, 0)

@@ -42,7 +42,7 @@ calls :meth:`SessionMachine.poll` (the automatic triggers) or :meth:`SessionMach
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any, Callable
 
 from transitions import Machine
@@ -52,7 +52,7 @@ from exoapp.session.codes import State
 
 __all__ = ["State", "SessionContext", "TransitionRecord", "SessionMachine", "TRANSITIONS",
            "TRIGGERS", "OPERATOR_TRIGGERS", "AUTO_TRIGGERS", "FINAL_STATES", "ACTION",
-           "UnknownTrigger"]
+           "UnknownTrigger", "recorder_callback"]
 
 S = State
 #: states in which a session has ended (only ``fault`` leaves them, see the module doc)
@@ -105,10 +105,11 @@ TRANSITIONS: list[dict[str, Any]] = [
 ]
 #: every trigger of the table, in first-appearance order
 TRIGGERS: tuple[str, ...] = tuple(dict.fromkeys(t["trigger"] for t in TRANSITIONS))
-#: triggers an operator (UI) gives; the rest are fired by :meth:`SessionMachine.poll`
+#: triggers an operator (UI) gives
 OPERATOR_TRIGGERS = ("calibrate", "start", "skip_rest", "pause", "resume", "abort", "reset")
-#: automatic triggers in the order poll() tries them (safety first); the engine fires
-#: ``calibrated``/``calibration_failed``/``rep_done`` itself when its routine says so
+#: time/measurement triggers :meth:`SessionMachine.poll` tries, in this order, after its
+#: fault checks; the engine fires ``calibrated``/``calibration_failed`` (its stiction
+#: routine), ``rep_done`` (knee back at the start of the range) and ``fault`` itself
 AUTO_TRIGGERS = ("dither_done", "emg_ok", "rest_over")
 
 
@@ -351,3 +352,13 @@ class SessionMachine:
         self.history.append(rec)
         if self._on_transition is not None:
             self._on_transition(rec)
+
+
+def recorder_callback(recorder: Any, kind: str = "transition"
+                      ) -> Callable[[TransitionRecord], None]:
+    """An ``on_transition`` that writes each record as one event of ``recorder`` (an
+    :class:`exoapp.session.recorder.Recorder`: ``event(kind, t_s, **data)``)."""
+    def write(rec: TransitionRecord) -> None:
+        data = rec.as_dict()
+        recorder.event(kind, data.pop("t_s"), **data)
+    return write

@@ -93,8 +93,8 @@ class PlantConfig:
     knee_rom_rad: tuple[float, float] | None = None
     hip_rom_rad: tuple[float, float] | None = None
     ankle_rom_rad: tuple[float, float] | None = None
-    rom_stiffness_Nm_rad: float = 2000.0
-    rom_damping_Nms_rad: float = 30.0
+    rom_stiffness_Nm_rad: float = 2.0e4
+    rom_damping_Nms_rad: float = 100.0
     friction: str = "device"
     initial_pressure_a_Pa: float | None = None
     initial_pressure_b_Pa: float | None = None

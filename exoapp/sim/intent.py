@@ -14,6 +14,8 @@ Phases (:class:`Phase`) and the session's hook (:class:`IntentControl`, ``plant.
   (``engage_torque_Nm`` over ``engage_ramp_s``): "the subject engages the target muscle,
   the machine waits for the EMG threshold" (Fig. 32).
 * ``MOVING`` -- perform the repetitions; back to ``HOLD`` at the start angle when done.
+  The intention waits for the limb: while the sensed knee lags the intended one by more
+  than ``max_lead_rad`` (blocked by the machine, stuck seals), the plan's clock stops.
 * ``MVC`` -- maximal voluntary knee extension (isometric, for EMG normalization).
 
 With ``autostart_s`` set, the subject starts ``MOVING`` on its own at that time (no session
@@ -55,6 +57,7 @@ class IntentParams:
     autostart_s: float | None = 0.5
     engage_torque_Nm: float = 40.0
     engage_ramp_s: float = 1.5
+    max_lead_rad: float = 0.15
 
     def __post_init__(self) -> None:
         def bad(key, why):
@@ -62,12 +65,13 @@ class IntentParams:
                                value=getattr(self, key))
 
         for k in ("start_rad", "end_rad", "velocity_rad_s", "ramp_s", "dwell_end_s",
-                  "dwell_start_s", "velocity_jitter", "engage_torque_Nm", "engage_ramp_s"):
+                  "dwell_start_s", "velocity_jitter", "engage_torque_Nm", "engage_ramp_s",
+                  "max_lead_rad"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise bad(k, "must be a finite number")
             object.__setattr__(self, k, float(v))
-        for k in ("velocity_rad_s", "ramp_s", "engage_ramp_s"):
+        for k in ("velocity_rad_s", "ramp_s", "engage_ramp_s", "max_lead_rad"):
             if getattr(self, k) <= 0:
                 raise bad(k, "must be > 0")
         for k in ("dwell_end_s", "dwell_start_s", "velocity_jitter", "engage_torque_Nm"):
@@ -184,10 +188,20 @@ class IntentControl:
         return self.repetitions_target > 0 and self.repetitions_done >= \
             self.repetitions_target and self.phase is not Phase.MOVING
 
-    def update(self, t: float, knee_rad: float) -> None:
-        """Advance to time ``t`` (called by the nervous system at its rate)."""
+    def update(self, t: float, knee_rad: float, sensed_rad: float | None = None) -> None:
+        """Advance to time ``t`` (called by the nervous system at its rate); ``sensed_rad``
+        the knee angle as the subject senses it (delayed), for the max-lead rule."""
+        dt = t - self._now
         self._now = t
         self.current_q = knee_rad
+        if self.phase is Phase.MOVING and self._strokes and sensed_rad is not None and dt > 0:
+            st = self._strokes[0]
+            q_int = st.at(t - dt)[0]
+            if (q_int - sensed_rad) * st.sign > self.params.max_lead_rad:
+                for s in self._strokes:          # stop the plan's clock for this interval
+                    s.t0 += dt
+                    s.t_done += dt
+                self._plan_end += dt
         p = self.params
         if self._autostart_pending and t >= p.autostart_s:
             self._autostart_pending = False

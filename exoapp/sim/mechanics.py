@@ -128,6 +128,10 @@ class KneeMechanics(_Base):
         self.g3 = s.foot.mass_kg * s.foot.com_m * gravity
         self.off2 = leg.pelvis_angle_rad + hip
         self.off3 = ankle + s.foot.com_angle_rad
+        # g_k(q) = g2 sin(off2 + q) + g3 sin(off2 + off3 + q) = gc cos q + gs sin q
+        o2, o3 = self.off2, self.off2 + self.off3
+        self.gc = self.g2 * math.sin(o2) + self.g3 * math.sin(o3)
+        self.gs = self.g2 * math.cos(o2) + self.g3 * math.cos(o3)
         self.mkk = float(leg.mass_matrix(self.q)[1, 1])   # constant: depends on the ankle
         self.lo, self.hi = knee_rom
         self.rom_k, self.rom_c = rom_k, rom_c
@@ -144,6 +148,7 @@ class KneeMechanics(_Base):
 
     def set_knee(self, knee: float, velocity: float) -> None:
         self.q[1], self.qd[1] = float(knee), float(velocity)
+        self._cos, self._sin = math.cos(self.q[1]), math.sin(self.q[1])
         self._x, self._b, self._bp = self.rod(self.q[1])
         if self.attached:
             self.x, self.v = self._x, self._b * self.qd[1]
@@ -152,8 +157,8 @@ class KneeMechanics(_Base):
         self.fstate = REST
 
     def gravity_torque(self, knee: float) -> float:
-        p2 = self.off2 + knee
-        return self.g2 * math.sin(p2) + self.g3 * math.sin(p2 + self.off3)
+        """Gravity torque at the knee (N m, joint-torque convention)."""
+        return self.gc * math.cos(knee) + self.gs * math.sin(knee)
 
     def inertia(self) -> float:
         return self.mkk + self.m_rod * self._b * self._b
@@ -182,8 +187,7 @@ class KneeMechanics(_Base):
     def advance(self, h: float, f_piston: float) -> None:
         q, w = self.q[1], self.qd[1]
         b, bp, x = self._b, self._bp, self._x
-        p2 = self.off2 + q
-        qq = (-(self.tau_muscle[1] + self.g2 * math.sin(p2) + self.g3 * math.sin(p2 + self.off3))
+        qq = (-(self.tau_muscle[1] + self.gc * self._cos + self.gs * self._sin)
               - (self.damping + self.b_imp[1]) * w)
         if self.k_imp[1]:
             qq -= self.k_imp[1] * (q - self.q_ref[1])
@@ -195,6 +199,7 @@ class KneeMechanics(_Base):
             self.qdd[1] = qdd
             self.q[1] = q + w * h
             self.qd[1] = w
+            self._cos, self._sin = math.cos(self.q[1]), math.sin(self.q[1])
             self._x, self._b, self._bp = self.rod(self.q[1])
             return
         m = self.m_rod
@@ -234,9 +239,10 @@ class KneeMechanics(_Base):
         self.friction_N, self.stop_N = fric, fstop
         self.load_N = f_piston + fstop + fric - m * (b * qdd + bp * w * w)
         # linkage at the new angle (KneeLinkage.rod_length / moment_arm, inlined)
-        c = math.cos(q)
+        c, sn = math.cos(q), math.sin(q)
+        self._cos, self._sin = c, sn
         d = math.sqrt(self.l1s + 2.0 * self.l1l2 * c)
-        b = -self.l1l2 * math.sin(q) / d
+        b = -self.l1l2 * sn / d
         self._x = x = d - self.l3
         self._b = b
         self._bp = (-self.l1l2 * c - b * b) / d

@@ -143,6 +143,7 @@ class NervousSystem:
         self.f_up = 1.0 - math.exp(-self.period / mo.activation_tau_s)
         self.f_down = 1.0 - math.exp(-self.period / mo.deactivation_tau_s)
         self.f_load = 1.0 - math.exp(-self.period / mo.load_tau_s)
+        self._k0, self._b0 = mo.intrinsic_stiffness[1], mo.intrinsic_damping[1]
         self.reset(t0)
 
     def reset(self, t0: float) -> None:
@@ -150,7 +151,9 @@ class NervousSystem:
         self._hist: list[tuple] = []
         self.excitation = [0.0] * self.n
         self.activation = [0.0] * self.n
-        self._emd: list[list[float]] = [[0.0] * self.n for _ in range(self.emd_steps)]
+        # ring of the activations of the playing muscles, EMD deep
+        self._emd = [[0.0] * len(self._play) for _ in range(self.emd_steps)]
+        self._emd_pos = 0
         self.forces = [0.0] * self.n
         self.integral = [0.0, 0.0, 0.0]
         self.load = 0.0
@@ -168,7 +171,7 @@ class NervousSystem:
             del hist[0]
         d = hist[0]
         intent = self.intent
-        intent.update(t, q[1])
+        intent.update(t, q[1], d[1])
         phase = intent.phase
         qi, qdi, qddi = intent.reference(t)
         if phase is Phase.HOLD or phase is Phase.MOVING:
@@ -209,45 +212,49 @@ class NervousSystem:
         else:
             self.saturated = False
         self.q_int = (self.posture[0], qi, self.posture[2])
-        fmax, exc, act = self.fmax, self.excitation, self.activation
-        if self.joints3:
-            forces = self._so3(q, d, tau_k, active)
-            for i in self._play:
-                exc[i] = forces[i] / fmax[i]
-        else:
-            for i, f in zip(self._k_idx, so_single_joint(arms, self._k_h, self._k_fmax,
-                                                          tau_k)):
-                exc[i] = f / fmax[i]
-            self.tau_command[1] = tau_k
-        # activation dynamics (exact first order), electromechanical delay
+        fmax, exc, act, fo = self.fmax, self.excitation, self.activation, self.forces
         up, down = self.f_up, self.f_down
-        for i in self._play:
-            u, a = exc[i], act[i]
-            act[i] = a + (u - a) * (up if u > a else down)
         emd = self._emd
         if emd:
-            emd.append(act[:])
-            mech_act = emd.pop(0)
-        else:
-            mech_act = act
-        fo = self.forces
+            slot = self._emd_pos
+            old = emd[slot]                   # activations EMD ago (play order)
+            self._emd_pos = slot + 1 if slot + 1 < len(emd) else 0
         if self.joints3:
-            for i in self._play:
-                fo[i] = mech_act[i] * fmax[i]
+            forces = self._so3(q, d, tau_k, active)
+            for j, i in enumerate(self._play):
+                u, a = forces[i] / fmax[i], act[i]
+                a += (u - a) * (up if u > a else down)
+                exc[i], act[i] = u, a
+                if emd:
+                    old[j], a = a, old[j]
+                fo[i] = a * fmax[i]
             tau = self.model.moment_arms(q) @ np.array(fo)
             mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
         else:
+            fk = so_single_joint(arms, self._k_h, self._k_fmax, tau_k)
+            self.tau_command[1] = tau_k
             tk = 0.0
-            for i, a in zip(self._k_idx, arms):
-                f = mech_act[i] * fmax[i]
+            j = 0
+            for i, f, fm, arm in zip(self._k_idx, fk, self._k_fmax, arms):
+                u, a = f / fm, act[i]
+                a += (u - a) * (up if u > a else down)
+                exc[i], act[i] = u, a
+                if emd:
+                    old[j], a = a, old[j]
+                f = a * fm
                 fo[i] = f
-                tk += f * a
+                tk += f * arm
+                j += 1
             mech.tau_muscle[1] = tk
-        # intrinsic impedance of the active muscles about the intended posture
+        # intrinsic impedance of the active muscles about the intended trajectory
         if active is not self._active:
             self._active = active
             mech.k_imp = list(mo.intrinsic_stiffness) if active else [0.0, 0.0, 0.0]
             mech.b_imp = list(mo.intrinsic_damping) if active else [0.0, 0.0, 0.0]
+        if active:
+            ta = -tau_k if tau_k < 0.0 else tau_k
+            mech.k_imp[1] = self._k0 + mo.stiffness_per_torque * ta
+            mech.b_imp[1] = self._b0 + mo.damping_per_torque * ta
         mech.q_ref[1] = qi
 
     def _so3(self, q, d, tau_k: float, active: bool) -> list[float]:

@@ -44,6 +44,7 @@ from exoapp.model.valve import clamp_voltage
 from exoapp.sim.config import PlantConfig
 from exoapp.sim.emg import EmgParams, EmgSynth
 from exoapp.sim.faults import FaultInjector, FaultSpec
+from exoapp.sim.kernel import KneeKernel, kernel_applies
 from exoapp.sim.mechanics import (ClampedMechanics, FreeRodMechanics, KneeMechanics,
                                   Leg3Mechanics, ViscousFriction)
 from exoapp.sim.nervous import NervousSystem
@@ -55,8 +56,43 @@ from exoapp.sim.subject import VirtualSubject
 
 __all__ = ["SimPlant"]
 
+
+def _sample_factory():
+    """A fast ``Sample(...)`` for the hot path: fill the slots through their descriptors
+    (a frozen dataclass's ``__init__`` goes through ``object.__setattr__`` per field, ~2x
+    slower). Used only if ``Sample`` is the plain slotted dataclass this relies on
+    (checked here, and against the constructor in tests); else the constructor."""
+    names = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m",
+             "knee_angle_rad", "emg_V", "seq")
+    try:
+        ok = (tuple(Sample.__slots__) == names and not hasattr(Sample, "__post_init__"))
+        sets = [getattr(Sample, n).__set__ for n in names]
+    except (AttributeError, TypeError):
+        ok = False
+    if not ok:
+        return Sample
+    new = object.__new__
+    st, spa, spb, sf, sx, sk, se, sq = sets
+
+    def make(t, pa, pb, f, x, k, emg, seq):
+        s = new(Sample)
+        st(s, t)
+        spa(s, pa)
+        spb(s, pb)
+        sf(s, f)
+        sx(s, x)
+        sk(s, k)
+        se(s, emg)
+        sq(s, seq)
+        return s
+    return make
+
+
+_make_sample = _sample_factory()
+
 #: ticks between re-evaluations of the substep count (contact changes act at once)
 _RESUB_TICKS = 8
+_INF = math.inf
 
 
 class SimPlant:
@@ -68,7 +104,8 @@ class SimPlant:
     """
 
     def __init__(self, device: Device | None = None, subject: VirtualSubject | None = None,
-                 config: PlantConfig | None = None, *, model: MuscleModel | None = None):
+                 config: PlantConfig | None = None, *, model: MuscleModel | None = None,
+                 use_kernel: bool = True):
         self.device = device if device is not None else load_device()
         self.config = config if config is not None else PlantConfig()
         self.subject = subject
@@ -92,6 +129,8 @@ class SimPlant:
         self.emg_muscles: tuple[str, ...] = cfg.emg_muscles
         self.channels = CHANNELS + tuple(f"emg_{m}_V" for m in self.emg_muscles)
         self._extra_faults: list[FaultSpec] = []
+        #: use the fused knee-mode fast path when it applies (False: component path)
+        self.use_kernel = use_kernel
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -168,6 +207,8 @@ class SimPlant:
         self.chambers.reset(patm if pa is None else pa, patm if pb is None else pb,
                             self._ua, self._ub, self.mech.x)
         self._mass0 = self.chambers.masses_kg(self.mech.x)
+        self._kernel = KneeKernel(self.mech, self.chambers) \
+            if self.use_kernel and kernel_applies(self.mech, self.chambers) else None
         # subject
         self.ns = None
         if self.subject is not None:
@@ -180,6 +221,7 @@ class SimPlant:
         # sensors, EMG, faults
         self.sensors = SensorBank(dev, cfg, seeds,
                                   measure_knee=cfg.has_leg and cfg.position_measures == "knee")
+        self._sensors_update = self.sensors.update
         fs = 1.0 / cfg.control_period_s
         emg_params = self.subject.emg if self.subject is not None else EmgParams()
         n = len(self.emg_muscles)
@@ -191,6 +233,7 @@ class SimPlant:
         self._emg_ring_n = blk * (2 + (self._emg_lat + blk) // blk)
         self._emg_ring = [[0.0] * self._emg_ring_n for _ in range(n)]
         self._emg_next = 0       # sample index of the next block to generate
+        self._emg_single = n == 1
         self.faults = FaultInjector(self.channels, self.sensors.channel_limits,
                                     stream(seeds, "faults"))
         for spec in tuple(cfg.faults) + tuple(self._extra_faults):
@@ -232,7 +275,7 @@ class SimPlant:
     def step(self, command: Command, dt: float) -> None:
         """Advance by ``dt`` seconds with ``command`` held (voltages clamped to 0-10 V,
         NaN -> the safe voltage, as the valve would see it)."""
-        if not 0.0 < dt < math.inf:
+        if not 0.0 < dt < _INF:
             raise InputError(f"plant step dt must be a positive finite number (s), got {dt!r}")
         self.command = command
         ua, ub = command.valve_a_V, command.valve_b_V
@@ -240,7 +283,7 @@ class SimPlant:
             ua = clamp_voltage(ua)
         if not 0.0 <= ub <= 10.0:
             ub = clamp_voltage(ub)
-        mech, ch = self.mech, self.chambers
+        mech = self.mech
         t = self.t
         ns = self.ns
         if ns is not None and t >= ns.next_t - 1e-12:
@@ -253,10 +296,9 @@ class SimPlant:
             self._contact, self._dt, self._resub = mech.in_contact, dt, _RESUB_TICKS
             self.substeps = self._substep_count(dt)
         n = self.substeps
-        if n == 1:
-            x0 = mech.x
-            mech.advance(dt, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
-            ch.advance(dt, x0, mech.x, ua, ub)
+        ch = self.chambers
+        if self._kernel is not None:
+            self._kernel.run(n, dt / n, ua, ub)
         else:
             h = dt / n
             for _ in range(n):
@@ -264,18 +306,20 @@ class SimPlant:
                 mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
                 ch.advance(h, x0, mech.x, ua, ub)
         self.t = t = t + dt
-        self.seq += 1
-        self._readings = self.sensors.update(t, mech.load_N, ch.pa, ch.pb, mech.x, mech.q[1])
+        self.seq = k = self.seq + 1
+        self._readings = self._sensors_update(t, mech.load_N, ch.pa, ch.pb, mech.x, mech.q[1])
         if self.emg is not None:
-            self._emg_sample(self.seq)
+            if k >= self._emg_next:
+                self._emg_generate(k)
+            j = (k - self._emg_lat) % self._emg_ring_n
+            ring = self._emg_ring
+            self._emg_now = (ring[0][j],) if self._emg_single else tuple(r[j] for r in ring)
         self._sample = None
 
-    def _emg_sample(self, k: int) -> None:
-        """Make sure EMG sample ``k`` exists; keep the delayed reading in ``_emg_now``."""
-        if self.emg is None:
-            self._emg_now = ()
-            return
+    def _emg_generate(self, k: int) -> None:
+        """Synthesize EMG blocks up to sample index ``k`` (activation held per block)."""
         emg = self.emg
+        q = self.sensors.quantize_emg
         while k >= self._emg_next:
             if self.ns is not None:
                 act = self.ns.activation
@@ -283,13 +327,18 @@ class SimPlant:
             else:
                 a = [0.0] * len(self.emg_muscles)
             start = self._emg_next % self._emg_ring_n
-            q = self.sensors.quantize_emg
             for ring, row in zip(self._emg_ring, emg.next_lists(a)):
                 ring[start:start + emg.block] = q(row)
             self._emg_next += emg.block
-        j = (k - self._emg_lat) % self._emg_ring_n if k >= self._emg_lat else 0
-        ring = self._emg_ring
-        self._emg_now = (ring[0][j],) if len(ring) == 1 else tuple(r[j] for r in ring)
+
+    def _emg_sample(self, k: int) -> None:
+        """Make sure EMG sample ``k`` exists; keep the delayed reading in ``_emg_now``."""
+        if self.emg is None:
+            self._emg_now = ()
+            return
+        self._emg_generate(k)
+        j = (k - self._emg_lat) % self._emg_ring_n
+        self._emg_now = tuple(r[j] for r in self._emg_ring)
 
     def sample(self) -> Sample:
         """The sensor readings at the current time (what the DAQ returns), faults applied."""
@@ -302,7 +351,7 @@ class SimPlant:
             vals = list(v) + list(emg)
             self.faults.apply(self.t, vals)
             v, emg = vals, tuple(vals[5:])
-        s = Sample(self.t, v[0], v[1], v[2], v[3], v[4], emg, self.seq)
+        s = _make_sample(self.t, v[0], v[1], v[2], v[3], v[4], emg, self.seq)
         self._sample = s
         return s
 

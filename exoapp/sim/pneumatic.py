@@ -164,7 +164,6 @@ class ChamberPair:
                 for t in (self.valve_a.time_constant_s, self.valve_b.time_constant_s))
         (fa, ma), (fb, mb) = self._spool_f
         ua, ub = clamp_voltage(command_a), clamp_voltage(command_b)
-        self._sa0, self._sb0 = self.spool_a, self.spool_b
         da, db = self.spool_a - ua, self.spool_b - ub
         self.spool_a, self.spool_b = ua + da * fa, ub + db * fb
         return ua + da * ma, ub + db * mb
@@ -172,18 +171,9 @@ class ChamberPair:
     def advance(self, h: float, x0: float, x1: float, command_a: float,
                 command_b: float) -> None:
         """Advance spools and chambers by ``h`` (s): rod ``x0 -> x1`` (m), valve commands
-        (V, already clamped to 0-10 V) held. The flows use the spool positions at
-        mid-substep (the spool moves exactly, first order)."""
-        if h != self._spool_h:
-            self.advance_spools(h, command_a, command_b)    # also caches the factors
-            (fa, ma), (fb, mb) = self._spool_f
-            spool_a = command_a + (self._sa0 - command_a) * ma
-            spool_b = command_b + (self._sb0 - command_b) * mb
-        else:
-            (fa, ma), (fb, mb) = self._spool_f
-            da, db_ = self.spool_a - command_a, self.spool_b - command_b
-            self.spool_a, self.spool_b = command_a + da * fa, command_b + db_ * fb
-            spool_a, spool_b = command_a + da * ma, command_b + db_ * mb
+        (V) held. The flows use the spool positions at mid-substep (the spool moves
+        exactly, first order)."""
+        spool_a, spool_b = self.advance_spools(h, command_a, command_b)
         if x1 != x0:
             va0, vb0 = self.va, self.vb
             va, vb = self.volumes(x1)

@@ -104,33 +104,38 @@ class SensorBank:
         n = self.ring_n
         ring = self._ring
         ring[tick % n] = (force, pa, pb, x, knee)
-        old = ring[(tick - self.lat) % n] if tick >= self.lat else ring[0]
         vals = self.values
-        if t >= self._next_f:
-            self._next_f = (t if self._next_f < 0 else self._next_f) + self.f_period
-            nf = self.n_f
-            i = nf.i
-            if i >= nf.block:
-                nf.refill()
-                i = 0
-            nf.i = i + 1
-            v = old[0] + nf.buf[i]
-            r = self.f_range
-            v = r if v > r else -r if v < -r else v
-            lsb = self.f_lsb
-            vals[2] = lsb * math.floor(v / lsb + 0.5)
-        if t >= self._next_p:
-            self._next_p = (t if self._next_p < 0 else self._next_p) + self.p_period
-            lsb, r, patm = self.p_lsb, self.p_range, self.patm
-            for k, nb in ((1, self.n_pa), (2, self.n_pb)):
-                i = nb.i
-                if i >= nb.block:
+        if t >= self._next_f or t >= self._next_p:
+            old = ring[(tick - self.lat) % n] if tick >= self.lat else ring[0]
+            if t >= self._next_f:
+                self._next_f = (t if self._next_f < 0 else self._next_f) + self.f_period
+                nf = self.n_f
+                i = nf.i
+                if i >= nf.block:
+                    nf.refill()
+                    i = 0
+                nf.i = i + 1
+                v = old[0] + nf.buf[i]
+                r = self.f_range
+                v = r if v > r else -r if v < -r else v
+                lsb = self.f_lsb
+                vals[2] = lsb * math.floor(v / lsb + 0.5)
+            if t >= self._next_p:
+                self._next_p = (t if self._next_p < 0 else self._next_p) + self.p_period
+                lsb, r, patm = self.p_lsb, self.p_range, self.patm
+                na, nb = self.n_pa, self.n_pb
+                i = na.i
+                if i >= na.block:
+                    na.refill()
                     nb.refill()
                     i = 0
-                nb.i = i + 1
-                v = old[k] - patm + nb.buf[i]
+                na.i = nb.i = i + 1
+                v = old[1] - patm + na.buf[i]
                 v = r if v > r else 0.0 if v < 0.0 else v
-                vals[k - 1] = patm + lsb * math.floor(v / lsb + 0.5)
+                vals[0] = patm + lsb * math.floor(v / lsb + 0.5)
+                v = old[2] - patm + nb.buf[i]
+                v = r if v > r else 0.0 if v < 0.0 else v
+                vals[1] = patm + lsb * math.floor(v / lsb + 0.5)
         if t >= self._next_pos:
             self._next_pos = (t if self._next_pos < 0 else self._next_pos) + self.pos_period
             po = ring[(tick - self.pos_lat) % n] if tick >= self.pos_lat else ring[0]

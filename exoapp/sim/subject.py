@@ -13,14 +13,20 @@ Motor system (:class:`MotorParams`), physiologically motivated defaults:
 * Feedback on the intended trajectory, PD + slow integral, on the joint state as sensed
   ``reaction_delay_s`` ago (long-latency/voluntary loop, 60 ms) plus the internal model's
   gravity/inertia feedforward and a load compensation: the felt pad (actuator) torque,
-  delayed, low-pass filtered (``load_tau_s``) and compensated by the fraction
-  ``load_compensation``. The torque is limited to the muscles' capacity at the posture.
+  delayed, low-pass filtered (``load_tau_s`` = 0.5 s: load adaptation is slower than the
+  reflex loop; a fast one forms a limit cycle with the device's force loop) and
+  compensated by the fraction ``load_compensation``. The torque is limited to the
+  muscles' capacity at the posture.
 * Muscle: excitation = SO force / f_max; first-order activation (15 ms up, 50 ms down);
   the mechanical force follows the activation after the electromechanical delay
   (``electromechanical_delay_s``, 30 ms) so the EMG leads the force, as measured.
-* Intrinsic (non-delayed) impedance of the co-contracted muscles about the intended
-  posture, lumped as joint stiffness/damping (hip, knee, ankle) outside the static
-  optimization: it stabilizes what a 60 ms loop alone cannot (ankle, hip in 3-DOF).
+* Intrinsic (non-delayed) impedance of the active muscles about the intended trajectory
+  (short-range stiffness and force-velocity damping, which grow with activation: at the
+  knee ``K = K0 + stiffness_per_torque |tau|``, ``B = B0 + damping_per_torque |tau|``,
+  about 310 N m/rad and 23 N m s/rad at 100 N m, the order of knee stiffness measured
+  under load), lumped as joint impedance outside the
+  static optimization: it stabilizes what a 60 ms loop alone cannot (a subject pushing
+  against a load, stick-slip of the seals; ankle and hip in 3-DOF).
 * The nervous system (feedback + static optimization) runs at ``ns_rate_Hz`` = 200 Hz:
   the motor command is updated every 5 ms, far above the ~10 Hz bandwidth of voluntary
   force; muscle forces are held between updates.
@@ -142,20 +148,23 @@ def perturb_model(model: MuscleModel, pert: Perturbations) -> MuscleModel:
 class MotorParams:
     """Motor-control parameters of a virtual subject (SI; see the module doc)."""
 
-    kp_Nm_rad: float = 25.0
-    kd_Nms_rad: float = 4.0
+    kp_Nm_rad: float = 40.0
+    kd_Nms_rad: float = 5.0
     ki_Nm_rad_s: float = 10.0
     reaction_delay_s: float = 0.06
-    load_compensation: float = 0.8
-    load_tau_s: float = 0.15
+    load_compensation: float = 1.0
+    load_tau_s: float = 0.5
     activation_tau_s: float = 0.015
     deactivation_tau_s: float = 0.05
     electromechanical_delay_s: float = 0.03
     ns_rate_Hz: float = 200.0
     capacity_fraction: float = 0.98
-    #: (hip, knee, ankle) intrinsic stiffness (N m/rad) and damping (N m s/rad)
-    intrinsic_stiffness: tuple[float, float, float] = (150.0, 0.0, 15.0)
+    #: (hip, knee, ankle) intrinsic stiffness (N m/rad) and damping (N m s/rad) at rest
+    intrinsic_stiffness: tuple[float, float, float] = (150.0, 10.0, 15.0)
     intrinsic_damping: tuple[float, float, float] = (10.0, 3.0, 0.4)
+    #: knee: intrinsic stiffness and damping grow with the muscle torque |tau| (1/rad, s/rad)
+    stiffness_per_torque: float = 3.0
+    damping_per_torque: float = 0.2
     #: (hip, ankle) hold gains in leg3 mode: delayed PD on the held posture
     hold_kp_Nm_rad: tuple[float, float] = (60.0, 3.0)
     hold_kd_Nms_rad: tuple[float, float] = (8.0, 0.2)

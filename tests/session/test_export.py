@@ -86,8 +86,10 @@ def test_sto_rows_left_out(tmp_path):
         sto_table(tmp_path / "s", "emg")
 
 
-def test_opensim_reads_the_sto(session, tmp_path):
+def test_opensim_reads_the_sto(session, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)       # OpenSim logs to ./opensim.log unless told not to
     opensim = pytest.importorskip("opensim")
+    opensim.Logger.removeFileSink()
     s = read_session(session)
     n = export_sto(session, tmp_path / "f.sto", "forces")
     table = opensim.TimeSeriesTable(str(tmp_path / "f.sto"))

@@ -137,7 +137,9 @@ def test_torn_and_corrupt_tail_is_ignored(tmp_path):
 
 def test_append_is_cheap(tmp_path):
     cols = _cols()
-    rec = Recorder(tmp_path / "s", cols, {})
+    # a burst with no sleeps starves the writer of the GIL (a real loop sleeps between
+    # ticks): room for the whole burst, so this measures the cost of append() only
+    rec = Recorder(tmp_path / "s", cols, {}, max_pending_chunks=1000)
     row = tuple(float(i) for i in range(len(cols)))
     t0 = time.perf_counter()
     for _ in range(100_000):

@@ -15,9 +15,10 @@ from exoapp.cli import main
 from exoapp.io.channels import SAFE_COMMAND, Command
 from exoapp.session import diagram
 from exoapp.session.codes import State
+from exoapp.session.recorder import Recorder, read_session
 from exoapp.session.states import (ACTION, AUTO_TRIGGERS, FINAL_STATES, OPERATOR_TRIGGERS,
                                    TRANSITIONS, TRIGGERS, SessionContext, SessionMachine,
-                                   UnknownTrigger)
+                                   UnknownTrigger, recorder_callback)
 
 S = State
 FORCE_CMD = Command(7.0, 3.0)
@@ -163,6 +164,19 @@ def test_dither_time_and_calibration():
     assert m.fire("dither_done") and m.state is S.WAIT_EMG
 
 
+@pytest.mark.parametrize("where,trigger", [(S.DITHER, "dither_done"), (S.WAIT_EMG, "emg_ok"),
+                                           (S.REST, "rest_over"), (S.REST, "skip_rest"),
+                                           (S.IDLE, "start")])
+def test_calibration_guards_every_way_into_force_states(where, trigger):
+    c = _ctx(stiction_N=None, emg_above_since_s=-10.0, now_s=50.0, dither_until_s=0.0,
+             rest_until_s=0.0, sets_completed=1)
+    m = SessionMachine(c)
+    m._machine.set_state(where)
+    assert not m.allowed(trigger) and not m.fire(trigger) and m.state is where
+    c.stiction_N = 12.0
+    assert m.fire(trigger) and m.state is not where
+
+
 def test_emg_hold():
     c = _ctx(stiction_N=10.0)
     m = SessionMachine(c)
@@ -281,6 +295,23 @@ def test_history_and_callback():
     assert d["t_s"] == 3.0 and d["source"] == "dither" and d["dest_code"] == int(S.PAUSED)
 
 
+def test_transitions_reach_the_recorder(tmp_path):
+    rec = Recorder(tmp_path / "s", ["t_s"])
+    c = _ctx(stiction_N=5.0)
+    m = SessionMachine(c, on_transition=recorder_callback(rec))
+    m.fire("start", reason="operator")
+    c.now_s = 0.7
+    m.poll()
+    m.fire("abort", reason="test over")
+    rec.close("aborted")
+    events = [e for e in read_session(tmp_path / "s").events if e["kind"] == "transition"]
+    assert [(e["trigger"], e["source"], e["dest"]) for e in events] == [
+        ("start", "idle", "dither"), ("dither_done", "dither", "wait_emg"),
+        ("abort", "wait_emg", "aborted")]
+    assert events[1]["t_s"] == 0.7 and events[2]["reason"] == "test over"
+    assert events[2]["dest_code"] == int(S.ABORTED)
+
+
 # ------------------------------------------------------------------------------ rendering
 def test_diagrams_cover_every_edge():
     mm, gv = diagram.mermaid(), diagram.dot()
@@ -392,8 +423,12 @@ class SessionRules(RuleBasedStateMachine):
     @rule()
     def engine_progress(self):
         """A cooperative subject: the repetition ends, or EMG is held and time passes."""
-        if self.m.state is S.TRACK:
-            self._fire("rep_done", reason="knee back at the start")
+        step = {S.TRACK: "rep_done", S.IDLE: "start" if self.ctx.calibration_valid()
+                else "calibrate", S.PAUSED: "resume", S.CALIBRATE_STICTION: "calibrated"}
+        if self.m.state is S.CALIBRATE_STICTION:
+            self.ctx.stiction_N = 25.0
+        if self.m.state in step:
+            self._fire(step[self.m.state], reason="engine")
             return
         c = self.ctx
         c.emg_above_since_s = c.now_s - 0.5

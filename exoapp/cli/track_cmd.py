@@ -1,0 +1,65 @@
+"""``exoapp track``: force tracking of a sinusoid at a fixed rod position (thesis Fig. 9)."""
+
+from __future__ import annotations
+
+import json
+
+from exoapp.cli._common import finite_float, print_json
+from exoapp.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("track", help="force tracking at a fixed rod position (Fig. 9)")
+    p.add_argument("--backend", default="sim", help="I/O backend (default: sim, rod clamped)")
+    p.add_argument("--device", default=None, metavar="FILE|NAME",
+                   help="device file or shipped name (default: sim_rig)")
+    p.add_argument("--reference", default="sine", choices=("sine",))
+    p.add_argument("--freq", type=finite_float, default=1.0, help="frequency (Hz)")
+    p.add_argument("--low", type=finite_float, default=0.2,
+                   help="low end, fraction of the supply force (default 0.2)")
+    p.add_argument("--high", type=finite_float, default=0.8,
+                   help="high end, fraction of the supply force (default 0.8)")
+    p.add_argument("--controller", default="pi", help="controller plugin (default: pi)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="controller parameter override (repeatable; JSON values)")
+    p.add_argument("--duration", type=finite_float, default=None,
+                   help="run length (s; default: 2 s settling + 4 periods)")
+    p.add_argument("--rate", type=finite_float, default=1000.0, help="loop rate (Hz)")
+    p.add_argument("--realtime", action="store_true",
+                   help="real-time pacing (default: lockstep, as fast as possible)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_track)
+
+
+def _params(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise InputError(f"--param '{item}': expected NAME=VALUE")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
+
+
+def _track(args) -> int:
+    from exoapp.control.tracking import run_tracking
+    if not args.freq > 0:
+        raise InputError(f"--freq {args.freq}: must be > 0 Hz")
+    res = run_tracking(args.freq, args.low, args.high, controller=args.controller,
+                       controller_params=_params(args.param), backend=args.backend,
+                       device=args.device, duration_s=args.duration,
+                       realtime=args.realtime, rate_hz=args.rate)
+    if args.json:
+        print_json({k: getattr(res, k) for k in res.__dataclass_fields__})
+    else:
+        print(f"force tracking, {args.controller}, {res.freq_Hz:g} Hz sine "
+              f"{res.low_N:.1f} .. {res.high_N:.1f} N ({args.low:g}-{args.high:g} of supply)")
+        print(f"amplitude ratio {res.amplitude_ratio:.3f} ({res.gain_dB:+.2f} dB)")
+        print(f"phase lag       {res.phase_lag_deg:.1f} deg")
+        print(f"RMS error       {res.rms_error_N:.2f} N ({res.rms_error_pct:.1f}% of span)")
+        if res.fault:
+            print(f"SAFETY FAULT    {res.fault}")
+    return 3 if res.fault else 0

@@ -1,0 +1,286 @@
+"""Resolution and cross-checks behind :mod:`exoapp.session.protocol`: files and built-in
+names, the registries (backends, controllers, profiles), device limits, feasibility.
+
+Each helper takes the protocol's :class:`~exoapp.session._tomlcheck.Reader` and raises its
+one-line :class:`~exoapp.errors.ConfigError` (protocol file, dotted key, value); an error
+of another loader (a device file, a profile) is carried in the message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import warnings
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from exoapp.errors import ExoError
+from exoapp.session._tomlcheck import REQUIRED, Reader
+
+_DATA = Path(__file__).resolve().parent.parent / "data"
+
+
+def bare(e: ExoError) -> str:
+    """The message of ``e`` without its own ``key '...'`` prefix (the caller names the
+    key in the protocol)."""
+    msg = str(e)
+    k = getattr(e, "key", None)
+    return msg.removeprefix(f"key '{k}': ") if k else msg
+
+
+def _as_path(base: Path, ref: str) -> Path | None:
+    """``ref`` as a file path relative to ``base`` if it looks like one, else None."""
+    if ref.endswith((".toml", ".py")) or "/" in ref or "\\" in ref or ".py:" in ref:
+        return (base / ref).resolve() if not Path(ref).is_absolute() else Path(ref)
+    return None
+
+
+def _builtin_or_file(r: Reader, key: str, base: Path, ref: str,
+                     aliases: dict[str, Path]) -> Path:
+    p = _as_path(base, ref)
+    if p is None:
+        if ref in aliases:
+            return aliases[ref]
+        raise r.fail(key, f"no built-in {key} of that name (built-in: "
+                     f"{', '.join(sorted(aliases))}; or give a .toml file path)", ref)
+    if not p.is_file():
+        raise r.fail(key, f"file not found: {p}", ref)
+    return p
+
+
+def model(r: Reader, base: Path, ref: str | None):
+    """(MuscleModel, name-or-path as run, notes)."""
+    from exoapp.model.muscles import DEFAULT_MODEL, ModelWarning, builtin_models, load_model
+
+    ref = ref or DEFAULT_MODEL
+    folder = _DATA / "models"
+    path = _builtin_or_file(r, "model", base, ref,
+                            {n: folder / f"{n}.toml" for n in builtin_models()})
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ModelWarning)
+            m = load_model(path)
+    except ExoError as e:
+        raise r.fail("model", str(e), ref) from e
+    notes = [f"model: {w.message}" for w in caught]
+    return m, (ref if _as_path(base, ref) is None else str(path)), notes
+
+
+def subject(r: Reader, base: Path, ref: str | None):
+    from exoapp.model.subject import DEFAULT_SUBJECT_FILE, load_subject
+
+    folder = DEFAULT_SUBJECT_FILE.parent
+    aliases = {p.stem: p for p in folder.glob("*.toml")}
+    aliases.update({p.stem.removesuffix("_subject"): p for p in folder.glob("*_subject.toml")})
+    path = DEFAULT_SUBJECT_FILE if ref is None else _builtin_or_file(
+        r, "subject", base, ref, aliases)
+    try:
+        return load_subject(path), str(path)
+    except ExoError as e:
+        raise r.fail("subject", str(e), ref) from e
+
+
+def device(r: Reader, base: Path, ref: str | None):
+    from exoapp.model.device import DEFAULT_DEVICE_NAME, DEVICES_DIR, load_device
+
+    ref = ref or DEFAULT_DEVICE_NAME
+    aliases = {p.stem: p for p in DEVICES_DIR.glob("*.toml")}
+    path = _builtin_or_file(r, "device", base, ref, aliases)
+    try:
+        return load_device(path), str(path)
+    except ExoError as e:
+        raise r.fail("device", str(e), ref) from e
+
+
+def joints(r: Reader, data: dict) -> tuple[str, ...]:
+    from exoapp.optimize.static_opt import parse_joints
+
+    given = r.strings(data, "constrained_joints", default=("knee",))
+    try:
+        js = parse_joints(given)
+    except ExoError as e:
+        raise r.fail("constrained_joints", str(e), list(given)) from e
+    if "knee" not in js:
+        raise r.fail("constrained_joints", "must include 'knee' (the actuated joint)",
+                     list(given))
+    return js
+
+
+def backend(r: Reader, name: str) -> str:
+    try:
+        from exoapp.io.registry import available_backends
+    except ImportError:  # pragma: no cover - registry not built yet
+        return name
+    known = available_backends()
+    if name not in known and ":" not in name:
+        raise r.fail("backend", f"unknown backend (known: {', '.join(known)})", name)
+    return name
+
+
+def profile_dirs(r: Reader, base: Path, dirs: tuple[str, ...]):
+    for i, d in enumerate(dirs):
+        p = (base / d).resolve()
+        if not p.is_dir():
+            raise r.fail(f"profile_dirs[{i}]", f"not a directory: {p}", d)
+        yield str(p)
+
+
+def calibration(r: Reader, base: Path, ref: str | None, dev) -> tuple[str | None, Any]:
+    """(path, stiction_N or None) of the calibration file, checked against the device."""
+    if ref is None:
+        return None, None
+    p = (base / ref).resolve()
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise r.fail("calibration", f"cannot read {p}: {e.strerror or e}", ref) from e
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise r.fail("calibration", f"{p} is not valid TOML: {e}", ref) from e
+    if data.get("device", dev.name) != dev.name:
+        raise r.fail("calibration", f"{p} was measured on device '{data['device']}', not "
+                     f"'{dev.name}'", ref)
+    st = data.get("stiction")
+    if st is None:
+        return str(p), None
+    cr = Reader(str(p))
+    if not isinstance(st, dict):
+        raise cr.fail("stiction", "must be a table", st)
+    return str(p), cr.number(st, "stiction_N", "stiction", None, lo=0.0, unit="N")
+
+
+def controller(r: Reader, data: dict, device_ref: str):
+    """ControllerSpec: the plugin exists, its gains are its Params fields and stable."""
+    from exoapp.control.controller import controller_class
+    from exoapp.session.protocol import ControllerSpec
+
+    t = r.table(data, "controller", required=True, allowed=("name", "gains"))
+    name = r.string(t, "name", "controller", REQUIRED)
+    try:
+        cls = controller_class(name)
+    except ExoError as e:
+        raise r.fail("controller.name", str(e), name) from e
+    gains = dict(r.table(t, "gains", "controller"))
+    allowed = [n for n in cls.parameter_names() if n != "device"]
+    r.no_unknown(gains, allowed, "controller.gains")
+    kwargs = dict(gains)
+    if "device" in cls.parameter_names():
+        kwargs["device"] = device_ref      # automatic gains for the protocol's device
+    try:
+        params = cls.Params(**kwargs)
+        _check_pi_gains(params)
+    except ExoError as e:
+        k = getattr(e, "key", None)
+        names = cls.parameter_names()
+        k = k if k in names else next((n for n in names if k and n.startswith(f"{k}_")), None)
+        key = f"controller.gains.{k}" if k else "controller.gains"
+        raise r.fail(key, f"controller '{name}': {bare(e)}", getattr(e, "value", None)) \
+            from e
+    except (TypeError, ValueError) as e:
+        raise r.fail("controller.gains", f"controller '{name}': {e}") from e
+    resolved = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)} \
+        if dataclasses.is_dataclass(params) else dict(gains)
+    return ControllerSpec(name, MappingProxyType(gains), MappingProxyType(resolved))
+
+
+def _check_pi_gains(params) -> None:
+    """Run the root-locus check on any plugin with PI gains (kp_V_N, ki_V_Ns)."""
+    kp, ki = getattr(params, "kp_V_N", None), getattr(params, "ki_V_Ns", None)
+    if kp is None or ki is None:
+        return
+    try:
+        from exoapp.control.stability import DEFAULT_TAU_S, check_gains
+    except ImportError:  # pragma: no cover
+        return
+    tau = getattr(params, "plant_tau_s", None) or DEFAULT_TAU_S
+    check_gains(kp, ki, tau)
+
+
+def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
+    from exoapp.profile.registry import discover, load_profile
+
+    p = _as_path(Path(r.source).parent, ref)
+    try:
+        if p is not None:
+            return load_profile(p, muscle_names=mdl.names)
+        cache = _DISCOVERY.get((dirs, mdl.names))
+        if cache is None:
+            cache = _DISCOVERY[(dirs, mdl.names)] = discover(dirs, muscle_names=mdl.names)
+        return cache.get(ref)
+    except ExoError as e:
+        raise r.fail(key, str(e), ref) from e
+
+
+_DISCOVERY: dict = {}
+
+
+def reset_discovery_cache() -> None:
+    """Forget discovered profiles (after profile files changed)."""
+    _DISCOVERY.clear()
+
+
+def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
+    from exoapp.session.protocol import LimitsSpec
+
+    t = r.table(data, "limits", allowed=("max_force_N", "max_pressure_Pa",
+                                         "max_knee_velocity_rad_s"))
+    dl, sup = dev.limits, dev.supply
+    f = r.number(t, "max_force_N", "limits", dl.max_force_N, lo=0.0, lo_open=True, unit="N")
+    if f > dl.max_force_N:
+        raise r.fail("limits.max_force_N", f"beyond device '{dev.name}' limit "
+                     f"{dl.max_force_N:g} N", f)
+    p = r.number(t, "max_pressure_Pa", "limits", dl.max_pressure_Pa, lo=0.0, lo_open=True,
+                 unit="Pa")
+    if p > dl.max_pressure_Pa:
+        raise r.fail("limits.max_pressure_Pa", f"beyond device '{dev.name}' limit "
+                     f"{dl.max_pressure_Pa:g} Pa (absolute)", p)
+    if p < sup.pressure_Pa:
+        hint = " (pressures are absolute: add 101325 Pa)" if p + sup.atmosphere_Pa >= \
+            sup.pressure_Pa else ""
+        raise r.fail("limits.max_pressure_Pa", f"below the supply {sup.pressure_Pa:g} Pa: "
+                     f"every chamber fill would trip the supervisor{hint}", p)
+    v = r.number(t, "max_knee_velocity_rad_s", "limits", 2.0 * fastest_rad_s, lo=0.0,
+                 lo_open=True, hi=4 * math.pi, unit="rad/s")
+    if v < fastest_rad_s:
+        raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
+                     f"{fastest_rad_s:.4g} rad/s", v)
+    return LimitsSpec(f, p, v)
+
+
+def recording(r: Reader, data: dict, mdl, muscle: str):
+    from exoapp.session.protocol import RecordingSpec
+
+    t = r.table(data, "recording", allowed=("enabled", "directory", "flush_interval_s",
+                                            "emg_muscles"))
+    emg = r.strings(t, "emg_muscles", "recording", (muscle,))
+    for m in emg:
+        if m not in mdl.names:
+            raise r.fail("recording.emg_muscles", f"'{m}' is not a muscle of model "
+                         f"'{mdl.name}'", list(emg))
+    return RecordingSpec(
+        enabled=r.boolean(t, "enabled", "recording", True),
+        directory=r.string(t, "directory", "recording", "sessions"),
+        flush_interval_s=r.number(t, "flush_interval_s", "recording", 0.1, lo=0.0,
+                                  lo_open=True, hi=10.0, unit="s"),
+        emg_muscles=tuple(emg))
+
+
+def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
+    """Every set's profile (with its parameters) passes check_profile on this model,
+    subject and device, the device capped at the protocol's force limit."""
+    from exoapp.profile.check import check_profile
+
+    if lim.max_force_N < dev.limits.max_force_N:
+        dev = dataclasses.replace(dev, limits=dataclasses.replace(
+            dev.limits, max_force_N=lim.max_force_N))
+    done: dict = {}
+    for s in sets:
+        k = (s.profile, tuple(sorted(s.parameters.items())))
+        if k not in done:
+            done[k] = check_profile(s.profile_impl, model=mdl, subject=subj, device=dev,
+                                    params=dict(s.parameters), constrained_joints=joint_set)
+        rep = done[k]
+        if not rep.ok:
+            raise r.fail(f"sets[{s.index}].profile", f"not feasible on device '{dev.name}' "
+                         f"(force limit {lim.max_force_N:g} N): {rep.summary()}", s.profile)

@@ -1,0 +1,68 @@
+"""Calibration through the bus on the simulator recovers its friction and valve lag."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+
+import pytest
+
+from exoapp.cli import main
+from exoapp.control.calibration import (calibrate_stiction, calibrate_valve,
+                                        calibrate_viscous, write_calibration)
+from exoapp.io.sim_backend import SimBackend
+from exoapp.model.device import load_device
+
+
+def _backend(mechanics, device=None, seed=0):
+    return SimBackend().configure({"mechanics": mechanics, "device": device, "seed": seed})
+
+
+def _device_with(stiction, viscous):
+    dev = load_device()
+    fr = dataclasses.replace(dev.friction, stiction_N=stiction, viscous_N_s_m=viscous)
+    return dataclasses.replace(dev, friction=fr)
+
+
+@pytest.mark.parametrize("stiction, viscous", [(60.0, 200.0), (90.0, 320.0)])
+def test_recovers_stiction_and_viscous_within_10_percent(stiction, viscous):
+    truth = _device_with(stiction, viscous)
+    prior = load_device()                           # routines only know the shipped file
+    b = _backend("free_rod", truth)
+    try:
+        s = calibrate_stiction(b, prior)
+    finally:
+        b.close()
+    assert s.stiction_N == pytest.approx(stiction, rel=0.10)
+    assert abs(s.external_load_N) < 0.1 * stiction
+    b = _backend("free_rod", truth, seed=3)
+    try:
+        v = calibrate_viscous(b, prior)
+    finally:
+        b.close()
+    assert v.viscous_N_s_m == pytest.approx(viscous, rel=0.10)
+    assert v.r2 > 0.95 and v.points >= 6
+
+
+def test_valve_step_reproduces_fig4():
+    b = _backend("clamped")
+    try:
+        r = calibrate_valve(b)
+    finally:
+        b.close()
+    assert 0.05 < r.tau_s < 0.15                   # thesis: ~0.1 s at 10 V
+    assert r.taus_s[0] > r.taus_s[-1]              # lower voltage: slower (Fig. 4)
+    assert min(r.r2s) > 0.9
+
+
+def test_calibration_file_and_cli(tmp_path, capsys):
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "valve", "--backend", "sim", "--out", str(out)]) == 0
+    assert main(["calibrate", "stiction", "--backend", "sim", "--out", str(out)]) == 0
+    data = tomllib.loads(out.read_text())
+    assert data["device"] == "sim_rig" and data["backend"] == "sim"
+    assert {"valve", "stiction"} <= set(data)
+    assert "date" in data["valve"] and 0 < data["valve"]["r2"] <= 1
+    assert data["stiction"]["stiction_N"] > 0
+    write_calibration(out, {}, device=None)        # merge keeps existing sections
+    assert "valve" in tomllib.loads(out.read_text())

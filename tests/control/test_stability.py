@@ -1,0 +1,73 @@
+"""Root-locus stability check of Sec. 5.2.1."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from exoapp.cli import main
+from exoapp.control.stability import analyze, check_gains, plot_root_locus, root_locus
+from exoapp.errors import ConfigError
+
+
+def test_thesis_gains_are_stable_with_the_documented_structure():
+    r = analyze(0.04, 0.3, 0.1)                  # Ki/Kp = 7.5, 1/tau = 10
+    assert r.stable and r.ratio == pytest.approx(7.5) and r.bound == pytest.approx(10)
+    assert r.zero == pytest.approx(-7.5)          # erratum 5: zero at -Ki/Kp
+    assert r.open_loop_poles == (0.0, 0.0, -10.0)
+    assert r.ratio_margin == pytest.approx(2.5) and r.ki_growth_factor == pytest.approx(4 / 3)
+    assert math.isinf(r.gain_margin)
+    assert all(p.real < 0 for p in r.poles)
+    # the poles solve tau s^3 + s^2 + k Kp s + k Ki = 0
+    for p in r.poles:
+        assert abs(0.1 * p ** 3 + p ** 2 + 1000 * 0.04 * p + 1000 * 0.3) < 1e-6 * 1e3
+
+
+@pytest.mark.parametrize("kp, ki, tau, stable", [
+    (1.0, 9.9, 0.1, True), (1.0, 10.1, 0.1, False), (1.0, 0.0, 0.1, False),
+    (-1.0, -5.0, 0.1, False), (2.0, 1.0, 1.0, True), (2.0, 2.1, 1.0, False)])
+def test_routh_condition_matches_the_poles(kp, ki, tau, stable):
+    r = analyze(kp, ki, tau, plant_gain=50.0)
+    assert r.stable is stable
+    if kp > 0 and ki != 0:
+        assert (max(p.real for p in r.poles) < 0) is stable
+
+
+def test_verdict_is_independent_of_loop_gain():
+    for k in (1e-2, 1.0, 1e4):
+        assert analyze(0.04, 0.3, 0.1, plant_gain=k).stable
+
+
+def test_check_gains_refuses_unstable():
+    check_gains(0.04, 0.3, 0.1)
+    with pytest.raises(ConfigError, match="unstable PI gains.*Ki/Kp = 12.5"):
+        check_gains(0.04, 0.5, 0.1)
+    with pytest.raises(ConfigError, match="tau"):
+        analyze(1, 1, -0.1)
+
+
+def test_root_locus_branches_end_at_zero_and_asymptotes():
+    gains, roots = root_locus(1.0, 7.5, 0.1)
+    assert roots.shape == (len(gains), 3)
+    last = roots[-1]
+    assert np.any(np.abs(last + 7.5) < 0.1)       # one branch ends at the zero
+    cplx = last[np.abs(last.imag) > 1]
+    assert np.allclose(cplx.real, -(10 - 7.5) / 2, atol=0.05)   # asymptote centroid
+
+
+def test_plot_and_cli(tmp_path, capsys):
+    png = tmp_path / "rl.png"
+    plot_root_locus(analyze(0.04, 0.3), str(png))
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    png2 = tmp_path / "cli.png"
+    assert main(["control", "stability", "--kp", "0.04", "--ki", "0.3",
+                 "--plot", str(png2)]) == 0
+    out = capsys.readouterr().out
+    assert "STABLE" in out and "Ki/Kp = 7.5" in out and png2.exists()
+    assert main(["control", "stability", "--kp", "0.04", "--ki", "0.5", "--tau", "0.1"]) == 1
+    assert "UNSTABLE" in capsys.readouterr().out
+    assert main(["control", "stability", "--kp", "0.003", "--ki", "0.02",
+                 "--device", "sim_rig", "--json"]) == 0
+    assert '"stable":true' in capsys.readouterr().out

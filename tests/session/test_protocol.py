@@ -1,0 +1,301 @@
+"""Protocol files (exoapp.session.protocol): the shipped ones load; every class of malformed
+protocol is refused with one line naming the file, the dotted key and the value."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+import tomli_w
+
+from exoapp.errors import ConfigError
+from exoapp.session.codes import Mode
+from exoapp.session.protocol import PROTOCOLS_DIR, load_protocol, protocol_to_dict
+from exoapp.session.states import SessionMachine, State
+
+DEMO = PROTOCOLS_DIR / "quick_demo.toml"
+
+
+@pytest.fixture(scope="module")
+def demo_data() -> dict:
+    return tomllib.loads(DEMO.read_text())
+
+
+def _write(tmp_path: Path, data: dict, name: str = "p.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def _refused(tmp_path: Path, data: dict, key: str, value: str | None, *words: str,
+             feasibility: bool = False) -> str:
+    path = _write(tmp_path, data)
+    with pytest.raises(ConfigError) as ei:
+        load_protocol(path, check_feasibility=feasibility)
+    msg = str(ei.value)
+    assert "\n" not in msg
+    assert str(path) in msg and ei.value.file == str(path)
+    assert f"key '{key}'" in msg, msg
+    if value is not None:
+        assert value in msg, msg
+    for w in words:
+        assert w in msg, msg
+    return msg
+
+
+def _with(data: dict, **changes) -> dict:
+    d = copy.deepcopy(data)
+    for dotted, v in changes.items():
+        *parents, last = dotted.split("__")
+        t = d
+        for p in parents:
+            t = t[int(p)] if p.isdigit() else t.setdefault(p, {})
+        if v is _DEL:
+            del t[last]
+        else:
+            t[last] = v
+    return d
+
+
+_DEL = object()
+
+
+# ------------------------------------------------------------------------- shipped files
+def test_thesis_table4_loads():
+    p = load_protocol(PROTOCOLS_DIR / "thesis_table4.toml")
+    assert p.device_name == "sim_rig" and p.backend == "sim"
+    assert p.target_muscle == "rectus_femoris" and p.constrained_joints == ("knee",)
+    assert p.range_rad == pytest.approx((-math.pi / 2, -math.pi / 4))
+    assert [s.profile for s in p.sets[:9]] == [f"table4_set{i}" for i in range(1, 10)]
+    assert all(s.mode is Mode.DIRECT and s.repetitions == 10 for s in p.sets[:9])
+    rep = p.sets[9]
+    assert rep.profile == "table4_set3" and rep.mode is Mode.INDIRECT
+    assert rep.indirect_reference_rad == pytest.approx(-3 * math.pi / 8)
+    assert p.rest_s == 2.0 and 0 < p.emg.threshold_frac_mvc <= 1
+    assert p.knee_velocity_rad_s < math.radians(45)
+
+
+def test_quick_demo_loads_by_name():
+    p = load_protocol("quick_demo")
+    assert p.source == str(DEMO.resolve()) and len(p.digest) == 16
+    assert [s.repetitions for s in p.sets] == [2, 2]
+    assert p.sets[1].parameters["base_N"] == 300.0          # override
+    assert p.sets[1].parameters["eccentric_gain"] == 1.3    # profile default
+    assert p.sets[1].rest_s == 0.5 and p.sets[0].rest_s == p.rest_s
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.name = "x"  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        p.sets[1].parameters["base_N"] = 1.0  # type: ignore[index]
+
+
+def test_protocol_to_dict_is_json(tmp_path):
+    p = load_protocol(DEMO)
+    d = protocol_to_dict(p)
+    text = json.dumps(d, allow_nan=False)
+    assert "profile_impl" not in text
+    assert d["sets"][1]["mode"] == "direct" and d["controller"]["name"] == "pi"
+    assert d["controller"]["params"]["kp_V_N"] > 0
+
+
+def test_session_context_from_protocol(tmp_path, demo_data):
+    cal = tmp_path / "cal.toml"
+    cal.write_text('device = "sim_rig"\n[stiction]\nstiction_N = 55.0\n')
+    p = load_protocol(_write(tmp_path, _with(demo_data, calibration="cal.toml")),
+                      check_feasibility=False)
+    ctx = p.session_context()
+    assert ctx.reps_per_set == (2, 2) and ctx.rest_s == (1.0, 0.5)
+    assert ctx.stiction_N == 55.0 and ctx.hold_s == p.emg.hold_s
+    m = SessionMachine(ctx)
+    assert m.fire("start") and m.state is State.DITHER     # calibrated from the file
+
+
+# ------------------------------------------------------------------------- malformed
+@pytest.mark.parametrize("key,change", [
+    ("target_muscle", {"target_muscle": _DEL}),
+    ("backend", {"backend": _DEL}),
+    ("range_rad", {"range_rad": _DEL}),
+    ("emg.hold_s", {"emg__hold_s": _DEL}),
+    ("timing.rest_s", {"timing__rest_s": _DEL}),
+    ("controller.name", {"controller__name": _DEL}),
+    ("sets[0].profile", {"sets__0__profile": _DEL}),
+    ("sets[1].mode", {"sets__1__mode": _DEL}),
+])
+def test_missing_key(tmp_path, demo_data, key, change):
+    _refused(tmp_path, _with(demo_data, **change), key, None, "missing")
+
+
+def test_missing_sets(tmp_path, demo_data):
+    _refused(tmp_path, _with(demo_data, sets=_DEL), "sets", None, "[[sets]]")
+
+
+@pytest.mark.parametrize("change,key,value,hint", [
+    ({"knee_velocity_rad_s": _DEL, "knee_velocity_deg_s": 20}, "knee_velocity_deg_s", "20",
+     "use 'knee_velocity_rad_s'"),
+    ({"emg__threshold_frac_mvc": _DEL, "emg__threshold_pct_mvc": 10},
+     "emg.threshold_pct_mvc", "10", "fraction of MVC"),
+    ({"timing__rest_s": _DEL, "timing__rest_min": 2}, "timing.rest_min", "2", "60 s"),
+    ({"range_rad": _DEL, "range_deg": [-90, -45]}, "range_deg", "-90", "radians"),
+    ({"loop_rate_Hz": _DEL, "loop_rate_kHz": 1}, "loop_rate_kHz", "1", "'loop_rate_Hz'"),
+    ({"emg__hold_s": _DEL, "emg__hold_ms": 200}, "emg.hold_ms", "200", "'hold_s'"),
+    ({"emg__threshold_frac_mvc": 10}, "emg.threshold_frac_mvc", "10.0", "10 % is 0.10"),
+    ({"range_rad": [-90, -45]}, "range_rad", "-90", "degrees"),
+    ({"knee_velocity_rad_s": 20}, "knee_velocity_rad_s", "20.0", "deg/s"),
+    ({"sets__0__threshold_frac_mvc": 5}, "sets[0].threshold_frac_mvc", "5.0", "0.10"),
+])
+def test_wrong_unit(tmp_path, demo_data, change, key, value, hint):
+    _refused(tmp_path, _with(demo_data, **change), key, value, hint)
+
+
+@pytest.mark.parametrize("change,key,value", [
+    ({"sets__0__repetitions": "ten"}, "sets[0].repetitions", "'ten'"),
+    ({"sets__0__repetitions": 2.5}, "sets[0].repetitions", "2.5"),
+    ({"sets__0__repetitions": 0}, "sets[0].repetitions", "0"),
+    ({"loop_rate_Hz": "fast"}, "loop_rate_Hz", "'fast'"),
+    ({"loop_rate_Hz": 20000}, "loop_rate_Hz", "20000"),
+    ({"recording__enabled": "yes"}, "recording.enabled", "'yes'"),
+    ({"emg__hold_s": True}, "emg.hold_s", "True"),
+    ({"emg": "strong"}, "emg", "'strong'"),
+    ({"sets": {"profile": "table4_set1"}}, "sets", "table4_set1"),
+    ({"sets__0__mode": "sideways"}, "sets[0].mode", "'sideways'"),
+    ({"inverse_method": "guess"}, "inverse_method", "'guess'"),
+    ({"constrained_joints": ["elbow"]}, "constrained_joints", "elbow"),
+    ({"constrained_joints": ["hip"]}, "constrained_joints", "hip"),
+])
+def test_wrong_type_or_value(tmp_path, demo_data, change, key, value):
+    _refused(tmp_path, _with(demo_data, **change), key, value)
+
+
+@pytest.mark.parametrize("change,key,value,words", [
+    ({"sets__0__profile": "table4_set99"}, "sets[0].profile", "table4_set99",
+     ("unknown profile",)),
+    ({"sets__0__profile": "no/such/file.toml"}, "sets[0].profile", "file.toml", ()),
+    ({"controller__name": "fuzzy"}, "controller.name", "fuzzy", ("unknown controller",)),
+    ({"backend": "ethercat"}, "backend", "ethercat", ("unknown backend", "sim")),
+    ({"model": "nonesuch"}, "model", "nonesuch", ("thesis",)),
+    ({"device": "nonesuch"}, "device", "nonesuch", ("sim_rig",)),
+    ({"device": "missing.toml"}, "device", "missing.toml", ("not found",)),
+    ({"subject": "nobody"}, "subject", "nobody", ("thesis",)),
+    ({"target_muscle": "biceps"}, "target_muscle", "biceps", ("vasti",)),
+    ({"recording__emg_muscles": ["deltoid"]}, "recording.emg_muscles", "deltoid", ()),
+    ({"sets__1__parameters__tension_N": 5}, "sets[1].parameters.tension_N", "5",
+     ("base_N",)),
+    ({"sets__1__parameters__base_N": 5000}, "sets[1].parameters.base_N", "5000",
+     ("range",)),
+    ({"sets__0__parameters__base_N": 200}, "sets[0].parameters.base_N", "200",
+     ("declares no parameter",)),
+    ({"controller__gains__kp": 0.01}, "controller.gains.kp", "0.01", ("kp_V_N",)),
+    ({"controller__gains__kp_V_N": 0.01, "controller__gains__ki_V_Ns": 1.0},
+     "controller.gains.ki_V_Ns", "1.0", ("unstable",)),
+    ({"controller__gains__effort_limit_V": 9.0}, "controller.gains.effort_limit_V", "9.0",
+     ()),
+])
+def test_unknown_names_and_bad_plugin_values(tmp_path, demo_data, change, key, value, words):
+    _refused(tmp_path, _with(demo_data, **change), key, value, *words)
+
+
+@pytest.mark.parametrize("change,key,value,words", [
+    ({"limits__max_force_N": 5000.0}, "limits.max_force_N", "5000", ("3000",)),
+    ({"limits__max_pressure_Pa": 9.0e5}, "limits.max_pressure_Pa", "900000", ("801325",)),
+    ({"limits__max_pressure_Pa": 6.5e5}, "limits.max_pressure_Pa", "650000",
+     ("absolute",)),
+    ({"limits__max_knee_velocity_rad_s": 0.1}, "limits.max_knee_velocity_rad_s", "0.1", ()),
+    ({"range_rad": [-1.9, -0.8]}, "range_rad", "-1.9", ("device 'sim_rig'",)),
+    ({"range_rad": [-0.5, -0.8]}, "range_rad", "-0.5", ("below high",)),
+    ({"range_rad": [-1.6, -0.8]}, "range_rad", "-1.6", ("profile 'table4_set1'",)),
+    ({"sets__1__range_rad": [-1.5, -0.5]}, "sets[1].range_rad", "-0.5", ("profile",)),
+    ({"range_rad": [-1.5]}, "range_rad", "-1.5", ("[low, high]",)),
+    ({"knee_velocity_rad_s": 1.0}, "knee_velocity_rad_s", "1.0", ("faster",)),
+    ({"sets__0__indirect_reference_rad": -1.0}, "sets[0].indirect_reference_rad", "-1.0",
+     ("indirect",)),
+    ({"sets__0__mode": "indirect", "sets__0__indirect_reference_rad": -0.5},
+     "sets[0].indirect_reference_rad", "-0.5", ("outside",)),
+])
+def test_limits_and_ranges(tmp_path, demo_data, change, key, value, words):
+    _refused(tmp_path, _with(demo_data, **change), key, value, *words)
+
+
+def test_infeasible_on_the_thesis_rig(tmp_path, demo_data):
+    d = _with(demo_data, device="thesis_rig", range_rad=[-1.5707963267948966,
+                                                         -0.7853981633974483])
+    _refused(tmp_path, d, "sets[0].profile", "table4_set1", "not feasible",
+             "thesis_rig", feasibility=True)
+
+
+def test_protocol_force_limit_enters_feasibility(tmp_path, demo_data):
+    _refused(tmp_path, _with(demo_data, limits__max_force_N=400.0), "sets[0].profile",
+             "table4_set1", "force limit 400", feasibility=True)
+
+
+@pytest.mark.parametrize("change,key,value", [
+    ({"colour": "red"}, "colour", "'red'"),
+    ({"emg__gain": 2}, "emg.gain", "2"),
+    ({"sets__0__weight_N": 3}, "sets[0].weight_N", "3"),
+    ({"timing__restt_s": 3}, "timing.restt_s", "3"),
+    ({"limits__max_speed": 3}, "limits.max_speed", "3"),
+    ({"controller__gains__device": "thesis_rig"}, "controller.gains.device", "thesis_rig"),
+])
+def test_unknown_key(tmp_path, demo_data, change, key, value):
+    msg = _refused(tmp_path, _with(demo_data, **change), key, value, "unknown key")
+    if key == "timing.restt_s":
+        assert "did you mean 'rest_s'" in msg
+
+
+def test_invalid_toml(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("name = \n")
+    with pytest.raises(ConfigError, match="invalid TOML") as ei:
+        load_protocol(path)
+    assert str(path) in str(ei.value)
+
+
+def test_missing_file_lists_shipped(tmp_path):
+    with pytest.raises(ConfigError, match="quick_demo"):
+        load_protocol(tmp_path / "none.toml")
+
+
+def test_calibration_checks(tmp_path, demo_data):
+    (tmp_path / "other.toml").write_text('device = "thesis_rig"\n[stiction]\n'
+                                         'stiction_N = 5.0\n')
+    _refused(tmp_path, _with(demo_data, calibration="other.toml"), "calibration",
+             "other.toml", "thesis_rig")
+    (tmp_path / "big.toml").write_text('device = "sim_rig"\n[stiction]\nstiction_N = 4000\n')
+    _refused(tmp_path, _with(demo_data, calibration="big.toml"), "calibration", "4000",
+             "max_force_N")
+    (tmp_path / "neg.toml").write_text('[stiction]\nstiction_N = -3\n')
+    path = _write(tmp_path, _with(demo_data, calibration="neg.toml"))
+    with pytest.raises(ConfigError, match="stiction.stiction_N") as ei:
+        load_protocol(path, check_feasibility=False)
+    assert "neg.toml" in str(ei.value) and "-3" in str(ei.value)
+    _refused(tmp_path, _with(demo_data, calibration="absent.toml"), "calibration",
+             "absent.toml")
+
+
+_VASTI = """[profile]
+name = "my_vasti"
+muscle = "vasti"
+rom_deg = [-90, -45]
+[force]
+formula = "300"
+"""
+_RF = _VASTI.replace('"my_vasti"', '"my_rf"').replace('"vasti"', '"rectus_femoris"')
+
+
+def test_profile_from_file_and_profile_dirs(tmp_path, demo_data):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "my_rf.toml").write_text(_RF)
+    (tmp_path / "vasti.toml").write_text(_VASTI)
+    d = _with(demo_data, profile_dirs=["mine"], sets__0__profile="my_rf")
+    p = load_protocol(_write(tmp_path, d), check_feasibility=False)
+    assert p.sets[0].profile == "my_rf" and p.profile_dirs == (str(tmp_path / "mine"),)
+    d = _with(demo_data, sets__0__profile="mine/my_rf.toml")
+    assert load_protocol(_write(tmp_path, d), check_feasibility=False).sets[0].profile \
+        == "my_rf"
+    _refused(tmp_path, _with(demo_data, sets__0__profile="vasti.toml"), "sets[0].profile",
+             "vasti.toml", "rectus_femoris")
+    _refused(tmp_path, _with(demo_data, profile_dirs=["nowhere"]), "profile_dirs[0]",
+             "nowhere")
