@@ -309,8 +309,9 @@ class ControlLoop:
         limit = self.config.watchdog_s
 
         def watch() -> None:
-            while not stop.wait(limit / 4):
-                if self._clock() - self._beat > limit:
+            while not stop.is_set():
+                time.sleep(limit / 4)
+                if not stop.is_set() and self._clock() - self._beat > limit:
                     self.supervisor.trip("watchdog", f"no tick completed for "
                                          f"{(self._clock() - self._beat) * 1e3:.1f} ms")
                     try:
