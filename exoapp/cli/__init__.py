@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "exoapp.cli.report_cmd",
     "exoapp.cli.control_cmd",
     "exoapp.cli.track_cmd",
+    "exoapp.cli.sim_cmd",
 )
 
 

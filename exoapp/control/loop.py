@@ -153,6 +153,10 @@ class ControlLoop:
         ``stop_on_fault``) a fault. The backend is activated here and always left vented and
         deactivated."""
         cfg = self.config
+        if cfg.lockstep and not self.backend.supports_lockstep:
+            raise ConfigError(f"backend '{self.backend.name}' runs in real time only; "
+                              f"lockstep needs a simulated backend", key="lockstep",
+                              value=True)
         period = cfg.period_s
         n_max = math.inf if max_ticks is None else max_ticks
         if duration_s is not None:

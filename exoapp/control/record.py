@@ -30,6 +30,7 @@ class TickLog:
 
     def __init__(self, capacity: int = 65536) -> None:
         self._data = np.empty((max(16, capacity), len(FIELDS)))
+        self._data.fill(0.0)        # touch every page now, not inside a tick
         self._n = 0
 
     def __len__(self) -> int:
@@ -37,7 +38,7 @@ class TickLog:
 
     def append(self, row: tuple[float, ...]) -> None:
         if self._n == self._data.shape[0]:
-            grown = np.empty((2 * self._data.shape[0], len(FIELDS)))
+            grown = np.zeros((2 * self._data.shape[0], len(FIELDS)))
             grown[: self._n] = self._data
             self._data = grown
         self._data[self._n] = row

@@ -74,6 +74,8 @@ def build_loop(spec: RunSpec, *, telemetry: Any = None, inbox: Any = None,
     except BaseException:
         backend.close()
         raise
+    if log is None and spec.duration_s is not None:   # sized up front: no growth mid-run
+        log = TickLog(int(spec.duration_s * spec.loop.rate_hz) + 1024)
     return ControlLoop(backend, controller, spec.reference,
                        supervisor=SafetySupervisor(spec.limits), config=spec.loop,
                        telemetry=telemetry, inbox=inbox, log=log)

@@ -36,6 +36,7 @@ class SharedRing:
                                 buffer=self.shm.buf[_HEADER:size])
         if self._owner:
             self._count[0] = 0
+            self._rows.fill(0.0)    # fault the shared pages in before the loop starts
         self._read = 0
 
     @property

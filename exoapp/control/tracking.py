@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from exoapp.control.controller import load_controller
+from exoapp.control.controller import controller_class, load_controller
 from exoapp.control.loop import ControlLoop, LoopConfig
 from exoapp.control.plant import resolve_device, supply_force_N
 from exoapp.control.record import COL
@@ -85,7 +85,8 @@ def run_tracking(freq_Hz: float = 1.0, low: float = 0.2, high: float = 0.8, *,
         cfg.setdefault("device", dev)
         cfg.setdefault("mechanics", "clamped")
     params = dict(controller_params or {})
-    params.setdefault("device", device)
+    if "device" in controller_class(controller).parameter_names():
+        params.setdefault("device", device)      # model-based gains for this device
     ctrl = load_controller(controller, **params)
     periods = max(4, math.ceil(4.0 * freq_Hz))
     if duration_s is None:

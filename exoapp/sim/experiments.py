@@ -189,15 +189,20 @@ class SubjectResult:
 
 def subject_run(device: Device, subject: VirtualSubject | None = None, *,
                 resist_force_N: float | None = None, resist_torque_Nm: float | None = None,
+                force_reference=None,
                 muscle: str = "rectus_femoris", repetitions: int | None = None,
                 dt_s: float = 0.001, seed: int = 0, record_every: int = 10,
-                ramp_s: float = 2.0, max_time_s: float | None = None,
+                ramp_s: float = 2.0, dither_N: float = 0.0, dither_Hz: float = 3.0,
+                max_time_s: float | None = None,
                 config: PlantConfig | None = None) -> SubjectResult:
     """A virtual subject exercising against a constant resistance held by :class:`ForcePI`:
     ``resist_force_N`` a pulling cylinder force (N, > 0 resists knee extension) or
     ``resist_torque_Nm`` a flexing knee torque (N m, converted with the linkage at the
-    measured angle). The resistance ramps up over ``ramp_s`` while the subject holds the
-    start angle; the subject starts its repetitions 0.5 s after the ramp."""
+    measured angle), or ``force_reference(t, sample) -> N`` any cylinder-force reference
+    (e.g. a muscle profile through the inverse solver). The resistance ramps up over
+    ``ramp_s`` while the subject holds the start angle; the subject starts its repetitions
+    0.5 s after the ramp. An optional dither of ``dither_N`` at ``dither_Hz`` rides on the
+    reference (thesis Sec. 5.4)."""
     import dataclasses
 
     subject = subject or VirtualSubject()
@@ -214,6 +219,7 @@ def subject_run(device: Device, subject: VirtualSubject | None = None, *,
     proc = EnvelopeProcessor(fs, mvc_V=mvc_reference_V(subject.emg, fs))
     pi = ForcePI.for_device(device)
     link = device.linkage
+    wd = 2 * math.pi * dither_Hz
     ip = subject.intent
     if max_time_s is None:
         per_rep = 2 * (abs(ip.end_rad - ip.start_rad) / ip.velocity_rad_s / 0.8 + ip.ramp_s) \
@@ -227,12 +233,16 @@ def subject_run(device: Device, subject: VirtualSubject | None = None, *,
     env = 0.0
     for k in range(n):
         ramp = min(1.0, plant.t / ramp_s) if ramp_s > 0 else 1.0
-        if resist_torque_Nm is not None:
+        if force_reference is not None:
+            f_ref = ramp * force_reference(plant.t, s)
+        elif resist_torque_Nm is not None:
             knee = s.knee_angle_rad
             b = link.moment_arm(knee) if math.isfinite(knee) else link.moment_arm(ip.start_rad)
             f_ref = -ramp * resist_torque_Nm / b
         else:
             f_ref = -ramp * (resist_force_N or 0.0)
+        if dither_N:
+            f_ref += dither_N * math.sin(wd * plant.t)
         plant.step(pi.command(f_ref, s.force_N, dt_s), dt_s)
         s = plant.sample()
         env = proc.update(s.emg_V[ch_emg])

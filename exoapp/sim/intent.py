@@ -151,6 +151,7 @@ class IntentControl:
         self._autostart_pending = params.autostart_s is not None
         self._pending: tuple | None = None
         self.current_q = params.start_rad
+        self._last_q = params.start_rad
 
     # ------------------------------------------------------------------ session hook
     def relax(self) -> None:
@@ -194,16 +195,7 @@ class IntentControl:
         dt = t - self._now
         self._now = t
         self.current_q = knee_rad
-        if self.phase is Phase.MOVING and self._strokes and sensed_rad is not None and dt > 0:
-            st = self._strokes[0]
-            q_int = st.at(t - dt)[0]
-            if (q_int - sensed_rad) * st.sign > self.params.max_lead_rad:
-                for s in self._strokes:          # stop the plan's clock for this interval
-                    s.t0 += dt
-                    s.t_done += dt
-                self._plan_end += dt
-        p = self.params
-        if self._autostart_pending and t >= p.autostart_s:
+        if self._autostart_pending and t >= self.params.autostart_s:
             self._autostart_pending = False
             self._pending = (Phase.MOVING, None)
         if self._pending is not None:
@@ -211,13 +203,21 @@ class IntentControl:
             self._pending = None
             self._enter(phase, arg, t, knee_rad)
         if self.phase is Phase.MOVING:
-            while self._strokes and t >= self._strokes[0].t_done:
-                done = self._strokes.pop(0)
-                if done.q1 == p.start_rad:
+            strokes = self._strokes
+            if strokes and sensed_rad is not None and dt > 0.0:
+                st = strokes[0]
+                if (self._last_q - sensed_rad) * st.sign > self.params.max_lead_rad:
+                    for s in strokes:          # stop the plan's clock for this interval
+                        s.t0 += dt
+                        s.t_done += dt
+                    self._plan_end += dt
+            while strokes and t >= strokes[0].t_done:
+                done = strokes.pop(0)
+                if done.q1 == self.params.start_rad:
                     self.repetitions_done += 1
-            if not self._strokes:
+            if not strokes:
                 self.phase = Phase.HOLD
-                self._hold_q = p.start_rad
+                self._hold_q = self.params.start_rad
                 self._since = t
 
     def _enter(self, phase: Phase, arg, t: float, knee: float) -> None:
@@ -257,8 +257,11 @@ class IntentControl:
     def reference(self, t: float) -> tuple[float, float, float]:
         """Intended (knee angle, velocity, acceleration) at ``t``."""
         if self.phase is Phase.MOVING and self._strokes:
-            return self._strokes[0].at(t)
-        return self._hold_q, 0.0, 0.0
+            r = self._strokes[0].at(t)
+        else:
+            r = self._hold_q, 0.0, 0.0
+        self._last_q = r[0]
+        return r
 
     def engage_effort(self, t: float) -> float:
         """Voluntary extension effort (N m, >= 0) of the ENGAGE phase at ``t``."""

@@ -23,7 +23,7 @@ from exoapp.sim.mechanics import _MIN_B, _SLIP, _STUCK, KneeMechanics, _rom
 from exoapp.sim.pneumatic import (_CHOKED_K, _MIN_DP_Pa, _UNCHOKED_K, CRITICAL_RATIO,
                                   ChamberPair)
 
-__all__ = ["KneeKernel", "kernel_applies"]
+__all__ = ["KneeKernel", "kernel_applies", "STATE"]
 
 
 def kernel_applies(mech, ch: ChamberPair) -> bool:
@@ -33,9 +33,22 @@ def kernel_applies(mech, ch: ChamberPair) -> bool:
             and ch.n == 1.0 and not ch.midpoint)
 
 
+#: layout of :attr:`KneeKernel.S` (the state while the kernel runs)
+STATE = ("q", "w", "qdd", "cos", "sin", "b", "bp", "x", "load", "fric", "fstop", "stuck",
+         "contact", "pa", "pb", "sa", "sb", "va", "vb", "ps", "sup_a", "sup_b", "exh_a",
+         "exh_b", "sflow")
+I_Q, I_W, I_B, I_X, I_LOAD, I_CONTACT, I_PA, I_PB = (STATE.index(k) for k in (
+    "q", "w", "b", "x", "load", "contact", "pa", "pb"))
+
+
 class KneeKernel:
     """Fused substeps for ``mech`` (:class:`KneeMechanics`) and ``ch``
-    (:class:`ChamberPair`); both objects keep the authoritative state."""
+    (:class:`ChamberPair`).
+
+    While the kernel runs, the state lives in the flat list :attr:`S` (layout
+    :data:`STATE`); :meth:`sync` writes it back into ``mech``/``ch`` (the plant does so
+    before anything reads them) and :meth:`load` reads it from them (after a reset).
+    """
 
     def __init__(self, mech: KneeMechanics, ch: ChamberPair):
         self.mech, self.ch = mech, ch
@@ -51,6 +64,34 @@ class KneeKernel:
             fr.coulomb_N if fr is not None else 0.0,
             ch.aa, ch.ab, ch.arod, ch.patm, ch.v0a, ch.v0b, ch.nrt, ch.r_line, ch.ps_source,
             dba, ama, lka, sca, dbb, amb, lkb, scb)
+        self.S: list = []
+        self.load()
+
+    def load(self) -> None:
+        """Take the state from ``mech`` and ``ch``."""
+        m, c = self.mech, self.ch
+        self.S = [m.q[1], m.qd[1], m.qdd[1], m._cos, m._sin, m._b, m._bp, m._x, m.load_N,
+                  m.friction_N, m.stop_N, m.fstate.stuck and m.karnopp, m.in_contact,
+                  c.pa, c.pb, c.spool_a, c.spool_b, c.va, c.vb, c.ps, c.supply_a_kg,
+                  c.supply_b_kg, c.exhaust_a_kg, c.exhaust_b_kg, c.supply_flow_kg_s]
+
+    def sync(self) -> None:
+        """Write the state back into ``mech`` and ``ch``."""
+        (q, w, qdd, cq, sq, b, bp, x, load, fric, fstop, stuck, contact, pa, pb, sa, sb,
+         va, vb, ps, sup_a, sup_b, exh_a, exh_b, sflow) = self.S
+        mech, ch = self.mech, self.ch
+        mech.q[1], mech.qd[1], mech.qdd[1] = q, w, qdd
+        mech._cos, mech._sin = cq, sq
+        mech._x, mech._b, mech._bp = x, b, bp
+        mech.x, mech.v = x, b * w
+        mech.load_N, mech.friction_N, mech.stop_N = load, fric, fstop
+        mech.fstate = _STUCK if stuck else _SLIP
+        mech.in_contact = contact
+        ch.pa, ch.pb, ch.spool_a, ch.spool_b = pa, pb, sa, sb
+        ch.va, ch.vb, ch.ps = va, vb, ps
+        ch.supply_a_kg, ch.supply_b_kg, ch.exhaust_a_kg, ch.exhaust_b_kg = \
+            sup_a, sup_b, exh_a, exh_b
+        ch.supply_flow_kg_s = sflow
 
     def run(self, n: int, h: float, ua: float, ub: float) -> None:
         """``n`` substeps of ``h`` seconds with valve commands ``ua``, ``ub`` (clamped V)."""
@@ -62,20 +103,13 @@ class KneeKernel:
         if h != ch._spool_h:
             ch.advance_spools(h, ch.spool_a, ch.spool_b)   # caches the factors only
         (fa, hma), (fb, hmb) = ch._spool_f
-        q, w = mech.q[1], mech.qd[1]
-        cq, sq = mech._cos, mech._sin
-        b, bp, x = mech._b, mech._bp, mech._x
+        S = self.S
+        (q, w, qdd, cq, sq, b, bp, x, load, fric, fstop, stuck, contact, pa, pb, sa, sb,
+         va, vb, ps, sup_a, sup_b, exh_a, exh_b, sflow) = S
         tau_m = mech.tau_muscle[1]
         bj = damp + mech.b_imp[1]
         kimp, qref = mech.k_imp[1], mech.q_ref[1]
-        pa, pb, sa, sb = ch.pa, ch.pb, ch.spool_a, ch.spool_b
-        va, vb, ps = ch.va, ch.vb, ch.ps
-        sup_a, sup_b, exh_a, exh_b = ch.supply_a_kg, ch.supply_b_kg, ch.exhaust_a_kg, \
-            ch.exhaust_b_kg
-        sflow = ch.supply_flow_kg_s
-        stuck = False
         sin, cos, sqrt, exp = math.sin, math.cos, math.sqrt, math.exp
-        fric = fstop = qdd = load = 0.0
         for _ in range(n):
             # ---------------------------------------------------- mechanics
             fp = pa * aa - pb * ab - patm * arod
@@ -261,16 +295,6 @@ class KneeKernel:
                 exh_b += ge * (ip - patm * h)
                 ms += m_s
             sflow = ms / h
-        # ---------------------------------------------------- write back
-        mech.q[1], mech.qd[1], mech.qdd[1] = q, w, qdd
-        mech._cos, mech._sin = cq, sq
-        mech._x, mech._b, mech._bp = x, b, bp
-        mech.x, mech.v = x, b * w
-        mech.load_N, mech.friction_N, mech.stop_N = load, fric, fstop
-        mech.fstate = _STUCK if stuck else _SLIP
-        mech.in_contact = fstop != 0.0 or q > hi or q < lo
-        ch.pa, ch.pb, ch.spool_a, ch.spool_b = pa, pb, sa, sb
-        ch.va, ch.vb, ch.ps = va, vb, ps
-        ch.supply_a_kg, ch.supply_b_kg, ch.exhaust_a_kg, ch.exhaust_b_kg = \
-            sup_a, sup_b, exh_a, exh_b
-        ch.supply_flow_kg_s = sflow
+        S[:] = (q, w, qdd, cq, sq, b, bp, x, load, fric, fstop, stuck,
+                fstop != 0.0 or q > hi or q < lo, pa, pb, sa, sb, va, vb, ps, sup_a, sup_b,
+                exh_a, exh_b, sflow)

@@ -143,12 +143,15 @@ class NervousSystem:
         self.f_up = 1.0 - math.exp(-self.period / mo.activation_tau_s)
         self.f_down = 1.0 - math.exp(-self.period / mo.deactivation_tau_s)
         self.f_load = 1.0 - math.exp(-self.period / mo.load_tau_s)
+        self.f_load_hold = 1.0 - math.exp(-self.period / mo.load_tau_hold_s)
         self._k0, self._b0 = mo.intrinsic_stiffness[1], mo.intrinsic_damping[1]
         self.reset(t0)
 
     def reset(self, t0: float) -> None:
         self.next_t = t0
-        self._hist: list[tuple] = []
+        self._hist: list = [None] * (self.delay_steps + 1)
+        self._hist_pos = 0
+        self._hist_full = False
         self.excitation = [0.0] * self.n
         self.activation = [0.0] * self.n
         # ring of the activations of the playing muscles, EMD deep
@@ -165,23 +168,31 @@ class NervousSystem:
     # ------------------------------------------------------------------ one update
     def update(self, t: float, q, qd, pad_torque: float) -> None:
         mo, mech = self.motor, self.mech
-        hist = self._hist
-        hist.append((q[0], q[1], q[2], qd[0], qd[1], qd[2], pad_torque))
-        if len(hist) > self.delay_steps + 1:
-            del hist[0]
-        d = hist[0]
+        # sensed state, reaction_delay_s ago (ring of delay_steps + 1 entries)
+        ring, pos = self._hist, self._hist_pos
+        ring[pos] = (q[0], q[1], q[2], qd[0], qd[1], qd[2], pad_torque)
+        pos += 1
+        if pos == len(ring):
+            pos = 0
+        self._hist_pos = pos
+        d = ring[pos] if self._hist_full or pos == 0 else ring[0]
+        if pos == 0:
+            self._hist_full = True
         intent = self.intent
         intent.update(t, q[1], d[1])
         phase = intent.phase
         qi, qdi, qddi = intent.reference(t)
-        if phase is Phase.HOLD or phase is Phase.MOVING:
+        if phase is Phase.MOVING:
             self.load += (d[6] - self.load) * self.f_load
+        elif phase is Phase.HOLD:
+            self.load += (d[6] - self.load) * self.f_load_hold
         active = phase is not Phase.RELAXED
         # knee moment arms (true model) at the current posture, and the capacity
         knee = q[1]
         arms = [f(knee) for f in self._k_fns]
+        kfm = self._k_fmax
         lo = hi = 0.0
-        for a, fm in zip(arms, self._k_fmax):
+        for a, fm in zip(arms, kfm):
             if a > 0.0:
                 hi += a * fm
             else:
@@ -189,12 +200,7 @@ class NervousSystem:
         frac = mo.capacity_fraction
         lo *= frac
         hi *= frac
-        if phase is Phase.RELAXED:
-            tau_k = 0.0
-            self.integral[1] = 0.0
-        elif phase is Phase.MVC:
-            tau_k = lo
-        else:
+        if phase is Phase.MOVING or phase is Phase.HOLD or phase is Phase.ENGAGE:
             e = qi - d[1]
             tau_k = (-mech.gravity_torque(qi) - self.mkk * qddi
                      - (mo.kp_Nm_rad * e + mo.kd_Nms_rad * (qdi - d[4]) + self.integral[1])
@@ -203,6 +209,11 @@ class NervousSystem:
                 tau_k -= intent.engage_effort(t)
             elif lo < tau_k < hi:
                 self.integral[1] += mo.ki_Nm_rad_s * e * self.period
+        elif phase is Phase.MVC:
+            tau_k = lo
+        else:                                   # RELAXED
+            tau_k = 0.0
+            self.integral[1] = 0.0
         if tau_k <= lo:
             tau_k = lo
             self.saturated = True
@@ -231,19 +242,22 @@ class NervousSystem:
             tau = self.model.moment_arms(q) @ np.array(fo)
             mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
         else:
-            fk = so_single_joint(arms, self._k_h, self._k_fmax, tau_k)
+            fk = so_single_joint(arms, self._k_h, kfm, tau_k)
             self.tau_command[1] = tau_k
             tk = 0.0
             j = 0
-            for i, f, fm, arm in zip(self._k_idx, fk, self._k_fmax, arms):
-                u, a = f / fm, act[i]
-                a += (u - a) * (up if u > a else down)
-                exc[i], act[i] = u, a
+            for i in self._k_idx:
+                fm = kfm[j]
+                u, a = fk[j] / fm, act[i]
+                if u != a:
+                    a += (u - a) * (up if u > a else down)
+                    exc[i] = u
+                    act[i] = a
                 if emd:
                     old[j], a = a, old[j]
                 f = a * fm
                 fo[i] = f
-                tk += f * arm
+                tk += f * arms[j]
                 j += 1
             mech.tau_muscle[1] = tk
         # intrinsic impedance of the active muscles about the intended trajectory

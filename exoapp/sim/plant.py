@@ -44,6 +44,7 @@ from exoapp.model.valve import clamp_voltage
 from exoapp.sim.config import PlantConfig
 from exoapp.sim.emg import EmgParams, EmgSynth
 from exoapp.sim.faults import FaultInjector, FaultSpec
+from exoapp.sim.kernel import STATE as KSTATE
 from exoapp.sim.kernel import KneeKernel, kernel_applies
 from exoapp.sim.mechanics import (ClampedMechanics, FreeRodMechanics, KneeMechanics,
                                   Leg3Mechanics, ViscousFriction)
@@ -93,6 +94,8 @@ _make_sample = _sample_factory()
 #: ticks between re-evaluations of the substep count (contact changes act at once)
 _RESUB_TICKS = 8
 _INF = math.inf
+_I_Q, _I_X, _I_LOAD, _I_CONTACT, _I_PA, _I_PB = (KSTATE.index(k) for k in (
+    "q", "x", "load", "contact", "pa", "pb"))
 
 
 class SimPlant:
@@ -209,6 +212,7 @@ class SimPlant:
         self._mass0 = self.chambers.masses_kg(self.mech.x)
         self._kernel = KneeKernel(self.mech, self.chambers) \
             if self.use_kernel and kernel_applies(self.mech, self.chambers) else None
+        self._dirty = False
         # subject
         self.ns = None
         if self.subject is not None:
@@ -272,6 +276,12 @@ class SimPlant:
         n = int(math.ceil(dt / h - 1e-9))
         return n if n > 0 else 1
 
+    def _sync(self) -> None:
+        """Bring ``mech``/``chambers`` up to date with the fused kernel's state."""
+        if self._dirty:
+            self._kernel.sync()
+            self._dirty = False
+
     def step(self, command: Command, dt: float) -> None:
         """Advance by ``dt`` seconds with ``command`` held (voltages clamped to 0-10 V,
         NaN -> the safe voltage, as the valve would see it)."""
@@ -283,31 +293,47 @@ class SimPlant:
             ua = clamp_voltage(ua)
         if not 0.0 <= ub <= 10.0:
             ub = clamp_voltage(ub)
-        mech = self.mech
         t = self.t
         ns = self.ns
         if ns is not None and t >= ns.next_t - 1e-12:
+            if self._dirty:
+                self._sync()
+            mech = self.mech
             while t >= ns.next_t - 1e-12:
                 ns.update(t, mech.q, mech.qd, -mech._b * mech.load_N if mech.attached else 0.0)
                 ns.next_t += ns.period
-        # substep count: re-evaluated every few ticks, and at once on a change of contact
-        self._resub -= 1
-        if self._resub <= 0 or mech.in_contact is not self._contact or dt != self._dt:
-            self._contact, self._dt, self._resub = mech.in_contact, dt, _RESUB_TICKS
-            self.substeps = self._substep_count(dt)
-        n = self.substeps
-        ch = self.chambers
-        if self._kernel is not None:
-            self._kernel.run(n, dt / n, ua, ub)
+        kern = self._kernel
+        if kern is not None:
+            S = kern.S
+            # substep count: re-evaluated every few ticks, and at once on a contact change
+            self._resub -= 1
+            if self._resub <= 0 or S[_I_CONTACT] is not self._contact or dt != self._dt:
+                self._sync()
+                self._contact, self._dt, self._resub = S[_I_CONTACT], dt, _RESUB_TICKS
+                self.substeps = self._substep_count(dt)
+            n = self.substeps
+            kern.run(n, dt / n, ua, ub)
+            self._dirty = True
+            self.t = t = t + dt
+            self.seq = k = self.seq + 1
+            self._readings = self._sensors_update(t, S[_I_LOAD], S[_I_PA], S[_I_PB], S[_I_X],
+                                                  S[_I_Q])
         else:
+            mech, ch = self.mech, self.chambers
+            self._resub -= 1
+            if self._resub <= 0 or mech.in_contact is not self._contact or dt != self._dt:
+                self._contact, self._dt, self._resub = mech.in_contact, dt, _RESUB_TICKS
+                self.substeps = self._substep_count(dt)
+            n = self.substeps
             h = dt / n
             for _ in range(n):
                 x0 = mech.x
                 mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
                 ch.advance(h, x0, mech.x, ua, ub)
-        self.t = t = t + dt
-        self.seq = k = self.seq + 1
-        self._readings = self._sensors_update(t, mech.load_N, ch.pa, ch.pb, mech.x, mech.q[1])
+            self.t = t = t + dt
+            self.seq = k = self.seq + 1
+            self._readings = self._sensors_update(t, mech.load_N, ch.pa, ch.pb, mech.x,
+                                                  mech.q[1])
         if self.emg is not None:
             if k >= self._emg_next:
                 self._emg_generate(k)
@@ -367,44 +393,54 @@ class SimPlant:
 
     @property
     def q(self) -> tuple[float, float, float]:
+        self._sync()
         return tuple(self.mech.q)
 
     @property
     def qd(self) -> tuple[float, float, float]:
+        self._sync()
         return tuple(self.mech.qd)
 
     @property
     def knee_angle_rad(self) -> float:
+        self._sync()
         return self.mech.q[1]
 
     @property
     def knee_velocity_rad_s(self) -> float:
+        self._sync()
         return self.mech.qd[1]
 
     @property
     def rod_position_m(self) -> float:
+        self._sync()
         return self.mech.x
 
     @property
     def pressure_a_Pa(self) -> float:
+        self._sync()
         return self.chambers.pa
 
     @property
     def pressure_b_Pa(self) -> float:
+        self._sync()
         return self.chambers.pb
 
     @property
     def piston_force_N(self) -> float:
+        self._sync()
         return self.chambers.force()
 
     @property
     def actuator_force_N(self) -> float:
         """True force through the rod into the leg (load-cell quantity; N, + = push)."""
+        self._sync()
         return self.mech.load_N
 
     @property
     def actuator_torque_Nm(self) -> float:
         """True actuator torque on the knee, ``-B F`` (N m, + = flexion)."""
+        self._sync()
         if not self.config.has_leg or not self.config.attach_actuator:
             return 0.0
         return -self.mech._b * self.mech.load_N
@@ -427,6 +463,7 @@ class SimPlant:
     def mechanical_energy_J(self) -> float:
         """Leg kinetic + potential energy (pelvis frame, V = 0 at hip height) plus the rod's
         kinetic energy, J (energy checks)."""
+        self._sync()
         m = self.mech
         e = self.leg.energy(m.q, m.qd) if self.leg is not None else 0.0
         if m.cyl is not None and getattr(m, "attached", True):
@@ -436,6 +473,7 @@ class SimPlant:
 
     def state(self) -> PlantState:
         """The full true state now."""
+        self._sync()
         m, ch, ns = self.mech, self.chambers, self.ns
         ma, mb = ch.masses_kg(m.x)
         has_leg = self.config.has_leg
@@ -466,6 +504,7 @@ class SimPlant:
 
     def air_mass_balance_kg(self) -> float:
         """(chamber masses now) - (at reset) - (supplied - exhausted): 0 for n = 1."""
+        self._sync()
         ch = self.chambers
         ma, mb = ch.masses_kg(self.mech.x)
         return (ma + mb - sum(self._mass0)

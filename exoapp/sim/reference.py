@@ -36,7 +36,7 @@ from scipy.integrate import solve_ivp
 from exoapp.io.channels import Command
 from exoapp.model.device import Device, load_device
 from exoapp.model.leg import LegModel
-from exoapp.model.pneumatics import piston_force, pressure_derivatives
+from exoapp.model.pneumatics import end_stop_force, piston_force, pressure_derivatives
 from exoapp.model.subject import load_subject
 from exoapp.model.valve import CENTRE_VOLTAGE_V, clamp_voltage, valve_mass_flow
 from exoapp.sim.config import PlantConfig
@@ -47,8 +47,9 @@ __all__ = ["AccuracyReport", "accuracy_check", "EnergyReport", "leg_energy",
 
 
 def default_command(t: float) -> Command:
-    """Step then sine on both valves (the accuracy check's default input)."""
-    e = 3.0 if t < 0.3 else 2.5 * math.sin(2 * math.pi * 1.5 * t) - 1.0
+    """Knee-mode input: a push step, then a pull sine (the knee swings through its range
+    and touches the stops)."""
+    e = 1.5 if t < 0.25 else -1.5 * math.sin(2 * math.pi * 1.0 * (t - 0.25))
     return Command.from_effort(e)
 
 
@@ -101,6 +102,8 @@ def _rhs_factory(dev: Device, cfg: PlantConfig, leg: LegModel | None):
 
     m = cyl.moving_mass_kg
     damp = cfg.joint_damping_Nms_rad
+    lo, hi = cfg.knee_rom_rad or (dev.limits.knee_min_rad, dev.limits.knee_max_rad)
+    k_rom, c_rom = cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad
 
     def rhs(t, y, ua, ub):
         q, w = y[4], y[5]
@@ -109,10 +112,17 @@ def _rhs_factory(dev: Device, cfg: PlantConfig, leg: LegModel | None):
         bp = (link.moment_arm(q + e) - link.moment_arm(q - e)) / (2 * e)
         x = link.rod_length(q)
         d, f = pneu(y, ua, ub, x, b * w)
+        f += end_stop_force(cyl, x, b * w)
         qq = [hip, q, ankle]
         g = float(leg.gravity(qq)[1])
         mkk = float(leg.mass_matrix(qq)[1, 1])
-        qdd = (-(g + damp * w) + b * (f - cv * b * w) - m * b * bp * w * w) / (mkk + m * b * b)
+        rom = 0.0                                   # the plant's range-of-motion stops
+        if q > hi:
+            rom = min(0.0, -k_rom * (q - hi) - c_rom * w)
+        elif q < lo:
+            rom = max(0.0, k_rom * (lo - q) - c_rom * w)
+        qdd = (-(g + damp * w) + rom + b * (f - cv * b * w) - m * b * bp * w * w) \
+            / (mkk + m * b * b)
         return d + [w, qdd]
     return rhs
 

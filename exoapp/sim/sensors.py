@@ -76,8 +76,11 @@ class SensorBank:
     def reset(self) -> None:
         self._ring: list = [None] * self.ring_n
         self.tick = -1
-        self._next_f = self._next_p = self._next_pos = -1.0
+        self._next_f = self._next_p = self._next_pos = self._next_daq = -1.0
         self.values = [self.patm, self.patm, 0.0, 0.0, _NAN]
+        self._bf, self._ba, self._bb = self.n_f.buf, self.n_pa.buf, self.n_pb.buf
+        self._nblock = self.n_f.block
+        self._ni = 0
 
     # ------------------------------------------------------------------ channel info
     def channel_limits(self, name: str) -> tuple[float, float, float]:
@@ -105,37 +108,39 @@ class SensorBank:
         ring = self._ring
         ring[tick % n] = (force, pa, pb, x, knee)
         vals = self.values
-        if t >= self._next_f or t >= self._next_p:
+        if t >= self._next_daq:
             old = ring[(tick - self.lat) % n] if tick >= self.lat else ring[0]
+            fl = math.floor
             if t >= self._next_f:
-                self._next_f = (t if self._next_f < 0 else self._next_f) + self.f_period
-                nf = self.n_f
-                i = nf.i
-                if i >= nf.block:
-                    nf.refill()
+                nf = self._next_f
+                self._next_f = (t if nf < 0.0 else nf) + self.f_period
+                i = self._ni
+                if i >= self._nblock:
+                    self._refill()
                     i = 0
-                nf.i = i + 1
-                v = old[0] + nf.buf[i]
+                self._ni = i + 1
+                v = old[0] + self._bf[i]
                 r = self.f_range
                 v = r if v > r else -r if v < -r else v
                 lsb = self.f_lsb
-                vals[2] = lsb * math.floor(v / lsb + 0.5)
+                vals[2] = lsb * fl(v / lsb + 0.5)
+            else:
+                i = self._ni
             if t >= self._next_p:
-                self._next_p = (t if self._next_p < 0 else self._next_p) + self.p_period
-                lsb, r, patm = self.p_lsb, self.p_range, self.patm
-                na, nb = self.n_pa, self.n_pb
-                i = na.i
-                if i >= na.block:
-                    na.refill()
-                    nb.refill()
+                np_ = self._next_p
+                self._next_p = (t if np_ < 0.0 else np_) + self.p_period
+                if self._ni == i and i >= self._nblock:
+                    self._refill()
                     i = 0
-                na.i = nb.i = i + 1
-                v = old[1] - patm + na.buf[i]
+                    self._ni = 1
+                lsb, r, patm = self.p_lsb, self.p_range, self.patm
+                v = old[1] - patm + self._ba[i]
                 v = r if v > r else 0.0 if v < 0.0 else v
-                vals[0] = patm + lsb * math.floor(v / lsb + 0.5)
-                v = old[2] - patm + nb.buf[i]
+                vals[0] = patm + lsb * fl(v / lsb + 0.5)
+                v = old[2] - patm + self._bb[i]
                 v = r if v > r else 0.0 if v < 0.0 else v
-                vals[1] = patm + lsb * math.floor(v / lsb + 0.5)
+                vals[1] = patm + lsb * fl(v / lsb + 0.5)
+            self._next_daq = self._next_f if self._next_f < self._next_p else self._next_p
         if t >= self._next_pos:
             self._next_pos = (t if self._next_pos < 0 else self._next_pos) + self.pos_period
             po = ring[(tick - self.pos_lat) % n] if tick >= self.pos_lat else ring[0]
@@ -150,6 +155,14 @@ class SensorBank:
                 vals[3] = res * math.floor(xr / res + 0.5)
                 vals[4] = _NAN
         return vals
+
+    def _refill(self) -> None:
+        """New noise blocks for the three DAQ sensor channels (one shared index)."""
+        for nb in (self.n_f, self.n_pa, self.n_pb):
+            nb.refill()
+        self._bf, self._ba, self._bb = self.n_f.buf, self.n_pa.buf, self.n_pb.buf
+        self._nblock = self.n_f.block
+        self._ni = 0
 
     # ------------------------------------------------------------------ EMG through the DAQ
     def quantize_emg(self, raw) -> list[float]:

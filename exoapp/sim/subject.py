@@ -13,8 +13,9 @@ Motor system (:class:`MotorParams`), physiologically motivated defaults:
 * Feedback on the intended trajectory, PD + slow integral, on the joint state as sensed
   ``reaction_delay_s`` ago (long-latency/voluntary loop, 60 ms) plus the internal model's
   gravity/inertia feedforward and a load compensation: the felt pad (actuator) torque,
-  delayed, low-pass filtered (``load_tau_s`` = 0.5 s: load adaptation is slower than the
-  reflex loop; a fast one forms a limit cycle with the device's force loop) and
+  delayed, low-pass filtered (``load_tau_s`` = 0.5 s while moving: load adaptation is
+  slower than the reflex loop, a fast one forms a limit cycle with the device's force
+  loop; ``load_tau_hold_s`` = 0.15 s while holding a posture, pushing against the pad) and
   compensated by the fraction ``load_compensation``. The torque is limited to the
   muscles' capacity at the posture.
 * Muscle: excitation = SO force / f_max; first-order activation (15 ms up, 50 ms down);
@@ -154,6 +155,7 @@ class MotorParams:
     reaction_delay_s: float = 0.06
     load_compensation: float = 1.0
     load_tau_s: float = 0.5
+    load_tau_hold_s: float = 0.15
     activation_tau_s: float = 0.015
     deactivation_tau_s: float = 0.05
     electromechanical_delay_s: float = 0.03
@@ -178,7 +180,8 @@ class MotorParams:
                         or not math.isfinite(x) or x < 0:
                     raise ConfigError(f"must be a finite number >= 0, got {v!r}",
                                       key=f"motor.{f.name}", value=v)
-        for k in ("activation_tau_s", "deactivation_tau_s", "ns_rate_Hz", "load_tau_s"):
+        for k in ("activation_tau_s", "deactivation_tau_s", "ns_rate_Hz", "load_tau_s",
+                  "load_tau_hold_s"):
             if getattr(self, k) <= 0:
                 raise ConfigError(f"must be > 0, got {getattr(self, k)!r}",
                                   key=f"motor.{k}", value=getattr(self, k))

@@ -191,3 +191,13 @@ def test_loop_process_reports_build_errors():
         assert res.stopped_by == "error" and "unknown controller 'nope'" in res.error
     finally:
         lp.close()
+
+
+def test_lockstep_refused_on_a_real_time_backend():
+    class Hardware(FirstOrderBackend):
+        supports_lockstep = False
+    b = Hardware().configure({})
+    loop = ControlLoop(b, ScriptedController(), ConstantReference(0.0),
+                       config=LoopConfig(lockstep=True))
+    with pytest.raises(ConfigError, match="real time only"):
+        loop.run(duration_s=0.01)
