@@ -125,7 +125,7 @@ class _SawTooth(Controller):
         self.pf = _PistonForceLoop(device)
         self.rate, self.max_N, self.rest_s = rate_N_s, max_N, rest_s
         self.threshold, self.teeth = threshold_m, teeth
-        self.events: list[float] = []
+        self.events: list[tuple[float, float]] = []   # (tooth direction, onset force)
         self.loop = None
         super().__init__(params=object())
 
@@ -145,7 +145,7 @@ class _SawTooth(Controller):
             x = inp.rod_position_m
             self.hist.append((t, x, f))
             if abs(x - self.x0) > self.threshold:
-                self.events.append(self._onset_force())
+                self.events.append((self.sign, self._onset_force()))
                 self.sign, self.phase, self.t0 = -self.sign, "rest", t
                 if len(self.events) >= self.teeth and self.loop is not None:
                     self.loop.stop()
@@ -181,8 +181,11 @@ def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None 
     ctrl = _SawTooth(dev, rate, fmax, rest_s, threshold_m, teeth)
     per_tooth = fmax / rate + rest_s
     _run(backend, ctrl, teeth * per_tooth * 1.5 + 1.0, dev, realtime, stop=True)
-    ev = np.array(ctrl.events)
-    push, pull = ev[ev > 0], ev[ev < 0]
+    # classify by the tooth's direction, not the force's sign: with an external load (a
+    # leg on the rod) a pull tooth can break away at a positive piston force
+    ev = np.array([f for _, f in ctrl.events])
+    dirs = np.array([d for d, _ in ctrl.events])
+    push, pull = ev[dirs > 0], ev[dirs < 0]
     if len(push) == 0 or len(pull) == 0:
         raise CalibrationError(f"no breakaway seen in both directions ({len(ev)} events)")
     fp, fn = float(np.mean(push)), float(np.mean(pull))

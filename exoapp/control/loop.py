@@ -19,6 +19,15 @@ same tick. SIGINT/SIGTERM (when run in the main thread) and any exception leave 
 (real time only) vents and latches ``watchdog`` if no tick completes for ``watchdog_s``
 (e.g. a plugin stuck in an endless loop). Garbage collection is frozen during the run.
 
+A *tick hook* (``hook=``; the session engine) plans each tick: ``hook.before(t, sample,
+rod_velocity)`` returns ``(reference_N, reference_rate_N_s, override)`` where ``override``
+is ``None`` (run the controller) or a Command that replaces the controller's output (e.g.
+SAFE in a state that must vent); ``hook.after(t, sample, command, output, timing)`` sees
+what was written (timing = deadline, start, end, lateness in s; the fault if latched).
+The hook never bypasses the supervisor: its override goes through ``filter()`` too, and a
+hook that raises is a ``plugin_error`` fault with the safe command. ``hook.finished``
+(True) ends the run (``stopped_by = "session"``).
+
 The non-real-time path: :meth:`ControlLoop.post` (thread-safe) or an ``inbox`` queue polled
 non-blockingly every ``command_poll_ticks`` ticks carries ``{"op": ...}`` messages:
 ``stop``, ``reset`` (operator fault reset), ``trip``, ``reference`` (``spec`` mapping).
@@ -96,10 +105,12 @@ class ControlLoop:
                  reference: Reference | dict[str, Any], *,
                  supervisor: SafetySupervisor | None = None,
                  config: LoopConfig | None = None, log: TickLog | None = None,
-                 telemetry: Any = None, inbox: Any = None, clock=time.perf_counter) -> None:
+                 telemetry: Any = None, inbox: Any = None, clock=time.perf_counter,
+                 hook: Any = None) -> None:
         self.backend = backend
         self.controller = controller
         self.reference = make_reference(reference)
+        self.hook = hook
         self.supervisor = supervisor or SafetySupervisor()
         self.config = config or LoopConfig()
         self.log = log if log is not None else TickLog()
@@ -216,6 +227,9 @@ class ControlLoop:
                 if self._stop:
                     stopped_by = "stop"
                     break
+                if self.hook is not None and self.hook.finished:
+                    stopped_by = "session"
+                    break
                 if cfg.stop_on_fault and self.supervisor.latched:
                     stopped_by = "fault"
                     break
@@ -248,15 +262,26 @@ class ControlLoop:
         b.sync(t)
         s = b.read()
         self.rod_velocity_m_s = self._velocity.update(s.t_s, s.rod_position_m)
-        ref = self.reference.value(t)
-        inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
-                              s.rod_position_m, self.rod_velocity_m_s, self.reference.rate(t))
-        err = cmd = None
+        hook = self.hook
+        err = cmd = override = None
+        if hook is not None:
+            try:
+                ref, rate, override = hook.before(t, s, self.rod_velocity_m_s)
+            except Exception as e:  # the planner's failure is a safety fault too
+                err, ref, rate, override = e, math.nan, 0.0, None
+        else:
+            ref, rate = self.reference.value(t), self.reference.rate(t)
         c0 = self._clock()
-        try:
-            cmd = self.controller.step(inp)
-        except Exception as e:  # a plugin's failure is a safety fault, not a crash
-            err = e
+        if override is not None:
+            cmd = override
+            self.controller.reset()        # no integrator wind-up while overridden
+        elif err is None:
+            inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
+                                  s.rod_position_m, self.rod_velocity_m_s, rate)
+            try:
+                cmd = self.controller.step(inp)
+            except Exception as e:  # a plugin's failure is a safety fault, not a crash
+                err = e
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
         # tick 0 is the warm-up (first plant step, caches): not judged for lateness
@@ -275,6 +300,8 @@ class ControlLoop:
         self.log.append(row)
         if self.telemetry is not None:
             self.telemetry.push(row)
+        if hook is not None:
+            hook.after(t, s, cmd, out, (deadline, start, end, lateness), fault)
 
     # ------------------------------------------------------------------ safety exits
     def _install_signals(self):

@@ -306,7 +306,6 @@ class CanBackend(Backend):
         if kind == "tx_full" and what == "send":
             if self._tx_fail_since is None:
                 self._tx_fail_since = now
-            self._flush_tx()
             if now - self._tx_fail_since > self.heartbeat_timeout_s:
                 self._latch(f"cannot transmit on {self.bus_label} for "
                             f"{(now - self._tx_fail_since) * 1e3:.0f} ms (send buffer full)")
@@ -316,6 +315,7 @@ class CanBackend(Backend):
             self._latch(f"{what} failed on {self.bus_label}: {type(e).__name__}: {e}")
 
     def _check_link(self) -> None:
+        """Raise if the link or the box failed; any failure latches (and flushes TX)."""
         from exoapp.io.can_protocol import ARMED, BOX_STATES, FAULT_CODES
 
         if self._link_fault is not None:
@@ -325,16 +325,18 @@ class CanBackend(Backend):
         for seen, what in ((self._hb_seen, "box heartbeat"),
                            (self._sensor_seen, "sensor sample")):
             if now - seen > tmo:
-                raise BackendTimeout(
-                    f"backend 'can': no valid {what} for {(now - seen) * 1e3:.1f} ms "
-                    f"(heartbeat timeout {tmo * 1e3:.0f} ms) on {self.bus_label}; rejected "
-                    f"frames: {self._rejected()}")
+                msg = (f"no valid {what} for {(now - seen) * 1e3:.1f} ms (heartbeat timeout "
+                       f"{tmo * 1e3:.0f} ms) on {self.bus_label}; rejected frames: "
+                       f"{self._rejected()}")
+                self._latch(msg)
+                raise BackendTimeout(f"backend 'can': {msg}")
         if self._arm and (self.box_state != ARMED or self.box_epoch != self._epoch):
-            raise BackendIOError(
-                f"backend 'can': the actuator box vented itself (state "
-                f"{BOX_STATES.get(self.box_state, self.box_state)}, fault "
-                f"{FAULT_CODES.get(self.box_fault, self.box_fault)}, epoch {self.box_epoch}, "
-                f"ours {self._epoch})")
+            msg = (f"the actuator box vented itself (state "
+                   f"{BOX_STATES.get(self.box_state, self.box_state)}, fault "
+                   f"{FAULT_CODES.get(self.box_fault, self.box_fault)}, epoch "
+                   f"{self.box_epoch}, ours {self._epoch})")
+            self._latch(msg)
+            raise BackendIOError(f"backend 'can': {msg}")
 
     # ------------------------------------------------------------------ sending
     def _send(self, role: str, values: dict[str, float]) -> bool:

@@ -72,8 +72,16 @@ class SimBackend(Backend):
         self.emg_muscles = tuple(self.plant.emg_muscles)
         self._command = SAFE_COMMAND
 
+    def _activate(self) -> None:
+        # each activation's loop clock starts at 0: map it onto the plant's own time so the
+        # plant continues (e.g. a calibration run, then the session) instead of stalling
+        self._offset = None
+
     def _sync(self, t_s: float) -> None:
-        dt = t_s - self.plant.t
+        if getattr(self, "_offset", None) is None:
+            # a clock that starts behind the plant is a new loop's: continue from here
+            self._offset = self.plant.t - t_s if t_s < self.plant.t - 1e-9 else 0.0
+        dt = t_s + self._offset - self.plant.t
         if dt > 1e-9:
             self.plant.step(self._command, dt)
 

@@ -142,6 +142,49 @@ class InverseSolver:
                 tau_m += a * (u if u < fmax[i] else fmax[i])
         return -passive_act - tau_m, f_d
 
+    def tick_forces(self, j: int, f_d: float, q, passive_act: float):
+        """Per-tick path that also returns every predicted muscle force.
+
+        One constrained joint only (else falls back to :meth:`solve`). Returns
+        (actuator torque, list of predicted forces in model order).
+        """
+        n = len(self._fmax)
+        if not self._single:
+            res = self.solve(self.model.names[j], f_d, q)
+            return res.actuator_torque_Nm, res.forces_N.tolist()
+        theta = q[self.act]
+        h, fmax = self._h, self._fmax
+        f_d = min(max(f_d, 0.0), fmax[j])
+        arms = [(i, fn(theta)) for i, fn in self._row_entries]
+        a_j = next((a for i, a in arms if i == j), 0.0)
+        forces = [0.0] * n
+        if a_j == 0.0:
+            return -passive_act, forces
+        lam = f_d / (a_j * h[j])
+        tau_m = 0.0
+        for i, a in arms:
+            u = a * h[i] * lam
+            if u > 0.0:
+                u = u if u < fmax[i] else fmax[i]
+                forces[i] = u
+                tau_m += a * u
+        return -passive_act - tau_m, forces
+
+    def forces_for_torque(self, q, tau_muscle_act: float) -> list[float]:
+        """Predicted muscle forces for a muscle torque at the actuated joint (one
+        constrained joint): the forward static optimization, exact (dual) form."""
+        from exoapp.optimize.static_opt import _solve_1d
+
+        theta = q[self.act]
+        a = np.zeros(len(self._fmax))
+        for i, fn in self._row_entries:
+            a[i] = fn(theta)
+        cap_lo = float(np.minimum(a * self.so.f_max, 0).sum())
+        cap_hi = float(np.maximum(a * self.so.f_max, 0).sum())
+        t = min(max(tau_muscle_act, cap_lo), cap_hi)
+        lam = _solve_1d(a, self.so.half_inv_w, self.so.f_max, t)
+        return np.clip(a * self.so.half_inv_w * lam, 0.0, self.so.f_max).tolist()
+
     # -- methods -------------------------------------------------------------------------
     def _exact(self, j, f_d, arms, p):
         so = self.so

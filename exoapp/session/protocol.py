@@ -335,7 +335,7 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
         raise r.fail(f"{pre}.indirect_reference_rad", "only for mode = 'indirect'", ref_knee)
     if mode is Mode.INDIRECT:
         if ref_knee is None:
-            ref_knee = 0.5 * (srng[0] + srng[1])
+            ref_knee = srng[0]   # "the value the direct method starts from" (Sec. 9.1)
         elif not srng[0] - _TOL <= ref_knee <= srng[1] + _TOL:
             raise r.fail(f"{pre}.indirect_reference_rad", f"outside the set's range "
                          f"[{srng[0]:.4g}, {srng[1]:.4g}] rad", ref_knee)

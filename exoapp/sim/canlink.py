@@ -32,6 +32,7 @@ class JammedBus(can.BusABC):
         self.bus_off = False
         self.queue: collections.deque = collections.deque()
         self.stale_delivered = 0
+        self.stale_frames: list[can.Message] = []
         self.flushes = 0
         self.channel_info = f"jammed({inner.channel_info})"
 
@@ -41,7 +42,9 @@ class JammedBus(can.BusABC):
     def unjam(self) -> None:
         self.jammed = self.bus_off = False
         while self.queue:
-            self.inner.send(self.queue.popleft())
+            msg = self.queue.popleft()
+            self.inner.send(msg)
+            self.stale_frames.append(msg)
             self.stale_delivered += 1
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

@@ -6,8 +6,10 @@ Per electrode muscle, the raw (amplified) signal is
 
     emg(t) = mvc_rms_V * a(t)^k * n(t)  +  noise_rms_V * w(t)  +  hum_V sin(2 pi f_hum t + phi)
 
-``n`` unit-variance Gaussian noise shaped by a Butterworth band-pass (``band_Hz``, default
-20-450 Hz: the surface-EMG band), ``a`` the muscle activation (the activation dynamics and
+``n`` unit-variance Gaussian noise with the classic surface-EMG spectrum (Shwedyk et al.
+1977; Hogan & Mann 1980): ``PSD(f) ~ f^2 / ((f^2 + f_l^2)(f^2 + f_h^2)^2)`` with
+``spectrum_Hz = (f_l, f_h) = (60, 120)`` Hz (power peaking near 70 Hz, median ~100 Hz),
+limited by the amplifier band ``band_Hz`` (20-450 Hz); ``a`` the muscle activation (the activation dynamics and
 the electromechanical delay live in the nervous system: the EMG follows the activation,
 the force follows it ``electromechanical_delay_s`` later), ``w`` white measurement noise of
 the amplifier/electrodes, plus optional mains hum. Blocks of ``block_s`` (10 ms) are made
@@ -36,7 +38,7 @@ from scipy import signal
 
 from exoapp.errors import ConfigError
 
-__all__ = ["EmgParams", "EmgSynth", "EnvelopeProcessor", "mvc_reference_V"]
+__all__ = ["EmgParams", "EmgSynth", "EnvelopeProcessor", "mvc_reference_V", "shaping_sos"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +47,8 @@ class EmgParams:
 
     mvc_rms_V: float = 1.0
     band_Hz: tuple[float, float] = (20.0, 450.0)
-    shaping_order: int = 2
+    spectrum_Hz: tuple[float, float] = (60.0, 120.0)
+    shaping_order: int = 1
     amplitude_exponent: float = 1.0
     noise_rms_V: float = 0.01
     hum_V: float = 0.0
@@ -66,6 +69,24 @@ class EmgParams:
                               key="emg.band_Hz", value=self.band_Hz)
         if self.block_s <= 0 or self.amplitude_exponent <= 0:
             raise ConfigError("block_s and amplitude_exponent must be > 0", key="emg")
+        fl, fh = self.spectrum_Hz
+        if not 0 < fl <= fh:
+            raise ConfigError(f"must be (f_l, f_h) with 0 < f_l <= f_h, got "
+                              f"{self.spectrum_Hz!r}", key="emg.spectrum_Hz",
+                              value=self.spectrum_Hz)
+
+
+def shaping_sos(params: EmgParams, fs: float) -> np.ndarray:
+    """SOS of the EMG shaping filter: ``s / ((s + w_l)(s + w_h)^2)`` (bilinear, pre-warped)
+    cascaded with a Butterworth band-pass of order ``shaping_order`` on ``band_Hz``."""
+    fl, fh = params.spectrum_Hz
+    warp = [2 * fs * math.tan(math.pi * f / fs) for f in (min(fl, 0.45 * fs),
+                                                           min(fh, 0.45 * fs))]
+    z, p, k = signal.bilinear_zpk([0.0], [-warp[0], -warp[1], -warp[1]], 1.0, fs)
+    shape = signal.zpk2sos(z, p, k)
+    band = signal.butter(params.shaping_order, _band(params.band_Hz, fs), btype="bandpass",
+                         fs=fs, output="sos")
+    return np.vstack([shape, band])
 
 
 def _band(band: tuple[float, float], fs: float) -> tuple[float, float]:
@@ -89,8 +110,7 @@ class EmgSynth:
         self.p, self.n, self.fs = params, int(n), float(fs)
         self.rng = rng
         self.block = max(1, int(round(params.block_s * fs)))
-        self.sos = signal.butter(params.shaping_order, _band(params.band_Hz, fs),
-                                 btype="bandpass", fs=fs, output="sos")
+        self.sos = shaping_sos(params, fs)
         imp = np.zeros(16384)
         imp[0] = 1.0
         self.gain = 1.0 / math.sqrt(float(np.sum(signal.sosfilt(self.sos, imp) ** 2)))

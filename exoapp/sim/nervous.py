@@ -184,7 +184,9 @@ class NervousSystem:
         qi, qdi, qddi = intent.reference(t)
         if phase is Phase.MOVING:
             self.load += (d[6] - self.load) * self.f_load
-        elif phase is Phase.HOLD:
+        elif phase is Phase.HOLD or phase is Phase.ENGAGE:
+            # ENGAGE too: the load felt while pushing against the machine's hold carries
+            # into the motion, so starting to move does not drop the effort
             self.load += (d[6] - self.load) * self.f_load_hold
         active = phase is not Phase.RELAXED
         # knee moment arms (true model) at the current posture, and the capacity
@@ -206,7 +208,8 @@ class NervousSystem:
                      - (mo.kp_Nm_rad * e + mo.kd_Nms_rad * (qdi - d[4]) + self.integral[1])
                      - mo.load_compensation * self.load)
             if phase is Phase.ENGAGE:
-                tau_k -= intent.engage_effort(t)
+                # push at least with the intended effort (beyond the felt load)
+                tau_k -= max(0.0, intent.engage_effort(t) - mo.load_compensation * self.load)
             elif lo < tau_k < hi:
                 self.integral[1] += mo.ki_Nm_rad_s * e * self.period
         elif phase is Phase.MVC:

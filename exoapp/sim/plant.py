@@ -94,8 +94,8 @@ _make_sample = _sample_factory()
 #: ticks between re-evaluations of the substep count (contact changes act at once)
 _RESUB_TICKS = 8
 _INF = math.inf
-_I_Q, _I_X, _I_LOAD, _I_CONTACT, _I_PA, _I_PB = (KSTATE.index(k) for k in (
-    "q", "x", "load", "contact", "pa", "pb"))
+_I_Q, _I_W, _I_B, _I_X, _I_LOAD, _I_CONTACT, _I_PA, _I_PB = (KSTATE.index(k) for k in (
+    "q", "w", "b", "x", "load", "contact", "pa", "pb"))
 
 
 class SimPlant:
@@ -213,6 +213,9 @@ class SimPlant:
         self._kernel = KneeKernel(self.mech, self.chambers) \
             if self.use_kernel and kernel_applies(self.mech, self.chambers) else None
         self._dirty = False
+        self._clamped = cfg.mechanics == "clamped"
+        if self._clamped:
+            self.mech.load_N = self.chambers.force()
         # subject
         self.ns = None
         if self.subject is not None:
@@ -264,9 +267,9 @@ class SimPlant:
                               if channel is not None and f.channel != channel]
 
     # ------------------------------------------------------------------ stepping
-    def _substep_count(self, dt: float) -> int:
+    def _substep_count(self, dt: float, limits: tuple[float, float] | None = None) -> int:
         cfg = self.config
-        omega, rate = self.mech.omega_max(self.chambers.stiffness())
+        omega, rate = limits or self.mech.omega_max(self.chambers.stiffness())
         h = cfg.max_substep_s
         sf = cfg.stability_factor
         if omega * h > sf:
@@ -295,22 +298,27 @@ class SimPlant:
             ub = clamp_voltage(ub)
         t = self.t
         ns = self.ns
-        if ns is not None and t >= ns.next_t - 1e-12:
-            if self._dirty:
-                self._sync()
-            mech = self.mech
-            while t >= ns.next_t - 1e-12:
-                ns.update(t, mech.q, mech.qd, -mech._b * mech.load_N if mech.attached else 0.0)
-                ns.next_t += ns.period
         kern = self._kernel
+        if ns is not None and t >= ns.next_t - 1e-12:
+            mech = self.mech
+            if kern is not None:          # the knee state straight from the kernel
+                S = kern.S
+                q = (mech.q[0], S[_I_Q], mech.q[2])
+                qd = (0.0, S[_I_W], 0.0)
+                pad = -S[_I_B] * S[_I_LOAD]
+            else:
+                q, qd = mech.q, mech.qd
+                pad = -mech._b * mech.load_N if mech.attached else 0.0
+            while t >= ns.next_t - 1e-12:
+                ns.update(t, q, qd, pad)
+                ns.next_t += ns.period
         if kern is not None:
             S = kern.S
             # substep count: re-evaluated every few ticks, and at once on a contact change
             self._resub -= 1
             if self._resub <= 0 or S[_I_CONTACT] is not self._contact or dt != self._dt:
-                self._sync()
                 self._contact, self._dt, self._resub = S[_I_CONTACT], dt, _RESUB_TICKS
-                self.substeps = self._substep_count(dt)
+                self.substeps = self._substep_count(dt, kern.omega_max())
             n = self.substeps
             kern.run(n, dt / n, ua, ub)
             self._dirty = True
@@ -330,6 +338,8 @@ class SimPlant:
                 x0 = mech.x
                 mech.advance(h, ch.pa * ch.aa - ch.pb * ch.ab - ch.patm * ch.arod)
                 ch.advance(h, x0, mech.x, ua, ub)
+            if self._clamped:          # the clamp reads the piston force at the tick's end
+                mech.load_N = ch.force()
             self.t = t = t + dt
             self.seq = k = self.seq + 1
             self._readings = self._sensors_update(t, mech.load_N, ch.pa, ch.pb, mech.x,

@@ -111,28 +111,22 @@ class SensorBank:
         if t >= self._next_daq:
             old = ring[(tick - self.lat) % n] if tick >= self.lat else ring[0]
             fl = math.floor
+            i = self._ni
+            if i >= self._nblock:
+                self._refill()
+                i = 0
+            self._ni = i + 1
             if t >= self._next_f:
                 nf = self._next_f
                 self._next_f = (t if nf < 0.0 else nf) + self.f_period
-                i = self._ni
-                if i >= self._nblock:
-                    self._refill()
-                    i = 0
-                self._ni = i + 1
                 v = old[0] + self._bf[i]
                 r = self.f_range
                 v = r if v > r else -r if v < -r else v
                 lsb = self.f_lsb
                 vals[2] = lsb * fl(v / lsb + 0.5)
-            else:
-                i = self._ni
             if t >= self._next_p:
                 np_ = self._next_p
                 self._next_p = (t if np_ < 0.0 else np_) + self.p_period
-                if self._ni == i and i >= self._nblock:
-                    self._refill()
-                    i = 0
-                    self._ni = 1
                 lsb, r, patm = self.p_lsb, self.p_range, self.patm
                 v = old[1] - patm + self._ba[i]
                 v = r if v > r else 0.0 if v < 0.0 else v

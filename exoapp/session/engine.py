@@ -1,0 +1,399 @@
+"""The session engine: the per-tick planner that drives one session through its states.
+
+It is the control loop's *tick hook* (:class:`exoapp.control.loop.ControlLoop`, ``hook=``):
+each tick, ``before()`` estimates the knee state from the rod (through the linkage), updates
+the target muscle's EMG envelope, advances the state machine (:mod:`exoapp.session.states`)
+and returns the desired actuator (cylinder) force for the controller - or the safe command
+where the state must vent. ``after()`` records the tick. It never writes to the backend and
+never sees the valves: every command still goes through the safety supervisor.
+
+What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
+
+* ``DITHER``: zero force (the controller's dither keeps the rod from sticking).
+* ``WAIT_EMG``: the machine holds the leg where it is while the subject engages the target
+  muscle: the start load (the force that gives the set's desired muscle force at the start
+  posture) ramped in over ``engage_ramp_s``, plus an impedance about the rod position at
+  entry, ``K (x0 - x) - D xdot`` (``hold_stiffness_N_m``, ``hold_damping_N_s_m``; x low-
+  pass filtered), so the leg stays put whether the subject pushes less or more. The EMG
+  counts only once the start load is fully in. When the target muscle's EMG envelope stays above the
+  threshold (fraction of MVC) for the hold time, tracking starts. A missing (NaN) or
+  implausible (above ``emg_max_frac`` x MVC, or stuck flat) EMG is a fault, not a trigger.
+* ``TRACK``: direct mode: per tick the profile's desired force at the current state, the
+  exact inverse (quasi-static Eq. 14 with the velocity terms), the linkage to cylinder
+  force. Indirect mode (Sec. 9.1): the knee muscle torque held constant at the value the
+  direct method starts from. A repetition is counted when the knee has reached the end of
+  the range and come back to the start. Entering TRACK blends from the hold force to the
+  profile's over ``blend_s`` (bumpless transfer).
+* ``REST``: zero force (``rest_action = "zero_force"``), faded out over ``unload_s`` from
+  the force the set ended with, or that force held (``"hold"``).
+
+A simulated backend (one with a ``plant``) additionally gets the virtual subject's intent
+(relax, engage, start the repetitions) and gives ground truth (true muscle forces, true knee
+angle) for the recording; on hardware those columns are NaN and the person follows the
+operator's instructions instead.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+from typing import Any
+
+from exoapp.control.safety import cause_code
+from exoapp.io.channels import SAFE_COMMAND
+from exoapp.profile.api import ProfileState
+from exoapp.session.codes import Direction, Mode, State
+from exoapp.session.columns import session_columns
+from exoapp.session.states import SessionMachine
+
+#: the rig's posture (hip, ankle) when the protocol does not say: seated, hip flexed 90 deg
+SEATED_HIP_RAD = math.pi / 2
+EDGE_TOL_RAD = 0.04          # how close to a range end counts as "reached"
+
+
+class SessionEngine:
+    """Per-tick planner for one session (see the module doc)."""
+
+    def __init__(self, protocol, *, model, leg, device, inverse, backend, recorder=None,
+                 emg_processor=None, posture=(SEATED_HIP_RAD, 0.0),
+                 hold_stiffness_N_m=1.5e4, hold_damping_N_s_m=800.0, engage_ramp_s=1.5,
+                 hold_filter_s=0.02, blend_s=0.4, unload_s=1.0,
+                 emg_max_frac=3.0, rep_timeout_s=60.0, stop_at_end=True):
+        self.p = protocol
+        self.model, self.leg, self.device, self.inv = model, leg, device, inverse
+        self.link = device.linkage
+        self.backend = backend
+        self.plant = getattr(backend, "plant", None)
+        self.recorder = recorder
+        self.hip, self.ankle = float(posture[0]), float(posture[1])
+        self.hold_k, self.hold_d = hold_stiffness_N_m, hold_damping_N_s_m
+        self.engage_ramp_s, self.hold_filter_s = engage_ramp_s, hold_filter_s
+        self._xf = self._t_prev = math.nan
+        self.blend_s, self.unload_s = blend_s, unload_s
+        self._track_t0, self._F_enter = -math.inf, 0.0
+        self._F_start = 0.0
+        self._x_hold = math.nan
+        self._x = self._xv = math.nan
+        self.emg_max_frac = emg_max_frac
+        self.rep_timeout_s = rep_timeout_s
+        self.stop_at_end = stop_at_end
+        self.j = model.index(protocol.target_muscle)
+        self.names = model.names
+        self.emg_names = tuple(backend.emg_muscles)
+        self.emg = emg_processor                      # {muscle: EnvelopeProcessor}
+        self.emg_target = (self.emg_names.index(protocol.target_muscle)
+                           if protocol.target_muscle in self.emg_names else None)
+        self.ctx = protocol.session_context()
+        self.machine = SessionMachine(self.ctx, on_transition=self._on_transition)
+        self.columns = session_columns(self.names, self.emg_names)
+        self._ops: collections.deque = collections.deque()
+        self.finished = False
+        self.outcome = "running"
+        self.faults: list[dict[str, Any]] = []
+        # per-tick state
+        self.knee = self.knee_v = math.nan
+        self.env = [0.0] * len(self.emg_names)
+        self.f_des = self.f_pred = self.tau_des = self.F_des = 0.0
+        self.preds = [0.0] * len(self.names)
+        self.direction = 0
+        self._state_t0 = 0.0
+        self._reached_end = False
+        self._rep_t0 = 0.0
+        self._tau_m_indirect = None
+        self._last_F = 0.0
+        self._env_flat = 0
+        self._prev_env = None
+        self.supervisor = None                        # set by the runner (fault reset)
+
+    # ------------------------------------------------------------------ operator path
+    def request(self, trigger: str, reason: str = "operator") -> None:
+        """Queue an operator trigger (thread-safe); handled at the start of a tick."""
+        self._ops.append((trigger, reason))
+
+    @property
+    def state(self) -> State:
+        return self.machine.state
+
+    def current_set(self):
+        i = min(self.ctx.set_index, len(self.p.sets) - 1)
+        return self.p.sets[i]
+
+    # ------------------------------------------------------------------ the tick
+    def before(self, t: float, s, rod_v: float):
+        ctx = self.ctx
+        ctx.now_s = t
+        self._estimate(s, rod_v)
+        self._update_emg(t, s)
+        while self._ops:
+            trig, reason = self._ops.popleft()
+            if trig == "reset" and self.supervisor is not None:
+                self.supervisor.reset()
+                ctx.fault_cause = None
+            self.machine.fire(trig, reason=reason)
+        sup = self.supervisor
+        if sup is not None and sup.latched and self.machine.state is not State.FAULT:
+            ctx.fault_cause = sup.fault.cause
+            self.machine.fire("fault", reason=str(sup.fault), cause=sup.fault.cause)
+        self.machine.poll()
+        st = self.machine.state
+        if st is State.TRACK:
+            self._track_progress(t)
+        st = self.machine.state
+        self._apply_state_end(st)
+        ref = self._reference(st, t)
+        if not self.machine.actuator_allowed() or not math.isfinite(ref):
+            return 0.0, 0.0, SAFE_COMMAND
+        self._last_F = ref
+        return ref, 0.0, None
+
+    def after(self, t, s, cmd, out, timing, fault) -> None:
+        rec = self.recorder
+        if rec is None:
+            return
+        st = self.machine.state
+        nan = math.nan
+        cs = self.current_set()
+        row = [t, float(int(st)), float(cs.index + 1), float(self.ctx.rep), float(self.direction),
+               float(int(cs.mode)), s.pressure_a_Pa, s.pressure_b_Pa, s.force_N,
+               s.rod_position_m, self.knee, self.knee_v, out.valve_a_V, out.valve_b_V,
+               self.F_des, self.tau_des, self.f_des, self.f_pred]
+        row += self.preds
+        plant = self.plant
+        if plant is not None:
+            row += list(plant.muscle_forces_N)
+            row.append(plant.knee_angle_rad)
+        else:
+            row += [nan] * len(self.names)
+            row.append(nan)
+        row += list(s.emg_V) if len(s.emg_V) == len(self.emg_names) else [nan] * len(self.emg_names)
+        row += self.env
+        row += [timing[0], timing[1], timing[2],
+                float(cause_code(fault.cause) if fault is not None else 0)]
+        rec.append(row)
+        if rec.alarm and self.machine.state is not State.FAULT:
+            self.ctx.fault_cause = "recorder"
+            self.machine.fire("fault", reason=f"recording alarm: {rec.alarm}",
+                              cause="recorder")
+
+    # ------------------------------------------------------------------ estimation
+    def _estimate(self, s, rod_v: float) -> None:
+        k = s.knee_angle_rad
+        if not math.isfinite(k):
+            x = s.rod_position_m
+            if math.isfinite(x):
+                try:
+                    k = self.link.knee_angle(x, clamp=True)
+                except Exception:
+                    k = math.nan
+        self.knee = k
+        self._x, self._xv = s.rod_position_m, rod_v
+        if math.isfinite(s.rod_position_m):
+            if not math.isfinite(self._xf):
+                self._xf = s.rod_position_m
+            dt = max(0.0, s.t_s - self._t_prev) if math.isfinite(self._t_prev) else 0.0
+            a = dt / (dt + self.hold_filter_s) if self.hold_filter_s > 0 else 1.0
+            self._xf += a * (s.rod_position_m - self._xf)
+        self._t_prev = s.t_s
+        if math.isfinite(k) and math.isfinite(rod_v):
+            self.knee_v = self.link.knee_velocity(k, rod_v)
+        else:
+            self.knee_v = math.nan
+        v = self.knee_v
+        self.direction = 0 if not math.isfinite(v) or abs(v) < 0.05 else (1 if v > 0 else -1)
+
+    def _update_emg(self, t: float, s) -> None:
+        procs = self.emg
+        if procs is None:
+            return
+        raw = s.emg_V
+        for i, name in enumerate(self.emg_names):
+            x = raw[i] if i < len(raw) else math.nan
+            self.env[i] = procs[name].update_mvc(x) if math.isfinite(x) else math.nan
+        if self.emg_target is None:
+            return
+        e = self.env[self.emg_target]
+        ctx = self.ctx
+        if self.machine.state is State.WAIT_EMG:
+            bad = self._emg_implausible(e)
+            if bad:
+                ctx.fault_cause = "emg"
+                self.machine.fire("fault", reason=bad, cause="emg")
+                return
+            thr = self.current_set().threshold_frac_mvc
+            loaded = t - self._state_t0 >= self.engage_ramp_s   # the start load is in
+            if e >= thr and loaded:
+                if ctx.emg_above_since_s is None:
+                    ctx.emg_above_since_s = t
+            else:
+                ctx.emg_above_since_s = None
+        else:
+            ctx.emg_above_since_s = None
+
+    def _emg_implausible(self, e: float) -> str | None:
+        if not math.isfinite(e):
+            return "EMG of the target muscle is missing (NaN): electrode off or no signal"
+        if e > self.emg_max_frac:
+            return (f"EMG of the target muscle is implausible ({e:.2f} x MVC > "
+                    f"{self.emg_max_frac:g}): check the electrodes and the MVC level")
+        self._env_flat = self._env_flat + 1 if self._prev_env == e else 0
+        self._prev_env = e
+        if self._env_flat > 200:
+            return "EMG of the target muscle is flat (stuck signal)"
+        return None
+
+    # ------------------------------------------------------------------ state logic
+    def _on_transition(self, rec) -> None:
+        if self.recorder is not None:
+            d = rec.as_dict()
+            d.pop("t_s", None)
+            self.recorder.event("transition", rec.t_s, **d)
+        dest = State(rec.dest) if not isinstance(rec.dest, State) else rec.dest
+        self._state_t0 = rec.t_s
+        intent = self.plant.intent if self.plant is not None and \
+            self.plant.subject is not None else None
+        if dest is State.WAIT_EMG:
+            self._tau_m_indirect = None
+            self._x_hold = self._xf
+            self._F_start = self._start_force(self.current_set())
+            if intent is not None:
+                # the virtual subject engages as hard as the set's start asks
+                effort = abs(self._start_muscle_torque(self.current_set()))
+                intent.params = dataclasses.replace(intent.params, engage_torque_Nm=effort)
+                intent.engage()
+        elif dest is State.TRACK:
+            self._reached_end = False
+            self._rep_t0 = rec.t_s
+            if rec.source is State.WAIT_EMG or rec.source is State.PAUSED:
+                self._track_t0, self._F_enter = rec.t_s, self._last_F
+            if rec.source is State.WAIT_EMG or rec.source == State.WAIT_EMG:
+                if intent is not None:
+                    intent.start(self.current_set().repetitions)
+        elif dest in (State.REST, State.DITHER):
+            self._F_enter = self._last_F
+            if intent is not None:
+                intent.hold()
+        elif dest in (State.FAULT, State.ABORTED, State.PAUSED, State.IDLE, State.DONE):
+            if intent is not None:
+                intent.relax() if dest is not State.DONE else intent.hold()
+        if dest is State.FAULT:
+            self.faults.append({"t_s": rec.t_s, "cause": self.ctx.fault_cause,
+                                "reason": rec.reason})
+
+    def _apply_state_end(self, st: State) -> None:
+        if not self.stop_at_end:
+            return
+        if st is State.DONE:
+            self.finished, self.outcome = True, "completed"
+        elif st is State.ABORTED:
+            self.finished, self.outcome = True, "aborted"
+        elif st is State.FAULT:
+            self.finished, self.outcome = True, "fault"
+
+    def _track_progress(self, t: float) -> None:
+        cs = self.current_set()
+        lo, hi = cs.range_rad
+        k = self.knee
+        if not math.isfinite(k):
+            return
+        if not self._reached_end and k >= hi - EDGE_TOL_RAD:
+            self._reached_end = True
+        elif self._reached_end and k <= lo + EDGE_TOL_RAD:
+            self._reached_end = False
+            self._rep_t0 = t
+            self.machine.fire("rep_done", reason=f"repetition {self.ctx.rep + 1} done")
+            return
+        if t - self._rep_t0 > self.rep_timeout_s:
+            self.ctx.fault_cause = "stall"
+            self.machine.fire("fault", reason=f"no repetition completed in "
+                              f"{self.rep_timeout_s:g} s (subject blocked?)", cause="stall")
+
+    def _reference(self, st: State, t: float) -> float:
+        self.tau_des = self.f_des = self.f_pred = 0.0
+        if st is State.WAIT_EMG:
+            x, v = self._xf, self._xv
+            if not math.isfinite(self._x_hold):
+                self._x_hold = x
+            ramp = min(1.0, (t - self._state_t0) / self.engage_ramp_s) \
+                if self.engage_ramp_s > 0 else 1.0
+            F = ramp * self._F_start + self.hold_k * (self._x_hold - x) \
+                - self.hold_d * (v if math.isfinite(v) else 0.0)
+            lim = self.p.limits.max_force_N
+            self.F_des = min(max(F, -lim), lim)
+            return self.F_des
+        if st is State.TRACK:
+            F = self._desired_force(t)
+            blend = (t - self._track_t0) / self.blend_s if self.blend_s > 0 else 1.0
+            if blend < 1.0 and math.isfinite(F):   # bumpless hand-over from the hold
+                F = self._F_enter + (F - self._F_enter) * max(0.0, blend)
+                self.F_des = F
+            return F
+        if st is State.REST:
+            if self.p.rest_action == "hold":
+                return self._F_enter
+            # unload gently: the subject is still pushing when the set ends
+            fade = 1.0 - (t - self._state_t0) / self.unload_s if self.unload_s > 0 else 0.0
+            self.F_des = self._F_enter * max(0.0, fade)
+            return self.F_des
+        self.F_des = 0.0
+        return 0.0
+
+    def _desired_force(self, t: float) -> float:
+        """Cylinder force for the current set at the current state (direct or indirect)."""
+        cs = self.current_set()
+        k = self.knee
+        if not math.isfinite(k):
+            self.F_des = math.nan
+            return math.nan
+        lo, hi = cs.range_rad
+        kq = min(max(k, lo), hi)                      # profiles are defined on their ROM
+        v = self.knee_v if math.isfinite(self.knee_v) else 0.0
+        q = (self.hip, kq, self.ankle)
+        p_act = float(self.leg.passive_torque(q, (0.0, v, 0.0))[1])
+        if cs.mode is Mode.INDIRECT:
+            if self._tau_m_indirect is None:
+                self._tau_m_indirect = self._indirect_torque(cs)
+            tau_m = self._tau_m_indirect
+            self.preds = self.inv.forces_for_torque(q, tau_m)
+            self.f_des = self._profile_force(cs, kq, v, t)
+            self.f_pred = self.preds[self.j]
+            tau = -p_act - tau_m
+        else:
+            f_d = self._profile_force(cs, kq, v, t)
+            tau, self.preds = self.inv.tick_forces(self.j, f_d, q, p_act)
+            self.f_des, self.f_pred = f_d, self.preds[self.j]
+        self.tau_des = tau
+        F = self.link.force_from_torque(kq, tau)
+        self.F_des = F
+        return F
+
+    def _profile_force(self, cs, knee: float, v: float, t: float) -> float:
+        d = self.direction
+        st = ProfileState(knee_rad=knee, knee_velocity_rad_s=v, time_s=max(0.0, t - self._rep_t0),
+                          repetition=self.ctx.rep, set_index=cs.index,
+                          direction=Direction(d) if d else None)
+        return float(cs.profile_impl.desired(st, cs.parameters)[self.p.target_muscle])
+
+    def _indirect_torque(self, cs) -> float:
+        """The knee muscle torque the direct method starts from (thesis Sec. 9.1)."""
+        k0 = cs.indirect_reference_rad if cs.indirect_reference_rad is not None \
+            else cs.range_rad[0]
+        return self._start_muscle_torque(cs, k0)
+
+    def _start_force(self, cs) -> float:
+        """Cylinder force that gives the set's desired muscle force at the start, at rest."""
+        k0 = cs.range_rad[0]
+        q = (self.hip, k0, self.ankle)
+        p0 = float(self.leg.passive_torque(q, (0.0, 0.0, 0.0))[1])
+        tau, _ = self.inv.tick_forces(self.j, self._profile_force(cs, k0, 0.0, 0.0), q, p0)
+        return self.link.force_from_torque(k0, tau)
+
+    def _start_muscle_torque(self, cs, k0: float | None = None) -> float:
+        """Knee muscle torque that gives the set's desired force at knee ``k0`` (default
+        the start of the range), at rest."""
+        k0 = cs.range_rad[0] if k0 is None else k0
+        q = (self.hip, k0, self.ankle)
+        f0 = self._profile_force(cs, k0, 0.0, 0.0)
+        p0 = float(self.leg.passive_torque(q, (0.0, 0.0, 0.0))[1])
+        tau_act, _ = self.inv.tick_forces(self.j, f0, q, p0)
+        return -p0 - tau_act

@@ -1,0 +1,275 @@
+"""Run one session of a protocol on a backend, headless: the glue of the session layer.
+
+:func:`run_session` builds everything from a :class:`~exoapp.session.protocol.Protocol`
+(model, subject, device, inverse solver, backend, controller, safety supervisor, recorder),
+then runs the session:
+
+1. EMG normalization: the MVC level of the target muscle comes from the calibration file
+   (``[emg] mvc_V``); on the simulator, without one, from the virtual subject's EMG model
+   (:func:`exoapp.sim.emg.mvc_reference_V`: the envelope an isometric MVC trial of that
+   subject gives through the same filter). On hardware without a calibrated MVC level the
+   session is refused before any actuation.
+2. Stiction: from the calibration file if valid, else the slow saw-tooth breakaway test of
+   :func:`exoapp.control.calibration.calibrate_stiction` through the bus (state
+   CALIBRATE_STICTION), the subject relaxed.
+3. The session loop: :class:`~exoapp.control.loop.ControlLoop` with the
+   :class:`~exoapp.session.engine.SessionEngine` as its tick hook, until done, aborted or
+   faulted (or a signal: the loop vents on the way out either way).
+
+Every path out leaves the valves vented (the loop's ``finally``), the recorder closed with
+the outcome, and the backend closed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import math
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from exoapp.errors import ConfigError
+
+__all__ = ["SessionResult", "run_session", "build_subject"]
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    directory: str | None
+    outcome: str                 # completed | aborted | fault | interrupted | calibration_failed
+    faults: tuple[dict, ...]
+    sim_time_s: float
+    wall_s: float
+    subject: str
+
+
+def build_subject(protocol, base=None):
+    """The virtual subject's intent from the protocol: its range, speed, repetitions."""
+    from exoapp.sim.subject import VirtualSubject
+
+    vs = base if base is not None else VirtualSubject()
+    lo, hi = protocol.range_rad
+    intent = dataclasses.replace(vs.intent, start_rad=lo, end_rad=hi,
+                                 velocity_rad_s=protocol.knee_velocity_rad_s,
+                                 autostart_s=None)
+    return dataclasses.replace(vs, intent=intent)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "session"
+
+
+def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | None = None,
+                realtime: bool = False, backend=None, record: bool | None = None,
+                progress: Callable[[Any], None] | None = None,
+                max_duration_s: float | None = None, on_engine=None) -> SessionResult:
+    """Run one session (module doc). ``subject`` a VirtualSubject for the simulator;
+    ``backend`` an already configured backend (else built from the protocol);
+    ``progress(engine)`` is called about twice a second of session time; ``on_engine``
+    receives the engine before the loop starts (the UI's handle for operator triggers)."""
+    import time
+
+    from exoapp.control.calibration import CalibrationError, calibrate_stiction
+    from exoapp.control.controller import load_controller
+    from exoapp.control.loop import ControlLoop, LoopConfig
+    from exoapp.control.safety import SafetyLimits, SafetySupervisor
+    from exoapp.io.registry import open_backend
+    from exoapp.model.device import device_hash, load_device
+    from exoapp.model.leg import LegModel
+    from exoapp.model.muscles import ModelWarning, load_model
+    from exoapp.model.subject import load_subject
+    from exoapp.optimize.bank import digest_of
+    from exoapp.optimize.inverse import InverseSolver
+    from exoapp.session.columns import session_columns
+    from exoapp.session.engine import SEATED_HIP_RAD, SessionEngine
+    from exoapp.session.protocol import protocol_to_dict
+    from exoapp.session.recorder import Recorder
+    from exoapp.sim.emg import EnvelopeProcessor, mvc_reference_V
+
+    wall0 = time.perf_counter()
+    p = protocol
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        model = load_model(p.model)
+    body = load_subject(p.subject)
+    leg = LegModel(body)
+    device = load_device(p.device)
+    inverse = InverseSolver(model, leg, constrained_joints=p.constrained_joints)
+    posture = (SEATED_HIP_RAD, 0.0)
+    vsubj = None
+    own_backend = backend is None
+    if own_backend:
+        config = dict(p.backend_options)
+        if p.backend == "sim":
+            vsubj = build_subject(p, subject)
+            plant = dict(config.pop("plant", {}) or {})
+            plant.setdefault("emg_muscles", (p.target_muscle,))
+            plant.setdefault("posture_rad", (posture[0], p.range_rad[0], posture[1]))
+            plant.setdefault("control_period_s", 1.0 / float(p.loop_rate_Hz))
+            config.update(device=device, subject=vsubj, seed=int(seed), plant=plant)
+            config.setdefault("mechanics", "knee")
+        backend = open_backend(p.backend, config)
+    name = vsubj.name if vsubj is not None else p.backend
+    rate = float(p.loop_rate_Hz)
+    if p.target_muscle not in backend.emg_muscles:
+        raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target muscle "
+                          f"'{p.target_muscle}' (has: {', '.join(backend.emg_muscles) or 'none'})",
+                          file=p.source, key="target_muscle", value=p.target_muscle)
+    procs = {m: EnvelopeProcessor(rate) for m in backend.emg_muscles}
+    cal = _calibration_values(p)
+    if cal.get("mvc_V"):
+        for pr in procs.values():
+            pr.mvc_V = float(cal["mvc_V"])
+    elif getattr(backend, "plant", None) is not None and backend.plant.subject is not None:
+        mvc = mvc_reference_V(backend.plant.subject.emg, rate)
+        for pr in procs.values():
+            pr.mvc_V = mvc
+    else:
+        raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
+                          "[emg] mvc_V in the calibration file", file=p.source,
+                          key="calibration", value=p.calibration)
+    limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
+                                     max_pressure_Pa=p.limits.max_pressure_Pa,
+                                     max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
+                                     velocity_filter_s=0.03)
+    supervisor = SafetySupervisor(limits)
+    recorder = None
+    outcome, faults, sim_t = "aborted", (), 0.0
+    directory = None
+    try:
+        t_sim = 0.0
+        engine_kw = dict(model=model, leg=leg, device=device, inverse=inverse,
+                         backend=backend, emg_processor=procs, posture=posture)
+        if record if record is not None else p.recording.enabled:
+            base = Path(out_dir or p.recording.directory)
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            directory = base / f"{stamp}_{_slug(p.name)}_{_slug(name)}_s{seed}"
+            n = 1
+            while directory.exists():
+                n += 1
+                directory = base / f"{stamp}_{_slug(p.name)}_{_slug(name)}_s{seed}_{n}"
+            manifest = {
+                "protocol": protocol_to_dict(p), "target_muscle": p.target_muscle,
+                "posture": {"hip_rad": posture[0], "ankle_rad": posture[1]},
+                "sets": [{"index": s.index + 1, "profile": s.profile, "mode": s.mode.name.lower(),
+                          "label": s.label, "repetitions": s.repetitions,
+                          "parameters": dict(s.parameters)} for s in p.sets],
+                "hashes": {"model": model.digest, "device": device_hash(device),
+                           "subject": digest_of(body.to_dict()), "protocol": p.digest},
+                "backend": p.backend, "seed": int(seed), "subject": _subject_info(vsubj),
+                "emg_mvc_V": {m: pr.mvc_V for m, pr in procs.items()},
+                "loop_rate_Hz": rate, "realtime": bool(realtime),
+            }
+            cols = session_columns(model.names, tuple(backend.emg_muscles))
+            recorder = Recorder(directory, cols, manifest,
+                                flush_interval_s=p.recording.flush_interval_s)
+        engine = SessionEngine(p, recorder=recorder, **engine_kw)
+        engine.supervisor = supervisor
+        ctx, machine = engine.ctx, engine.machine
+        if ctx.calibration_valid():
+            machine.fire("start", reason="calibration file")
+        else:
+            machine.fire("calibrate", reason="no valid calibration")
+            if vsubj is not None and backend.plant.intent is not None:
+                backend.plant.intent.relax()
+            try:
+                res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2,
+                                         max_N=min(400.0, 0.5 * p.limits.max_force_N),
+                                         realtime=realtime)
+                ctx.stiction_N = res.stiction_N
+                if recorder is not None:
+                    recorder.update_manifest(calibration={"stiction_N": res.stiction_N,
+                                                          "external_load_N": res.external_load_N,
+                                                          "spread_N": res.spread_N,
+                                                          "source": "session"})
+                machine.fire("calibrated", reason=f"stiction {res.stiction_N:.1f} N")
+            except CalibrationError as e:
+                machine.fire("calibration_failed", reason=str(e))
+                outcome = "calibration_failed"
+                return SessionResult(str(directory) if directory else None, outcome,
+                                     (), t_sim, time.perf_counter() - wall0, name)
+        gains = dict(p.controller.params)
+        if "dither_amplitude_N" in gains and not p.controller.gains.get("dither_amplitude_N") \
+                and ctx.stiction_N:
+            gains["dither_amplitude_N"] = 0.25 * float(ctx.stiction_N)
+        controller = load_controller(p.controller.name, **gains)
+        if on_engine is not None:
+            on_engine(engine)
+        cfg = LoopConfig(rate_hz=rate, lockstep=not realtime, stop_on_fault=False,
+                         velocity_filter_s=0.02)
+        hook = _ProgressHook(engine, progress, rate) if progress else engine
+        loop = ControlLoop(backend, controller, {"kind": "constant", "force_N": 0.0},
+                           supervisor=supervisor, config=cfg,
+                           hook=hook)
+        cap = max_duration_s or _expected_duration(p) * 3 + 120.0
+        result = loop.run(duration_s=cap)
+        sim_t = t_sim + result.duration_s
+        if result.stopped_by == "signal":
+            outcome = "interrupted"
+        elif result.stopped_by == "session":
+            outcome = engine.outcome
+        elif result.stopped_by == "duration":
+            outcome = "timeout"
+        else:
+            outcome = engine.outcome if engine.outcome != "running" else result.stopped_by
+        faults = tuple(engine.faults)
+        if supervisor.fault is not None and not faults:
+            faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
+        return SessionResult(str(directory) if directory else None, outcome, faults, sim_t,
+                             time.perf_counter() - wall0, name)
+    finally:
+        try:
+            if recorder is not None:
+                recorder.close(outcome=outcome, faults=list(faults))
+        finally:
+            if own_backend:
+                backend.close()
+
+
+class _ProgressHook:
+    def __init__(self, engine, progress, rate):
+        self.e, self.cb, self.every, self.k = engine, progress, max(1, int(rate / 2)), 0
+
+    @property
+    def finished(self):
+        return self.e.finished
+
+    def before(self, t, s, v):
+        return self.e.before(t, s, v)
+
+    def after(self, *a):
+        self.e.after(*a)
+        self.k += 1
+        if self.k % self.every == 0:
+            self.cb(self.e)
+
+
+def _calibration_values(p) -> dict:
+    if not p.calibration:
+        return {}
+    import tomllib
+
+    try:
+        data = tomllib.loads(Path(p.calibration).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"cannot read calibration file: {e}", file=p.calibration) from e
+    emg = data.get("emg", {}) if isinstance(data.get("emg"), dict) else {}
+    return {"mvc_V": emg.get("mvc_V")}
+
+
+def _subject_info(vs) -> dict | None:
+    if vs is None:
+        return None
+    pert = vs.perturbations
+    return {"name": vs.name, "seed": vs.seed, "true_model": vs.true_model,
+            "perturbed": not pert.is_identity, "perturbations": repr(pert),
+            "velocity_rad_s": vs.intent.velocity_rad_s}
+
+
+def _expected_duration(p) -> float:
+    lo, hi = p.range_rad
+    per_rep = 2 * (hi - lo) / max(p.knee_velocity_rad_s, 1e-3) + 3.0
+    return sum(s.repetitions * per_rep + s.rest_s + p.dither_s + 5.0 for s in p.sets) + 10.0
