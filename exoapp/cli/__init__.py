@@ -18,6 +18,7 @@ from exoapp.errors import ExoError
 
 #: sub-command modules, in the order ``exoapp --help`` lists them
 COMMAND_MODULES = (
+    "exoapp.cli.run_cmd",
     "exoapp.cli.solve",
     "exoapp.cli.model_cmd",
     "exoapp.cli.bank",
@@ -28,6 +29,7 @@ COMMAND_MODULES = (
     "exoapp.cli.control_cmd",
     "exoapp.cli.track_cmd",
     "exoapp.cli.sim_cmd",
+    "exoapp.cli.hw_cmd",
 )
 
 

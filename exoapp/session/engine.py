@@ -105,6 +105,8 @@ class SessionEngine:
         self._env_flat = 0
         self._prev_env = None
         self.supervisor = None                        # set by the runner (fault reset)
+        self.subject_name = getattr(self.plant.subject, "name", "?") \
+            if self.plant is not None and self.plant.subject is not None else "?"
 
     # ------------------------------------------------------------------ operator path
     def request(self, trigger: str, reason: str = "operator") -> None:

@@ -177,6 +177,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 backend.plant.intent.relax()
             try:
                 res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2,
+                                         threshold_m=0.006,
                                          max_N=min(400.0, 0.5 * p.limits.max_force_N),
                                          realtime=realtime)
                 ctx.stiction_N = res.stiction_N

@@ -8,16 +8,19 @@ the same zero-order-held valve commands, at tight tolerance (LSODA, rtol 1e-9), 
 :class:`~exoapp.sim.plant.SimPlant` beside it (no subject, viscous seal friction only: the
 Karnopp stick switch has no ODE form). It reports the largest differences.
 
-Documented result (sim_rig, 1 ms tick, ``python -m exoapp.sim.reference``), the figures are
-asserted with margin in ``tests/sim/test_reference.py``:
+Documented result (sim_rig, 1 ms tick, ``python -m exoapp.sim.reference``; asserted with
+margin in ``tests/sim/test_reference.py``):
 
-* clamped rod, 1 Hz open-loop sinusoid, 2 s: chamber pressures within ~0.2% of the supply
-  gauge pressure, piston force within ~0.3% of the force range;
-* knee mode (leg moving under the actuator), step-and-sine commands, 2 s: pressures within
-  ~0.3% of supply gauge, knee angle within ~1 mrad.
+* clamped rod, 1 Hz full-amplitude open-loop sinusoid, 2 s: chamber pressures within
+  2.2 kPa = 0.36% of the supply gauge pressure, piston force within 11 N (0.2% of the
+  +/-3 kN range), chamber air mass 6e-12 relative;
+* knee mode (the leg swung by the actuator through its range, touching the stops), 1.5 s:
+  pressures within 0.2% of supply gauge, knee angle within 1.3 mrad.
 
-The errors are first order in the tick (the frozen secant conductance); halving the tick
-halves them.
+The largest errors sit where a chamber arrives at a reservoir pressure: the unchoked flow
+behaves like ``sqrt(Ps - P)`` and gets there in finite time, the exponential secant update
+asymptotically; a 4x finer step makes them ~4x smaller (thesis rig, clamped: 1.7 kPa at
+1 ms, 0.43 kPa at 0.25 ms).
 
 :func:`leg_energy` integrates the passive leg (no muscles, no friction, actuator detached)
 with DOP853 at rtol 1e-12: over 10 s of swing the mechanical energy stays constant to

@@ -1,0 +1,81 @@
+"""``exoapp run PROTOCOL``: headless batch sessions on virtual subjects, then the report."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import sys
+from pathlib import Path
+
+from exoapp.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run a protocol headless (virtual subjects in parallel), then report",
+        description="Run every set of a protocol file for N virtual subjects in parallel "
+                    "processes (simulator by default), record each session and write the "
+                    "report. Ctrl-C stops cleanly: valves vented, data kept.")
+    p.add_argument("protocol", help="protocol file (TOML) or shipped name (thesis_table4)")
+    p.add_argument("--backend", default=None, help="override the protocol's backend")
+    p.add_argument("--subjects", type=int, default=1, help="virtual subjects (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the subjects and noise")
+    p.add_argument("--perturb", type=float, default=0.0, metavar="SD",
+                   help="perturb each subject's true f_max / moment arms (relative SD, "
+                        "e.g. 0.15): the controller's model is then wrong")
+    p.add_argument("--out", default=None, help="output directory (default sessions/RUN)")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes")
+    p.add_argument("--realtime", action="store_true", help="pace the loop in real time")
+    p.add_argument("--no-report", action="store_true", help="skip the report")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from exoapp.session.batch import run_batch
+    from exoapp.session.protocol import load_protocol
+
+    if args.subjects < 1 or args.subjects > 64:
+        raise InputError(f"--subjects {args.subjects}: must be 1..64")
+    if not math.isfinite(args.perturb) or not 0 <= args.perturb <= 1:
+        raise InputError(f"--perturb {args.perturb}: must be in [0, 1] (relative SD)")
+    proto = load_protocol(args.protocol)          # one-line errors before anything runs
+    out = Path(args.out) if args.out else Path(proto.recording.directory) / (
+        _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{proto.name}")
+    try:
+        results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
+                            out_dir=out, realtime=args.realtime, perturb=args.perturb,
+                            workers=args.workers, backend=args.backend,
+                            show_progress=not args.quiet and sys.stderr.isatty())
+    except KeyboardInterrupt:
+        print(f"exoapp: interrupted: valves vented; sessions recorded so far are in {out}",
+              file=sys.stderr)
+        return 130
+    bad = 0
+    for r in results:
+        flag = "" if r["outcome"] == "completed" else "  <--"
+        bad += r["outcome"] != "completed"
+        print(f"{r['subject']}: {r['outcome']:<12s} {r['sim_time_s']:7.1f} s simulated in "
+              f"{r['wall_s']:6.1f} s  {r['directory']}{flag}")
+        for f in r["faults"]:
+            print(f"    fault: {f.get('reason') or f.get('cause')}")
+    if not args.no_report:
+        from exoapp.session.report import write_report
+
+        summary = write_report(out)
+        print(f"report: {summary.get('report_md') or Path(out) / 'report' / 'report.md'}")
+        _print_summary(summary)
+    return 0 if not bad else 4
+
+
+def _print_summary(summary: dict) -> None:
+    comb = summary.get("combined") or {}
+    for s in comb.get("sets", []):
+        rms = s.get("rms_error_pct")
+        print(f"  set {s.get('index')}: {s.get('profile')} ({s.get('mode')}) "
+              f"force RMS error {rms:.1f} %" if rms is not None else
+              f"  set {s.get('index')}: {s.get('profile')}")
+    for d in comb.get("direct_indirect", []):
+        r = d.get("force_spread_ratio")
+        if r is not None:
+            print(f"  direct/indirect spread of the target force: {r:.3f}")

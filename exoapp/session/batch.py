@@ -1,0 +1,170 @@
+"""Headless batch runs: one protocol, several virtual subjects, in parallel processes.
+
+Each subject's session runs in a worker process of its own (``spawn``: no state shared with
+the parent, a crash or a kill -9 of one loses nothing of the others), writing its own
+session directory under ``out_dir``. Progress comes back over a queue the parent drains into
+a rich progress display (one bar per subject: set, repetition, state). Ctrl-C reaches every
+worker (same process group): each loop stops, vents, and its recorder closes with outcome
+``interrupted``; the parent waits for them and reports where the data is.
+
+Subjects: :func:`exoapp.sim.subject.generate_subjects` with the protocol's body (the
+controller's subject file: "true model equals the controller's"), differing by seed, motor
+gains and intended speed. ``perturb`` > 0 also perturbs each subject's f_max and moment
+arms (log-normal, relative SD ``perturb``): the subject's true muscle model then differs
+from the controller's, to study how direct and indirect control degrade.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import queue
+import signal
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+__all__ = ["make_subjects", "run_batch"]
+
+_Q = None
+
+
+def make_subjects(n: int, seed: int = 0, perturb: float = 0.0, body=None):
+    """``n`` virtual subjects named ``S01..`` (``P01..`` when perturbed)."""
+    from exoapp.sim.subject import VirtualSubject, generate_subjects
+
+    base = VirtualSubject(body=body)
+    subs = generate_subjects(n, seed, f_max_sd=perturb, moment_arm_sd=perturb / 3.0,
+                             height_sd_m=0.0, mass_sd_kg=0.0, base=base)
+    if perturb > 0:
+        subs = [dataclasses.replace(s, name="P" + s.name[1:]) for s in subs]
+    return [dataclasses.replace(s, body=body) for s in subs]
+
+
+def _init(q) -> None:
+    global _Q
+    _Q = q
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _progress(engine) -> None:
+    if _Q is None:
+        return
+    ctx = engine.ctx
+    try:
+        _Q.put_nowait((engine.subject_name, ctx.set_index, ctx.n_sets, ctx.rep,
+                       engine.current_set().repetitions, engine.state.name, ctx.now_s))
+    except Exception:   # a full or closed queue never stalls a session
+        pass
+
+
+def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
+            backend: str | None) -> dict[str, Any]:
+    import warnings
+
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+
+    warnings.simplefilter("ignore")
+    p = load_protocol(protocol_path, check_feasibility=False)
+    if backend is not None and backend != p.backend:
+        p = dataclasses.replace(p, backend=backend)
+
+    def named(engine):
+        engine.subject_name = subject.name
+        _progress(engine)
+
+    res = run_session(p, subject=subject, seed=seed, out_dir=out_dir, realtime=realtime,
+                      progress=named)
+    return dataclasses.asdict(res)
+
+
+def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
+              out_dir: str | Path, realtime: bool = False, perturb: float = 0.0,
+              workers: int | None = None, backend: str | None = None,
+              show_progress: bool = True) -> list[dict[str, Any]]:
+    """Run the protocol for ``subjects`` virtual subjects; returns each session's result
+    (dicts of :class:`~exoapp.session.run.SessionResult`) in subject order."""
+    from exoapp.model.subject import load_subject
+    from exoapp.session.protocol import load_protocol
+
+    p = load_protocol(protocol_path)            # validates everything before any actuation
+    body = load_subject(p.subject)
+    subs = make_subjects(subjects, seed, perturb, body)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n_workers = max(1, min(workers or os.cpu_count() or 1, len(subs)))
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue(maxsize=1000)
+    results: list[dict[str, Any] | None] = [None] * len(subs)
+    bars = _Bars(subs, p, show_progress)
+    with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
+                             initargs=(q,)) as pool:
+        futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out), realtime,
+                            backend) for k, s in enumerate(subs)]
+        try:
+            with bars:
+                while not all(f.done() for f in futs):
+                    _drain(q, bars)
+                    time.sleep(0.1)
+                _drain(q, bars)
+        except KeyboardInterrupt:
+            # the workers got the same SIGINT: they vent, close their recordings and return
+            for f in futs:
+                try:
+                    f.result(timeout=30)
+                except Exception:
+                    pass
+            raise
+        for i, f in enumerate(futs):
+            results[i] = f.result()
+    return [r for r in results if r is not None]
+
+
+def _drain(q, bars) -> None:
+    while True:
+        try:
+            msg = q.get_nowait()
+        except (queue.Empty, OSError, EOFError):
+            return
+        bars.update(*msg)
+
+
+class _Bars:
+    """One rich progress bar per subject (repetitions done over the protocol's total)."""
+
+    def __init__(self, subs, protocol, enabled: bool):
+        self.enabled = enabled
+        self.total = protocol.total_repetitions
+        self.reps = [s.repetitions for s in protocol.sets]
+        self.names = [s.name for s in subs]
+        self.progress = None
+        self.tasks: dict[str, Any] = {}
+
+    def __enter__(self):
+        if not self.enabled:
+            return self
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(TextColumn("{task.fields[name]}"), BarColumn(),
+                                 TextColumn("{task.description}"), TimeElapsedColumn(),
+                                 transient=False)
+        self.progress.__enter__()
+        for n in self.names:
+            self.tasks[n] = self.progress.add_task("waiting", total=self.total, name=n)
+        return self
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
+        return False
+
+    def update(self, name, set_index, n_sets, rep, reps, state, t_s) -> None:
+        if self.progress is None or name not in self.tasks:
+            return
+        done = sum(self.reps[:set_index]) + min(rep, reps)
+        self.progress.update(self.tasks[name], completed=done,
+                             description=f"set {set_index + 1}/{n_sets} rep {rep + 1}/{reps} "
+                                         f"{state.lower():<18s} t={t_s:6.1f} s")

@@ -1,0 +1,86 @@
+"""``exoapp can-box`` and ``exoapp hw check`` (sim and can backends)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from exoapp.cli import main
+from exoapp.io.can_backend import CanBackend
+from exoapp.io.channels import Command
+from exoapp.sim.canbox import CanBox
+
+
+def _channel() -> str:
+    return f"exo-cli-{uuid.uuid4().hex[:8]}"
+
+
+def test_can_box_command_serves_a_host_on_the_virtual_bus(capsys):
+    ch = _channel()
+    rc = []
+    th = threading.Thread(target=lambda: rc.append(main(
+        ["can-box", "--interface", "virtual", "--channel", ch, "--duration", "1.5",
+         "--mechanics", "clamped"])))
+    th.start()
+    try:
+        b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch},
+                                    "timing": {"connect_timeout_s": 1.0}})
+        b.activate()
+        for _ in range(100):
+            b.read()
+            b.write(Command(7.0, 3.0))
+            time.sleep(0.002)
+        assert b.read().pressure_a_Pa > 1.5e5
+        b.close()
+    finally:
+        th.join(5.0)
+    out = capsys.readouterr()
+    assert rc == [0]
+    assert "can-box: virtual channel" in out.out and "setpoints" in out.out
+    assert "reaches only this process" in out.err
+
+
+def test_can_box_bad_fault_spec_is_one_line_error(capsys):
+    assert main(["can-box", "--interface", "virtual", "--channel", _channel(),
+                 "--fault", "explode!"]) == 2
+    assert "KIND[:PROB]" in capsys.readouterr().err
+    assert main(["can-box", "--interface", "virtual", "--channel", _channel(),
+                 "--fault", "explode", "--duration", "0.01"]) == 2
+    assert "unknown box fault 'explode'" in capsys.readouterr().err
+
+
+def test_hw_check_can_reads_everything_and_moves_nothing(capsys):
+    ch = _channel()
+    bus = can.Bus(interface="virtual", channel=ch)
+    box = CanBox(bus).start()
+    try:
+        rc = main(["hw", "check", "--backend", "can", "--interface", "virtual", "--channel",
+                   ch, "--samples", "100", "--json"])
+    finally:
+        box.stop()
+        bus.shutdown()
+    rep = json.loads(capsys.readouterr().out)
+    assert rc == 0 and rep["ok"] and not rep["moved"]
+    assert rep["status"]["box_state"] == "idle"
+    names = [c["channel"] for c in rep["channels"]]
+    assert names[:4] == ["pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m"]
+    assert all(c["status"] in ("ok", "flat (sensor connected?)") for c in rep["channels"])
+    assert box.stats.get("setpoints", 0) == 0 and box.state_name == "idle"
+
+
+def test_hw_check_sim_move_opens_each_valve(capsys):
+    rc = main(["hw", "check", "--backend", "sim", "--samples", "50", "--move"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "valve a at 6.5 V" in out and "valve b at 6.5 V" in out and "hw check: ok" in out
+
+
+def test_hw_check_usage_errors(capsys):
+    assert main(["hw", "check"]) == 2
+    assert "--backend" in capsys.readouterr().err
+    assert main(["hw", "check", "--backend", "sim", "--samples", "0"]) == 2

@@ -1,0 +1,42 @@
+"""``exoapp hw check --backend nidaq`` against the nidaqmx fake, and without the driver."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from exoapp.cli import main
+from tests.io.test_nidaq_fake import FakeDevice, FakeDriver
+
+
+def _install(monkeypatch, drv):
+    for name, sub in (("nidaqmx", drv.module()), ("nidaqmx.constants", drv.constants),
+                      ("nidaqmx.errors", drv.errors), ("nidaqmx.system", drv.system),
+                      ("nidaqmx.types", drv.types)):
+        monkeypatch.setitem(sys.modules, name, sub)
+
+
+def test_hw_check_nidaq_reads_ranges_flags_and_moves_nothing(monkeypatch, capsys):
+    d = FakeDevice()
+    d.signals.update({"dev1/ai0": lambda t: 0.01 * (t * 1e3 % 3), "dev1/ai1": 0.0,
+                      "dev1/ai2": lambda t: 0.05 * ((t * 1e3) % 2), "dev1/ai3": 10.3,
+                      "dev1/ai4": 12.0})              # EMG amplifier railed
+    _install(monkeypatch, FakeDriver(d))
+    rc = main(["hw", "check", "--backend", "nidaq", "--samples", "30", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    st = {c["channel"]: c["status"] for c in rep["channels"]}
+    assert rep["device"] == "thesis_rig" and not rep["moved"]
+    assert st["pressure_a_Pa"] == "ok" and st["pressure_b_Pa"].startswith("flat")
+    assert st["knee_angle_rad"] == "not measured"
+    assert st["rod_position_m"] == "OUT OF RANGE"     # 0.183 m > the 7 in stroke
+    assert "-200662" in rep["status"]["watchdog"]["hardware_watchdog"]
+    assert {v for _t, _c, v in d.ao_log} == {0.0}     # nothing but the safe voltages
+    assert rc == 1
+
+
+def test_hw_check_nidaq_without_driver_is_a_one_line_error(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "nidaqmx", None)
+    assert main(["hw", "check", "--backend", "nidaq"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("exoapp: error: backend 'nidaq' needs the nidaqmx driver")
+    assert "pip install 'exoapp[nidaq]'" in err and "Traceback" not in err
