@@ -148,7 +148,7 @@ def _channel_report(samples, expected, emg_names) -> tuple[list[dict], bool]:
         row["expected"] = [lo, hi] if math.isfinite(lo) else None
         if row["min"] < lo or row["max"] > hi:
             row["status"], ok = "OUT OF RANGE", False
-        elif sd == 0.0:
+        elif sd <= 1e-9 * max(1.0, abs(mean)):
             row["status"] = "flat (sensor connected?)"
         else:
             row["status"] = "ok"

@@ -22,8 +22,8 @@ Configuration keys: ``hardware`` (hardware file or shipped name, default
 * Watchdog (``[watchdog] mode``): ``hardware`` needs a DAQmx watchdog timer task
   (``nidaqmx.system.WatchdogTask`` with AO expiration states at the safe voltages, reset on
   every write; C Series/cDAQ class devices); ``host`` uses a heartbeat thread of the backend
-  that writes the safe voltages and latches (writes refused until re-activation) when no
-  command was written for ``timeout_s``; ``auto`` (default) tries the hardware watchdog and
+  that writes the safe voltages and latches (writes refused until re-activation) when a
+  non-safe command has been held for ``timeout_s`` without a new write; ``auto`` (default) tries the hardware watchdog and
   falls back to the host heartbeat (the USB-6229 has no watchdog timer). The AO idle output
   behaviour is set to 0 V where the device supports it (``ao_idle_output_behavior``; not on
   M Series, whose outputs hold their last value when a task stops; their power-up state
@@ -308,15 +308,19 @@ class NidaqBackend(Backend):
         if self._wdt is not None:
             self._guard("reset the hardware watchdog", self._wdt.reset_timer)
         self._last_write = time.monotonic()
+        self._holding = not safe
 
     _tripped: str | None = None
     _last_write = 0.0
+    _holding = False          # the outputs hold a non-safe command
 
     def _heartbeat(self) -> None:
+        """Vent if a non-safe command is held for ``timeout_s`` without a new write (while
+        the outputs are at the safe voltages there is nothing to undo)."""
         limit = self.rig.watchdog_timeout_s
         while not self._hb_stop.wait(limit / 4):
             idle = time.monotonic() - self._last_write
-            if idle > limit and self._tripped is None:
+            if idle > limit and self._holding and self._tripped is None:
                 self._tripped = f"no command for {idle * 1e3:.0f} ms"
                 try:
                     self.write_safe()
@@ -325,7 +329,7 @@ class NidaqBackend(Backend):
 
     # ------------------------------------------------------------------ lifecycle
     def _activate(self) -> None:
-        self._tripped = None
+        self._tripped, self._holding = None, False
         self._start_ai()                        # a fresh buffer for the run
         if self._wdt is not None:
             if getattr(self._wdt, "expired", False):

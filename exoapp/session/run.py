@@ -65,11 +65,14 @@ def _slug(text: str) -> str:
 def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | None = None,
                 realtime: bool = False, backend=None, record: bool | None = None,
                 progress: Callable[[Any], None] | None = None,
-                max_duration_s: float | None = None, on_engine=None) -> SessionResult:
+                max_duration_s: float | None = None, on_engine=None,
+                wrap_hook=None) -> SessionResult:
     """Run one session (module doc). ``subject`` a VirtualSubject for the simulator;
     ``backend`` an already configured backend (else built from the protocol);
     ``progress(engine)`` is called about twice a second of session time; ``on_engine``
-    receives the engine before the loop starts (the UI's handle for operator triggers)."""
+    receives the engine before the loop starts (the UI's handle for operator triggers);
+    ``wrap_hook(engine, supervisor) -> hook`` replaces the tick hook with a wrapper (the
+    operator console's telemetry and command path)."""
     import time
 
     from exoapp.control.calibration import CalibrationError, calibrate_stiction
@@ -202,6 +205,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         cfg = LoopConfig(rate_hz=rate, lockstep=not realtime, stop_on_fault=False,
                          velocity_filter_s=0.02)
         hook = _ProgressHook(engine, progress, rate) if progress else engine
+        if wrap_hook is not None:
+            hook = wrap_hook(hook, engine, supervisor)
         loop = ControlLoop(backend, controller, {"kind": "constant", "force_N": 0.0},
                            supervisor=supervisor, config=cfg,
                            hook=hook)

@@ -10,12 +10,12 @@
   sensor period); on every transition into FAULT it sends BOX_FAULT at once;
 * states: IDLE (vented) -> ARMED on a host heartbeat with an arm request and an epoch it has
   not armed before -> back to IDLE on a disarm. While ARMED it vents and latches FAULT if no
-  valid host frame arrives for ``host_timeout_s`` (``host_timeout``) or no setpoint for
-  ``setpoint_timeout_s`` (``setpoint_timeout``), on an emergency stop (``estop``) and on a
-  bus-off (``bus_off``). FAULT is left only by a disarm (-> IDLE, vented); setpoints are
-  applied only while ARMED and only with the armed epoch, so setpoints queued before a fault
-  are ignored after it. Frames with a bad CRC, a wrong length, a repeated or an older alive
-  counter are rejected (counted in ``stats``).
+  valid host frame arrives for ``host_timeout_s`` (``host_timeout``), if a non-safe setpoint
+  is not renewed for ``setpoint_timeout_s`` (``setpoint_timeout``), on an emergency stop
+  (``estop``) and on a bus-off (``bus_off``). FAULT is left only by a disarm (-> IDLE,
+  vented); setpoints are applied only while ARMED and only with the armed epoch, so
+  setpoints queued before a fault are ignored after it. Frames with a bad CRC, a wrong
+  length, a repeated or an older alive counter are rejected (counted in ``stats``).
 
 Two ways to run it: **lockstep** -- :meth:`advance` runs the ticks that fit in ``dt`` at once
 (the ``can`` backend calls it from its ``sync`` when given ``lockstep_box``: deterministic
@@ -221,7 +221,8 @@ class CanBox:
         if self.state == ARMED:
             if self.t - self.host_seen > cfg.host_timeout_s:
                 self._trip("host_timeout")
-            elif self.t - self.setpoint_seen > cfg.setpoint_timeout_s:
+            elif self.t - self.setpoint_seen > cfg.setpoint_timeout_s \
+                    and not self.setpoint.is_safe():
                 self._trip("setpoint_timeout")
         cmd = self.setpoint if self.state == ARMED else SAFE_COMMAND
         self.applied = cmd

@@ -23,13 +23,15 @@ def _channel() -> str:
 def test_can_box_command_serves_a_host_on_the_virtual_bus(capsys):
     ch = _channel()
     rc = []
+    listen = can.Bus(interface="virtual", channel=ch)
     th = threading.Thread(target=lambda: rc.append(main(
-        ["can-box", "--interface", "virtual", "--channel", ch, "--duration", "1.5",
+        ["can-box", "--interface", "virtual", "--channel", ch, "--duration", "2.0",
          "--mechanics", "clamped"])))
     th.start()
     try:
-        b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch},
-                                    "timing": {"connect_timeout_s": 1.0}})
+        assert listen.recv(timeout=20.0) is not None       # the CLI started (imports)
+        listen.shutdown()
+        b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch}})
         b.activate()
         for _ in range(100):
             b.read()
@@ -38,7 +40,7 @@ def test_can_box_command_serves_a_host_on_the_virtual_bus(capsys):
         assert b.read().pressure_a_Pa > 1.5e5
         b.close()
     finally:
-        th.join(5.0)
+        th.join(30.0)
     out = capsys.readouterr()
     assert rc == [0]
     assert "can-box: virtual channel" in out.out and "setpoints" in out.out

@@ -18,17 +18,17 @@ def _install(monkeypatch, drv):
 
 def test_hw_check_nidaq_reads_ranges_flags_and_moves_nothing(monkeypatch, capsys):
     d = FakeDevice()
-    d.signals.update({"dev1/ai0": lambda t: 0.01 * (t * 1e3 % 3), "dev1/ai1": 0.0,
-                      "dev1/ai2": lambda t: 0.05 * ((t * 1e3) % 2), "dev1/ai3": 10.3,
+    d.signals.update({"dev1/ai0": lambda t: 0.01 * (t * 1e3 % 3), "dev1/ai1": -1.0,
+                      "dev1/ai2": lambda t: 0.05 * ((t * 1e3) % 2), "dev1/ai3": 5.0,
                       "dev1/ai4": 12.0})              # EMG amplifier railed
     _install(monkeypatch, FakeDriver(d))
     rc = main(["hw", "check", "--backend", "nidaq", "--samples", "30", "--json"])
     rep = json.loads(capsys.readouterr().out)
     st = {c["channel"]: c["status"] for c in rep["channels"]}
     assert rep["device"] == "thesis_rig" and not rep["moved"]
-    assert st["pressure_a_Pa"] == "ok" and st["pressure_b_Pa"].startswith("flat")
+    assert st["pressure_a_Pa"] == "ok" and st["rod_position_m"].startswith("flat")
     assert st["knee_angle_rad"] == "not measured"
-    assert st["rod_position_m"] == "OUT OF RANGE"     # 0.183 m > the 7 in stroke
+    assert st["pressure_b_Pa"] == "OUT OF RANGE"      # -1 V: below atmosphere
     assert "-200662" in rep["status"]["watchdog"]["hardware_watchdog"]
     assert {v for _t, _c, v in d.ao_log} == {0.0}     # nothing but the safe voltages
     assert rc == 1

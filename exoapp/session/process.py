@@ -1,0 +1,236 @@
+"""A session in a process of its own, for front ends (the operator console).
+
+The control loop must keep its timing whatever the UI does, so the session runs in a
+``spawn``ed child process (:class:`SessionProcess`); the UI only ever
+
+* reads telemetry: one row per tick pushed by the loop into a shared-memory ring
+  (:class:`exoapp.control.telemetry.SharedRing`, lock-free, never blocks the writer; a UI
+  that stalls just skips rows), fields :data:`TELEMETRY_FIELDS`;
+* sends operator triggers (``start``/``pause``/``resume``/``skip_rest``/``abort``/``reset``)
+  through a queue the loop polls without blocking every few ticks;
+* raises the **emergency stop**: a shared flag checked at the start of every tick; the same
+  tick latches an ``external`` fault in the safety supervisor and writes the safe command
+  (both chambers vented).
+
+Closing the UI (or the terminal) calls :meth:`SessionProcess.stop`: abort, wait, and only
+then terminate; the child's loop vents on every path out and its recorder keeps the data.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import queue
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exoapp.control.safety import cause_code
+from exoapp.session.codes import State
+
+__all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec"]
+
+TELEMETRY_FIELDS = (
+    "t_s", "state", "set_index", "n_sets", "rep", "reps", "desired_force_N", "force_N",
+    "desired_muscle_force_N", "predicted_muscle_force_N", "true_muscle_force_N",
+    "knee_angle_rad", "emg_env", "emg_threshold", "lateness_s", "fault_code",
+    "rest_remaining_s", "tick_s",
+)
+TCOL = {n: i for i, n in enumerate(TELEMETRY_FIELDS)}
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """What the child runs (picklable)."""
+
+    protocol: str
+    seed: int = 0
+    out_dir: str | None = None
+    realtime: bool = True
+    backend: str | None = None
+    subject_name: str = "S01"
+    auto_start: bool = False       # start tracking without waiting for the operator
+    rt_priority: int | None = 50   # SCHED_FIFO priority of the loop process (None: off)
+
+
+class _UiHook:
+    """Wraps the session's tick hook: e-stop flag, operator queue, telemetry."""
+
+    def __init__(self, inner, engine, supervisor, ring, inbox, estop, auto_start):
+        self.inner, self.e, self.sup = inner, engine, supervisor
+        self.ring, self.inbox, self.estop = ring, inbox, estop
+        self.k = 0
+        self.row = [0.0] * len(TELEMETRY_FIELDS)
+        self.t_prev = None
+        self.hold = not auto_start     # wait for the operator's "start" after dither
+
+    @property
+    def finished(self):
+        return self.e.finished
+
+    def before(self, t, s, v):
+        if self.estop.is_set() and not self.sup.latched:
+            self.sup.trip("external", "operator emergency stop")
+        self.k += 1
+        if self.k % 5 == 0:
+            for _ in range(8):
+                try:
+                    trig = self.inbox.get_nowait()
+                except (queue.Empty, OSError, EOFError, ValueError):
+                    break
+                if trig == "start":
+                    self.hold = False
+                else:
+                    self.e.request(trig, "operator")
+        if self.hold and self.e.state is State.WAIT_EMG:
+            # the operator has not started yet: keep the EMG gate shut (the leg is held)
+            self.e.ctx.emg_above_since_s = None
+        out = self.inner.before(t, s, v)
+        if self.hold and self.e.state is State.WAIT_EMG:
+            self.e.ctx.emg_above_since_s = None
+        return out
+
+    def after(self, t, s, cmd, out, timing, fault):
+        self.inner.after(t, s, cmd, out, timing, fault)
+        e, ctx, r = self.e, self.e.ctx, self.row
+        cs = e.current_set()
+        r[0], r[1], r[2], r[3] = t, float(int(e.state)), float(ctx.set_index), float(ctx.n_sets)
+        r[4], r[5] = float(ctx.rep), float(cs.repetitions)
+        r[6], r[7], r[8], r[9] = e.F_des, s.force_N, e.f_des, e.f_pred
+        plant = e.plant
+        r[10] = plant.muscle_force(e.p.target_muscle) if plant is not None and \
+            plant.subject is not None else math.nan
+        r[11] = e.knee
+        r[12] = e.env[e.emg_target] if e.emg_target is not None else math.nan
+        r[13] = cs.threshold_frac_mvc
+        r[14] = timing[3]
+        r[15] = float(cause_code(fault.cause) if fault is not None else 0)
+        r[16] = max(0.0, ctx.rest_until_s - ctx.now_s) if math.isfinite(ctx.rest_until_s) \
+            else math.nan
+        r[17] = (timing[2] - timing[1])
+        self.ring.push(r)
+
+
+def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn) -> None:
+    import dataclasses
+    import warnings
+
+    from exoapp.control.telemetry import SharedRing
+    from exoapp.session.batch import make_subjects
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+
+    warnings.simplefilter("ignore")
+    if spec.realtime:
+        # the loop's process takes the last CPU and SCHED_FIFO where allowed (docs/realtime.md)
+        import os
+
+        from exoapp.control.runner import apply_realtime_settings
+
+        n = os.cpu_count() or 1
+        apply_realtime_settings(n - 1 if n > 1 else None, spec.rt_priority)
+    ring = SharedRing(capacity, len(TELEMETRY_FIELDS), name=ring_name)
+    result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
+    try:
+        p = load_protocol(spec.protocol, check_feasibility=False)
+        if spec.backend and spec.backend != p.backend:
+            p = dataclasses.replace(p, backend=spec.backend)
+        subj = make_subjects(1, spec.seed)[0]
+        subj = dataclasses.replace(subj, name=spec.subject_name)
+
+        def wrap(inner, engine, sup):
+            return _UiHook(inner, engine, sup, ring, inbox, estop, spec.auto_start)
+
+        res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
+                          realtime=spec.realtime, wrap_hook=wrap)
+        result = dataclasses.asdict(res)
+    except Exception as e:  # reported to the UI, never a traceback on its screen
+        result["error"] = f"{type(e).__name__}: {e}"
+    finally:
+        try:
+            conn.send(result)
+        except Exception:
+            pass
+        ring.close()
+
+
+class SessionProcess:
+    """Run a protocol's session in a child process; see the module doc."""
+
+    def __init__(self, spec: SessionSpec, ring_capacity: int = 16384):
+        from exoapp.control.telemetry import SharedRing
+
+        self.spec = spec
+        ctx = mp.get_context("spawn")
+        self.ring = SharedRing(ring_capacity, len(TELEMETRY_FIELDS))
+        self.inbox = ctx.Queue()
+        self.estop_flag = ctx.Event()
+        self._parent, child = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_child, name="exoapp-session", daemon=True,
+                                 args=(spec, self.ring.name, ring_capacity, self.inbox,
+                                       self.estop_flag, child))
+        self._result: dict | None = None
+
+    def start(self) -> "SessionProcess":
+        self._proc.start()
+        return self
+
+    @property
+    def alive(self) -> bool:
+        return self._proc.is_alive()
+
+    def telemetry(self) -> tuple[np.ndarray, int]:
+        """Rows since the last call (oldest first) and how many were skipped."""
+        return self.ring.read_new()
+
+    def latest(self) -> np.ndarray | None:
+        return self.ring.latest()
+
+    def send(self, trigger: str) -> None:
+        """An operator trigger (start, pause, resume, skip_rest, abort, reset)."""
+        self.inbox.put(trigger)
+
+    def estop(self) -> None:
+        """Emergency stop: vents within one control tick (shared flag)."""
+        self.estop_flag.set()
+
+    def clear_estop(self) -> None:
+        self.estop_flag.clear()
+
+    def result(self, timeout: float | None = 0.0) -> dict | None:
+        if self._result is None and self._parent.poll(timeout):
+            try:
+                self._result = self._parent.recv()
+            except EOFError:
+                self._result = {"outcome": "crashed", "directory": None, "faults": []}
+        return self._result
+
+    def stop(self, timeout: float = 10.0) -> dict | None:
+        """Clean stop: abort, wait for the child to vent and close its recording."""
+        if self._proc.is_alive():
+            self.send("abort")
+            self._proc.join(timeout)
+        if self._proc.is_alive():
+            self.estop()
+            self._proc.join(2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(2.0)
+        return self.result(0.5)
+
+    def close(self) -> None:
+        self.stop()
+        self.ring.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def session_directory(result: dict | None) -> Path | None:
+    d = (result or {}).get("directory")
+    return Path(d) if d else None
