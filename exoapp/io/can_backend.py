@@ -18,28 +18,18 @@ Configuration keys (all optional):
                         mode, ``sync()`` steps it and every timeout runs on that virtual clock
 ======================  =================================================================
 
-Link supervision (all within ``timing.heartbeat_timeout_s`` unless said otherwise):
-
-* the host sends its heartbeat every ``heartbeat_period_s`` (a thread in real time, from
-  ``sync`` in lockstep) and one setpoint per ``write``; the box vents if they stop;
-* ``configure`` fails (:class:`~exoapp.errors.BackendTimeout`) if no box heartbeat and
-  sensor sample arrive within ``connect_timeout_s``; ``activate`` arms the box with a new
-  epoch and fails the same way if the box does not confirm;
-* ``read`` raises :class:`~exoapp.errors.BackendTimeout` when no valid box heartbeat or no
-  valid sensor frame arrived for ``heartbeat_timeout_s``, and
-  :class:`~exoapp.errors.BackendIOError` when, while active, the box reports that it is not
-  armed with our epoch (it vented itself: a FAULT frame or heartbeat) or the link failed;
-* frames with a bad CRC, a wrong length or a repeated/older alive counter are rejected and
-  counted (``health``); a sample is returned only when all its sensor frames arrived, and a
-  read with no newer sample returns the previous one (same ``seq``: the safety supervisor's
-  staleness check decides);
-* adapter trouble (:mod:`exoapp.io.can_errors`): a bus-off (error frame or ENETDOWN on send)
-  latches a link fault (reads raise, the TX buffer is flushed where the interface supports
-  it); error-passive is counted (``timing.on_error_passive = "fault"`` makes it a fault); a
-  full send buffer drops that one setpoint (never retried: the next tick sends the fresh
-  one) and becomes a link fault if it lasts ``heartbeat_timeout_s``. After any link fault the
-  backend must be deactivated and activated again: a new epoch, so the box ignores any
-  setpoint still queued from before.
+Link supervision (details and the protocol table: ``docs/hardware.md``): host heartbeat
+every ``heartbeat_period_s`` (a thread in real time, from ``sync`` in lockstep) plus one
+setpoint per ``write``; ``configure`` fails with :class:`~exoapp.errors.BackendTimeout` if
+the box never appears within ``connect_timeout_s``; ``activate`` arms it with a new epoch;
+``read`` raises :class:`~exoapp.errors.BackendTimeout` when no valid box heartbeat or
+sensor sample arrived for ``heartbeat_timeout_s`` and :class:`~exoapp.errors.BackendIOError`
+when the box vented itself or the link failed (bus-off, error-passive if
+``on_error_passive = "fault"``, a send buffer full for ``heartbeat_timeout_s``; a single full
+buffer drops that setpoint, never retried). Rejected frames (CRC, length, stale or
+out-of-order counter) are counted in ``health``; a read with no newer complete sample
+returns the previous one (same ``seq``: the supervisor's staleness check decides). Any
+failure latches (and flushes the TX buffer where the interface can) until re-activation.
 """
 
 from __future__ import annotations

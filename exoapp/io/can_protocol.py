@@ -5,20 +5,12 @@ file's ``[protocol]`` section maps protocol roles to DBC messages and exoapp cha
 signals (``docs/hardware.md`` has the table). A lab with another box writes its own DBC and
 mapping; nothing here names a frame id.
 
-Roles (``[protocol.<role>]``, ``message = "<DBC message>"`` plus ``field = "<signal>"``):
-
-===============  ======  ==================================================================
-role             dir     fields
-===============  ======  ==================================================================
-setpoint         h->b    valve_a_V, valve_b_V, epoch
-host_heartbeat   h->b    state (0 disarm, 1 arm), epoch
-host_estop       h->b    reason (optional role)
-box_heartbeat    b->h    state (0 boot 1 idle 2 armed 3 fault), fault, epoch,
-                         sample_period_s (optional)
-box_fault        b->h    fault, state (optional role)
-sensors (array)  b->h    pressure_a_Pa, pressure_b_Pa, force_N, rod_position_m (required),
-                         knee_angle_rad, emg_<muscle>_V (optional)
-===============  ======  ==================================================================
+Roles (``[protocol.<role>]``: ``message = "<DBC message>"`` plus ``field = "<signal>"``):
+``setpoint`` (valve_a_V, valve_b_V, epoch), ``host_heartbeat`` (state 0 disarm / 1 arm,
+epoch), ``host_estop`` (reason; optional), ``box_heartbeat`` (state 0 boot 1 idle 2 armed
+3 fault, fault, epoch, optional sample_period_s), ``box_fault`` (fault, state; optional),
+``[[protocol.sensors]]`` (pressure_a_Pa, pressure_b_Pa, force_N, rod_position_m required;
+knee_angle_rad, emg_<muscle>_V optional).
 
 A field is a signal name, or ``{ signal = "...", scale = 1.0, offset = 0.0, nan_raw = N }``
 (value = scale * DBC value + offset; raw ``nan_raw`` = not measured = NaN).

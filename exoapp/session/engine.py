@@ -71,6 +71,8 @@ class SessionEngine:
         self.engage_ramp_s, self.hold_filter_s = engage_ramp_s, hold_filter_s
         self._xf = self._t_prev = math.nan
         self.blend_s, self.unload_s = blend_s, unload_s
+        self.rate_filter_s = 0.02
+        self._t_ref, self._ref_rate = math.nan, 0.0
         self._track_t0, self._F_enter = -math.inf, 0.0
         self._F_start = 0.0
         self._x_hold = math.nan
@@ -145,9 +147,18 @@ class SessionEngine:
         self._apply_state_end(st)
         ref = self._reference(st, t)
         if not self.machine.actuator_allowed() or not math.isfinite(ref):
+            self._t_ref, self._ref_rate = math.nan, 0.0
             return 0.0, 0.0, SAFE_COMMAND
+        # reference rate (N/s, low-pass filtered difference) for feedforward controllers
+        if math.isfinite(self._t_ref):
+            dt = t - self._t_ref
+            if dt > 0:
+                raw = (ref - self._last_F) / dt
+                a = dt / (dt + self.rate_filter_s)
+                self._ref_rate += a * (raw - self._ref_rate)
+        self._t_ref = t
         self._last_F = ref
-        return ref, 0.0, None
+        return ref, self._ref_rate, None
 
     def after(self, t, s, cmd, out, timing, fault) -> None:
         rec = self.recorder

@@ -24,10 +24,10 @@ One :meth:`step` (see the component modules for the physics):
 Deterministic: every random stream derives from ``(config.seed, subject.seed)`` (or the seed
 given to :meth:`reset`).
 
-Ground truth for tests/reports: ``knee_angle_rad``, ``knee_velocity_rad_s``, ``q``,
-``qd``, ``muscle_forces_N`` (``muscle_names``), ``actuator_force_N`` (through the rod into
-the leg), ``actuator_torque_Nm``, ``piston_force_N``, ``pressure_a_Pa``/``pressure_b_Pa``
-and :meth:`state`.
+Ground truth for tests/reports (:class:`~exoapp.sim.truth.PlantTruth`): ``knee_angle_rad``,
+``knee_velocity_rad_s``, ``q``, ``qd``, ``muscle_forces_N`` (``muscle_names``),
+``actuator_force_N`` (through the rod into the leg), ``actuator_torque_Nm``,
+``piston_force_N``, ``pressure_a_Pa``/``pressure_b_Pa`` and :meth:`state`.
 """
 
 from __future__ import annotations
@@ -46,13 +46,14 @@ from exoapp.sim.emg import EmgParams, EmgSynth
 from exoapp.sim.faults import FaultInjector, FaultSpec
 from exoapp.sim.kernel import STATE as KSTATE
 from exoapp.sim.kernel import KneeKernel, kernel_applies
+from exoapp.sim.leg3 import Leg3Mechanics
 from exoapp.sim.mechanics import (ClampedMechanics, FreeRodMechanics, KneeMechanics,
-                                  Leg3Mechanics, ViscousFriction)
+                                  ViscousFriction)
 from exoapp.sim.nervous import NervousSystem
 from exoapp.sim.noise import stream
 from exoapp.sim.pneumatic import ChamberPair
 from exoapp.sim.sensors import CHANNELS, SensorBank
-from exoapp.sim.state import PlantState
+from exoapp.sim.truth import PlantTruth
 from exoapp.sim.subject import VirtualSubject
 
 __all__ = ["SimPlant"]
@@ -98,7 +99,7 @@ _I_Q, _I_W, _I_B, _I_X, _I_LOAD, _I_CONTACT, _I_PA, _I_PB = (KSTATE.index(k) for
     "q", "w", "b", "x", "load", "contact", "pa", "pb"))
 
 
-class SimPlant:
+class SimPlant(PlantTruth):
     """The simulated plant (see the module doc).
 
     ``device`` None = the default device (``sim_rig``); ``subject`` None = no subject (the
@@ -390,135 +391,6 @@ class SimPlant:
         s = _make_sample(self.t, v[0], v[1], v[2], v[3], v[4], emg, self.seq)
         self._sample = s
         return s
-
-    # ------------------------------------------------------------------ ground truth
-    @property
-    def intent(self):
-        """The subject's :class:`~exoapp.sim.intent.IntentControl` (None: no subject)."""
-        return self.ns.intent if self.ns is not None else None
-
-    @property
-    def t_s(self) -> float:
-        return self.t
-
-    @property
-    def q(self) -> tuple[float, float, float]:
-        self._sync()
-        return tuple(self.mech.q)
-
-    @property
-    def qd(self) -> tuple[float, float, float]:
-        self._sync()
-        return tuple(self.mech.qd)
-
-    @property
-    def knee_angle_rad(self) -> float:
-        self._sync()
-        return self.mech.q[1]
-
-    @property
-    def knee_velocity_rad_s(self) -> float:
-        self._sync()
-        return self.mech.qd[1]
-
-    @property
-    def rod_position_m(self) -> float:
-        self._sync()
-        return self.mech.x
-
-    @property
-    def pressure_a_Pa(self) -> float:
-        self._sync()
-        return self.chambers.pa
-
-    @property
-    def pressure_b_Pa(self) -> float:
-        self._sync()
-        return self.chambers.pb
-
-    @property
-    def piston_force_N(self) -> float:
-        self._sync()
-        return self.chambers.force()
-
-    @property
-    def actuator_force_N(self) -> float:
-        """True force through the rod into the leg (load-cell quantity; N, + = push)."""
-        self._sync()
-        return self.mech.load_N
-
-    @property
-    def actuator_torque_Nm(self) -> float:
-        """True actuator torque on the knee, ``-B F`` (N m, + = flexion)."""
-        self._sync()
-        if not self.config.has_leg or not self.config.attach_actuator:
-            return 0.0
-        return -self.mech._b * self.mech.load_N
-
-    @property
-    def muscle_names(self) -> tuple[str, ...]:
-        return self.true_model.names if self.true_model is not None else ()
-
-    @property
-    def muscle_forces_N(self) -> tuple[float, ...]:
-        """The subject's true muscle forces (N), order ``muscle_names``."""
-        return tuple(self.ns.forces) if self.ns is not None else ()
-
-    def muscle_force(self, name: str) -> float:
-        return self.ns.forces[self.true_model.index(name)] if self.ns is not None else 0.0
-
-    def activation(self, name: str) -> float:
-        return self.ns.activation[self.true_model.index(name)] if self.ns is not None else 0.0
-
-    def mechanical_energy_J(self) -> float:
-        """Leg kinetic + potential energy (pelvis frame, V = 0 at hip height) plus the rod's
-        kinetic energy, J (energy checks)."""
-        self._sync()
-        m = self.mech
-        e = self.leg.energy(m.q, m.qd) if self.leg is not None else 0.0
-        if m.cyl is not None and getattr(m, "attached", True):
-            mass = m.cyl.moving_mass_kg
-            e += 0.5 * mass * m.v * m.v
-        return e
-
-    def state(self) -> PlantState:
-        """The full true state now."""
-        self._sync()
-        m, ch, ns = self.mech, self.chambers, self.ns
-        ma, mb = ch.masses_kg(m.x)
-        has_leg = self.config.has_leg
-        b = m._b if has_leg else 0.0
-        names = self.muscle_names
-        tau_m = tuple(float(v) for v in ns.muscle_torque(m.q)) if ns is not None \
-            else (0.0, 0.0, 0.0)
-        return PlantState(
-            t_s=self.t, seq=self.seq, mechanics=self.config.mechanics,
-            q_rad=tuple(m.q), qd_rad_s=tuple(m.qd), qdd_rad_s2=tuple(m.qdd),
-            rod_position_m=m.x, rod_velocity_m_s=m.v, pressure_a_Pa=ch.pa,
-            pressure_b_Pa=ch.pb, spool_a_V=ch.spool_a, spool_b_V=ch.spool_b,
-            command_a_V=self.command.valve_a_V, command_b_V=self.command.valve_b_V,
-            supply_pressure_Pa=ch.ps, piston_force_N=ch.force(), friction_force_N=m.friction_N,
-            end_stop_force_N=m.stop_N, actuator_force_N=m.load_N,
-            actuator_torque_Nm=self.actuator_torque_Nm, moment_arm_m=b,
-            friction_stuck=m.stuck, mass_a_kg=ma, mass_b_kg=mb,
-            supply_mass_kg=ch.supply_a_kg + ch.supply_b_kg,
-            exhaust_mass_kg=ch.exhaust_a_kg + ch.exhaust_b_kg,
-            phase=ns.intent.phase.value if ns is not None else "none",
-            intended_knee_rad=ns.q_int[1] if ns is not None else math.nan,
-            muscle_names=names, muscle_forces_N=tuple(ns.forces) if ns else (),
-            activations=tuple(ns.activation) if ns else (),
-            excitations=tuple(ns.excitation) if ns else (),
-            muscle_torque_Nm=tau_m,
-            repetitions_done=ns.intent.repetitions_done if ns else 0,
-            substeps=self.substeps)
-
-    def air_mass_balance_kg(self) -> float:
-        """(chamber masses now) - (at reset) - (supplied - exhausted): 0 for n = 1."""
-        self._sync()
-        ch = self.chambers
-        ma, mb = ch.masses_kg(self.mech.x)
-        return (ma + mb - sum(self._mass0)
-                - (ch.supply_a_kg + ch.supply_b_kg - ch.exhaust_a_kg - ch.exhaust_b_kg))
 
     def __repr__(self) -> str:
         subj = self.subject.name if self.subject is not None else "none"

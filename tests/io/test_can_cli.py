@@ -8,7 +8,6 @@ import time
 import uuid
 
 import can
-import pytest
 
 from exoapp.cli import main
 from exoapp.io.can_backend import CanBackend

@@ -218,7 +218,7 @@ def _thesis_rig_on_the_fake():
 
 def test_control_loop_over_the_fake_daq_tracks_force():
     d, plant = _thesis_rig_on_the_fake()
-    b, drv = backend(d)
+    b, drv = backend(d, watchdog={"timeout_s": 5.0})   # wall-clock heartbeat vs fake clock
     b.supports_lockstep = True              # the fake's manual clock: a simulated DAQ
     pi = PIController(PIParams(kp_V_N=0.04, ki_V_Ns=0.3, plant_tau_s=0.097))  # rig's auto gains
     sup = SafetySupervisor(SafetyLimits.for_device("thesis_rig"))

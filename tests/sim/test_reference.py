@@ -1,6 +1,5 @@
 """The documented accuracy check: plant (1 ms fixed step) vs tight solve_ivp."""
 
-import pytest
 
 from exoapp.sim.reference import accuracy_check
 
