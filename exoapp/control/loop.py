@@ -181,12 +181,12 @@ class ControlLoop:
         wall0 = time.perf_counter()
         k = 0
         try:
-            if not self.backend.active:
-                self.backend.activate()
-            if cfg.freeze_gc:
-                gc.collect()
+            if cfg.freeze_gc:    # collect before activating: a long collect must not starve
+                gc.collect()     # a backend's heartbeat thread (CAN) once commands flow
                 gc.freeze()
                 gc.disable()
+            if not self.backend.active:
+                self.backend.activate()
             t0 = self._clock() + (0.0 if cfg.lockstep else period)
             self._beat = self._clock()
             if not cfg.lockstep and cfg.watchdog_s is not None:

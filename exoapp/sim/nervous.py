@@ -32,6 +32,9 @@ from exoapp.sim.subject import VirtualSubject
 
 __all__ = ["NervousSystem", "so_single_joint", "compile_arm"]
 
+_MOVING, _HOLD, _ENGAGE, _MVC, _RELAXED = (Phase.MOVING, Phase.HOLD, Phase.ENGAGE, Phase.MVC,
+                                           Phase.RELAXED)
+
 
 def so_single_joint(arms: list[float], h: list[float], fmax: list[float],
                     tau: float) -> list[float]:
@@ -145,11 +148,15 @@ class NervousSystem:
         self.f_load = 1.0 - math.exp(-self.period / mo.load_tau_s)
         self.f_load_hold = 1.0 - math.exp(-self.period / mo.load_tau_hold_s)
         self._k0, self._b0 = mo.intrinsic_stiffness[1], mo.intrinsic_damping[1]
+        self._kp, self._kd, self._ki_dt = mo.kp_Nm_rad, mo.kd_Nms_rad, mo.ki_Nm_rad_s * self.period
+        self._lc, self._frac = mo.load_compensation, mo.capacity_fraction
+        self._spt, self._dpt = mo.stiffness_per_torque, mo.damping_per_torque
         self.reset(t0)
 
     def reset(self, t0: float) -> None:
         self.next_t = t0
-        self._hist: list = [None] * (self.delay_steps + 1)
+        self._hist_n = self.delay_steps + 1
+        self._hist: list = [None] * self._hist_n
         self._hist_pos = 0
         self._hist_full = False
         self.excitation = [0.0] * self.n
@@ -167,6 +174,11 @@ class NervousSystem:
 
     # ------------------------------------------------------------------ one update
     def update(self, t: float, q, qd, pad_torque: float) -> None:
+        """One nervous-system update at time ``t``: joint state ``q``/``qd`` (3 each), the
+        felt pad torque (N m, joint-torque convention)."""
+        if not self.joints3:
+            self._update_knee(t, q, qd[1], pad_torque)
+            return
         mo, mech = self.motor, self.mech
         # sensed state, reaction_delay_s ago (ring of delay_steps + 1 entries)
         ring, pos = self._hist, self._hist_pos
@@ -272,6 +284,130 @@ class NervousSystem:
             ta = -tau_k if tau_k < 0.0 else tau_k
             mech.k_imp[1] = self._k0 + mo.stiffness_per_torque * ta
             mech.b_imp[1] = self._b0 + mo.damping_per_torque * ta
+        mech.q_ref[1] = qi
+
+    def _update_knee(self, t: float, q, wk: float, pad: float) -> None:
+        """:meth:`update` for the knee-only case (the default): the same computation with
+        scalars prepared at construction and the single-joint optimum inlined."""
+        mech = self.mech
+        qk = q[1]
+        ring, pos = self._hist, self._hist_pos
+        ring[pos] = (qk, wk, pad)
+        pos += 1
+        if pos == self._hist_n:
+            pos = 0
+            self._hist_full = True
+        self._hist_pos = pos
+        dq, dw, dpad = ring[pos] if self._hist_full else ring[0]
+        intent = self.intent
+        intent.update(t, qk, dq)
+        phase = intent.phase
+        qi, qdi, qddi = intent.reference(t)
+        if phase is _MOVING:
+            self.load += (dpad - self.load) * self.f_load
+        elif phase is _HOLD:
+            self.load += (dpad - self.load) * self.f_load_hold
+        arms = [f(qk) for f in self._k_fns]
+        kfm = self._k_fmax
+        lo = hi = 0.0
+        for a, fm in zip(arms, kfm):
+            if a > 0.0:
+                hi += a * fm
+            else:
+                lo += a * fm
+        frac = self._frac
+        lo *= frac
+        hi *= frac
+        integral = self.integral
+        if phase is _MOVING or phase is _HOLD or phase is _ENGAGE:
+            e = qi - dq
+            tau = (-(mech.gc * math.cos(qi) + mech.gs * math.sin(qi)) - self.mkk * qddi
+                   - (self._kp * e + self._kd * (qdi - dw) + integral[1])
+                   - self._lc * self.load)
+            if phase is _ENGAGE:
+                tau -= intent.engage_effort(t)
+            elif lo < tau < hi:
+                integral[1] += self._ki_dt * e
+        elif phase is _MVC:
+            tau = lo
+        else:                                   # RELAXED
+            tau = 0.0
+            integral[1] = 0.0
+        if tau <= lo:
+            tau = lo
+            self.saturated = True
+        elif tau >= hi:
+            tau = hi
+            self.saturated = True
+        else:
+            self.saturated = False
+        self.q_int = (self.posture[0], qi, self.posture[2])
+        self.tau_command[1] = tau
+        # static optimum (exact single-joint solution, as so_single_joint)
+        kh = self._k_h
+        lam = 0.0
+        if tau != 0.0:
+            s = 1.0 if tau > 0.0 else -1.0
+            items = []
+            slope = 0.0
+            for a, h, fm in zip(arms, kh, kfm):
+                if a * s > 0.0:
+                    k = a * a * h
+                    slope += k
+                    items.append((fm / (a * s * h), k))
+            if items:
+                if len(items) > 1:
+                    items.sort()
+                target = tau * s
+                t_acc = prev = 0.0
+                lam = -1.0
+                for sat, k in items:
+                    t_end = t_acc + slope * (sat - prev)
+                    if t_end >= target:
+                        lam = prev + (target - t_acc) / slope
+                        break
+                    t_acc, prev = t_end, sat
+                    slope -= k
+                    if slope <= 1e-300:
+                        break
+                if lam < 0.0:
+                    lam = prev
+                lam *= s
+        # activation dynamics, electromechanical delay, muscle torque
+        act, exc, fo = self.activation, self.excitation, self.forces
+        up, down = self.f_up, self.f_down
+        emd = self._emd
+        if emd:
+            slot = self._emd_pos
+            old = emd[slot]
+            self._emd_pos = slot + 1 if slot + 1 < len(emd) else 0
+        tk = 0.0
+        j = 0
+        for i in self._k_idx:
+            fm, a_arm = kfm[j], arms[j]
+            u = a_arm * kh[j] * lam
+            u = 0.0 if u <= 0.0 else (1.0 if u >= fm else u / fm)
+            a = act[i]
+            exc[i] = u
+            if u != a:
+                a += (u - a) * (up if u > a else down)
+                act[i] = a
+            if emd:
+                old[j], a = a, old[j]
+            f = a * fm
+            fo[i] = f
+            tk += f * a_arm
+            j += 1
+        mech.tau_muscle[1] = tk
+        if (phase is not _RELAXED) is not self._active:
+            self._active = phase is not _RELAXED
+            mo = self.motor
+            mech.k_imp = list(mo.intrinsic_stiffness) if self._active else [0.0, 0.0, 0.0]
+            mech.b_imp = list(mo.intrinsic_damping) if self._active else [0.0, 0.0, 0.0]
+        if self._active:
+            ta = -tau if tau < 0.0 else tau
+            mech.k_imp[1] = self._k0 + self._spt * ta
+            mech.b_imp[1] = self._b0 + self._dpt * ta
         mech.q_ref[1] = qi
 
     def _so3(self, q, d, tau_k: float, active: bool) -> list[float]:

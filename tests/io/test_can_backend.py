@@ -190,7 +190,9 @@ def test_real_time_with_threaded_box():
     ch = channel()
     box_bus = can.Bus(interface="virtual", channel=ch)
     box = CanBox(box_bus).start()
-    b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch}})
+    # box and host share one interpreter here: a generous timeout against GIL stalls on CI
+    b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch},
+                                "timing": {"heartbeat_timeout_s": 0.2}})
     try:
         b.activate()
         seqs = []

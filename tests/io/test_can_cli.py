@@ -30,7 +30,8 @@ def test_can_box_command_serves_a_host_on_the_virtual_bus(capsys):
     try:
         assert listen.recv(timeout=20.0) is not None       # the CLI started (imports)
         listen.shutdown()
-        b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch}})
+        b = CanBackend().configure({"bus": {"interface": "virtual", "channel": ch},
+                                    "timing": {"heartbeat_timeout_s": 0.2}})
         b.activate()
         for _ in range(100):
             b.read()

@@ -4,6 +4,7 @@ import json
 
 from exoapp.cli import main
 
+
 def test_step_response_prints_and_plots(tmp_path, capsys):
     png = tmp_path / "fig4.png"
     assert main(["sim", "step-response", "--voltage", "10", "7", "--plot", str(png)]) == 0
@@ -11,16 +12,19 @@ def test_step_response_prints_and_plots(tmp_path, capsys):
     assert "t63" in out and "10.00" in out and "7.00" in out
     assert png.stat().st_size > 1000
 
+
 def test_step_response_json(capsys):
     assert main(["sim", "step-response", "--voltage", "10", "--device", "thesis_rig",
                  "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["device"] == "thesis_rig" and 0.08 < d["steps"][0]["t63_s"] < 0.12
 
+
 def test_sweep(tmp_path, capsys):
     png = tmp_path / "fig5.png"
     assert main(["sim", "sweep", "--freq", "1", "--cycles", "1", "--plot", str(png)]) == 0
     assert "1st harm" in capsys.readouterr().out and png.exists()
+
 
 def test_subject_force(tmp_path, capsys):
     png = tmp_path / "subj.png"
@@ -31,9 +35,11 @@ def test_subject_force(tmp_path, capsys):
     assert main(["sim", "subject", "--torque", "40", "--reps", "1", "--plot", str(png)]) == 0
     assert png.exists()
 
+
 def test_subject_profile(capsys):
     assert main(["sim", "subject", "--profile", "table4_set1", "--reps", "1"]) == 0
     assert "table4_set1" in capsys.readouterr().out
+
 
 def test_errors_are_one_line(capsys):
     assert main(["sim", "subject", "--reps", "0"]) == 2

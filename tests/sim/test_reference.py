@@ -1,6 +1,5 @@
 """The documented accuracy check: plant (1 ms fixed step) vs tight solve_ivp."""
 
-
 from exoapp.sim.reference import accuracy_check
 
 
