@@ -175,7 +175,8 @@ class NervousSystem:
     # ------------------------------------------------------------------ one update
     def update(self, t: float, q, qd, pad_torque: float) -> None:
         """One nervous-system update at time ``t``: joint state ``q``/``qd`` (3 each), the
-        felt pad torque (N m, joint-torque convention)."""
+        felt pad torque (N m, joint-torque convention). The knee-only case goes to
+        :meth:`_update_knee`; the general path below serves the 3-DOF leg."""
         if not self.joints3:
             self._update_knee(t, q, qd[1], pad_torque)
             return
@@ -245,36 +246,16 @@ class NervousSystem:
             slot = self._emd_pos
             old = emd[slot]                   # activations EMD ago (play order)
             self._emd_pos = slot + 1 if slot + 1 < len(emd) else 0
-        if self.joints3:
-            forces = self._so3(q, d, tau_k, active)
-            for j, i in enumerate(self._play):
-                u, a = forces[i] / fmax[i], act[i]
-                a += (u - a) * (up if u > a else down)
-                exc[i], act[i] = u, a
-                if emd:
-                    old[j], a = a, old[j]
-                fo[i] = a * fmax[i]
-            tau = self.model.moment_arms(q) @ np.array(fo)
-            mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
-        else:
-            fk = so_single_joint(arms, self._k_h, kfm, tau_k)
-            self.tau_command[1] = tau_k
-            tk = 0.0
-            j = 0
-            for i in self._k_idx:
-                fm = kfm[j]
-                u, a = fk[j] / fm, act[i]
-                if u != a:
-                    a += (u - a) * (up if u > a else down)
-                    exc[i] = u
-                    act[i] = a
-                if emd:
-                    old[j], a = a, old[j]
-                f = a * fm
-                fo[i] = f
-                tk += f * arms[j]
-                j += 1
-            mech.tau_muscle[1] = tk
+        forces = self._so3(q, d, tau_k, active)
+        for k, i in enumerate(self._play):
+            u, a = forces[i] / fmax[i], act[i]
+            a += (u - a) * (up if u > a else down)
+            exc[i], act[i] = u, a
+            if emd:
+                old[k], a = a, old[k]
+            fo[i] = a * fmax[i]
+        tau = self.model.moment_arms(q) @ np.array(fo)
+        mech.tau_muscle = [float(tau[0]), float(tau[1]), float(tau[2])]
         # intrinsic impedance of the active muscles about the intended trajectory
         if active is not self._active:
             self._active = active
@@ -305,7 +286,9 @@ class NervousSystem:
         qi, qdi, qddi = intent.reference(t)
         if phase is _MOVING:
             self.load += (dpad - self.load) * self.f_load
-        elif phase is _HOLD:
+        elif phase is _HOLD or phase is _ENGAGE:
+            # ENGAGE too: the load felt while pushing against the machine's hold carries
+            # into the motion, so starting to move does not drop the effort
             self.load += (dpad - self.load) * self.f_load_hold
         arms = [f(qk) for f in self._k_fns]
         kfm = self._k_fmax
@@ -325,7 +308,8 @@ class NervousSystem:
                    - (self._kp * e + self._kd * (qdi - dw) + integral[1])
                    - self._lc * self.load)
             if phase is _ENGAGE:
-                tau -= intent.engage_effort(t)
+                # push at least with the intended effort (beyond the felt load)
+                tau -= max(0.0, intent.engage_effort(t) - self._lc * self.load)
             elif lo < tau < hi:
                 integral[1] += self._ki_dt * e
         elif phase is _MVC:

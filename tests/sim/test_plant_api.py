@@ -131,3 +131,19 @@ def test_config_validation():
         PlantConfig(knee_rom_rad=(0.0, -1.0))
     with pytest.raises(ConfigError):
         PlantConfig(control_period_s=0.0)
+
+
+def test_lugre_friction_and_adiabatic_chambers_take_the_component_path(sim_rig):
+    import dataclasses
+
+    from exoapp.model.friction import LuGreFriction
+
+    dev = dataclasses.replace(
+        sim_rig, friction=LuGreFriction(60.0, 40.0, 200.0, bristle_stiffness_N_m=2e5,
+                                        bristle_damping_N_s_m=1000.0),
+        cylinder=dataclasses.replace(sim_rig.cylinder, polytropic_index=1.4))
+    p = SimPlant(dev, VirtualSubject(), PlantConfig())
+    assert p._kernel is None
+    _run(p, 2000)
+    assert all(math.isfinite(v) for v in (p.knee_angle_rad, p.pressure_a_Pa, p.pressure_b_Pa))
+    assert dev.limits.knee_min_rad - 0.1 < p.knee_angle_rad < dev.limits.knee_max_rad + 0.1
