@@ -232,6 +232,11 @@ class LegModel:
         v = self._velocity(q, qd)
         return s[0] + v[0], s[1] + v[1], s[2] + v[2]
 
+    def passive_tuple(self, q: Vec, qd: Vec,
+                      pelvis_acc: Vec = (0.0, 0.0)) -> tuple[float, float, float]:
+        """:meth:`passive_torque` as a plain tuple (no array: the per-tick path)."""
+        return self._passive(q, qd, pelvis_acc)
+
     def passive_torque(self, q: Vec, qd: Vec, pelvis_acc: Vec = (0.0, 0.0)) -> np.ndarray:
         """p = gravity + velocity + pelvis terms (N m, joint-torque convention).
 

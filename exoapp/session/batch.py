@@ -95,7 +95,9 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     subs = make_subjects(subjects, seed, perturb, body)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    n_workers = max(1, min(workers or os.cpu_count() or 1, len(subs)))
+    # one process per subject (up to twice the CPUs): 3 subjects on 2 cores finish in 1.5x
+    # one subject's time instead of 2x with a pool of 2
+    n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
     ctx = mp.get_context("spawn")
     q = ctx.Queue(maxsize=1000)
     results: list[dict[str, Any] | None] = [None] * len(subs)

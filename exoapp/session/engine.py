@@ -23,9 +23,13 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
   force. Indirect mode (Sec. 9.1): the knee muscle torque held constant at the value the
   direct method starts from. A repetition is counted when the knee has reached the end of
   the range and come back to the start. Entering TRACK blends from the hold force to the
-  profile's over ``blend_s`` (bumpless transfer).
-* ``REST``: zero force (``rest_action = "zero_force"``), faded out over ``unload_s`` from
-  the force the set ended with, or that force held (``"hold"``).
+  profile's over ``blend_s`` (bumpless transfer). A declarative profile of the knee
+  angle alone is evaluated at ``TABLE_POINTS`` angles when its set starts and interpolated
+  per tick (exact for constant and linear profiles); any other profile is evaluated every
+  tick.
+* ``REST``: the subject lets go; the force the set ended with fades out over ``unload_s``
+  while the hold impedance keeps the leg where the set ended (``rest_action =
+  "zero_force"``), or that force is held (``"hold"``).
 
 A simulated backend (one with a ``plant``) additionally gets the virtual subject's intent
 (relax, engage, start the repetitions) and gives ground truth (true muscle forces, true knee
@@ -50,6 +54,9 @@ from exoapp.session.states import SessionMachine
 #: the rig's posture (hip, ankle) when the protocol does not say: seated, hip flexed 90 deg
 SEATED_HIP_RAD = math.pi / 2
 EDGE_TOL_RAD = 0.04          # how close to a range end counts as "reached"
+#: profiles of the knee angle alone are evaluated at this many points per set, then
+#: interpolated linearly each tick (exact for the constant and linear Table 4 sets)
+TABLE_POINTS = 2001
 
 
 class SessionEngine:
@@ -58,7 +65,7 @@ class SessionEngine:
     def __init__(self, protocol, *, model, leg, device, inverse, backend, recorder=None,
                  emg_processor=None, posture=(SEATED_HIP_RAD, 0.0),
                  hold_stiffness_N_m=1.5e4, hold_damping_N_s_m=800.0, engage_ramp_s=1.5,
-                 hold_filter_s=0.02, blend_s=0.4, unload_s=1.0,
+                 hold_filter_s=0.02, blend_s=0.4, unload_s=0.5,
                  emg_max_frac=3.0, rep_timeout_s=60.0, stop_at_end=True):
         self.p = protocol
         self.model, self.leg, self.device, self.inv = model, leg, device, inverse
@@ -73,6 +80,7 @@ class SessionEngine:
         self.blend_s, self.unload_s = blend_s, unload_s
         self.rate_filter_s = 0.02
         self._t_ref, self._ref_rate = math.nan, 0.0
+        self._tables: dict[int, Any] = {}
         self._track_t0, self._F_enter = -math.inf, 0.0
         self._F_start = 0.0
         self._x_hold = math.nan
@@ -174,7 +182,7 @@ class SessionEngine:
         row += self.preds
         plant = self.plant
         if plant is not None:
-            row += list(plant.muscle_forces_N)
+            row += list(plant.muscle_forces_total_N)
             row.append(plant.knee_angle_rad)
         else:
             row += [nan] * len(self.names)
@@ -284,8 +292,11 @@ class SessionEngine:
                     intent.start(self.current_set().repetitions)
         elif dest in (State.REST, State.DITHER):
             self._F_enter = self._last_F
+            self._x_hold = self._xf
             if intent is not None:
-                intent.hold()
+                # rest: the subject lets go, the machine holds the leg while its load fades
+                intent.relax() if dest is State.REST else intent.hold(
+                    self.current_set().range_rad[0])
         elif dest in (State.FAULT, State.ABORTED, State.PAUSED, State.IDLE, State.DONE):
             if intent is not None:
                 intent.relax() if dest is not State.DONE else intent.hold()
@@ -324,15 +335,9 @@ class SessionEngine:
     def _reference(self, st: State, t: float) -> float:
         self.tau_des = self.f_des = self.f_pred = 0.0
         if st is State.WAIT_EMG:
-            x, v = self._xf, self._xv
-            if not math.isfinite(self._x_hold):
-                self._x_hold = x
             ramp = min(1.0, (t - self._state_t0) / self.engage_ramp_s) \
                 if self.engage_ramp_s > 0 else 1.0
-            F = ramp * self._F_start + self.hold_k * (self._x_hold - x) \
-                - self.hold_d * (v if math.isfinite(v) else 0.0)
-            lim = self.p.limits.max_force_N
-            self.F_des = min(max(F, -lim), lim)
+            self.F_des = self._hold_force(ramp * self._F_start)
             return self.F_des
         if st is State.TRACK:
             F = self._desired_force(t)
@@ -346,10 +351,20 @@ class SessionEngine:
                 return self._F_enter
             # unload gently: the subject is still pushing when the set ends
             fade = 1.0 - (t - self._state_t0) / self.unload_s if self.unload_s > 0 else 0.0
-            self.F_des = self._F_enter * max(0.0, fade)
+            self.F_des = self._hold_force(self._F_enter * max(0.0, fade))
             return self.F_des
         self.F_des = 0.0
         return 0.0
+
+    def _hold_force(self, feedforward_N: float) -> float:
+        """Feedforward plus the hold impedance about ``_x_hold``, within the force limit."""
+        x, v = self._xf, self._xv
+        if not math.isfinite(self._x_hold):
+            self._x_hold = x
+        F = feedforward_N + self.hold_k * (self._x_hold - x) \
+            - self.hold_d * (v if math.isfinite(v) else 0.0)
+        lim = self.p.limits.max_force_N
+        return min(max(F, -lim), lim) if math.isfinite(F) else feedforward_N
 
     def _desired_force(self, t: float) -> float:
         """Cylinder force for the current set at the current state (direct or indirect)."""
@@ -362,7 +377,7 @@ class SessionEngine:
         kq = min(max(k, lo), hi)                      # profiles are defined on their ROM
         v = self.knee_v if math.isfinite(self.knee_v) else 0.0
         q = (self.hip, kq, self.ankle)
-        p_act = float(self.leg.passive_torque(q, (0.0, v, 0.0))[1])
+        p_act = self.leg.passive_tuple(q, (0.0, v, 0.0))[1]
         if cs.mode is Mode.INDIRECT:
             if self._tau_m_indirect is None:
                 self._tau_m_indirect = self._indirect_torque(cs)
@@ -381,6 +396,33 @@ class SessionEngine:
         return F
 
     def _profile_force(self, cs, knee: float, v: float, t: float) -> float:
+        tab = self._tables.get(cs.index)
+        if tab is None:
+            tab = self._tables[cs.index] = self._tabulate(cs)
+        if tab is not False:          # angle-only profile: exact values, interpolated
+            lo, step, vals = tab
+            x = (knee - lo) / step
+            i = int(x)
+            if i < 0:
+                return vals[0]
+            if i >= len(vals) - 1:
+                return vals[-1]
+            w = x - i
+            return vals[i] + w * (vals[i + 1] - vals[i])
+        return self._evaluate(cs, knee, v, t)
+
+    def _tabulate(self, cs):
+        """(lo, step, values) for a declarative profile that depends on the knee angle only
+        (TABLE_POINTS exact evaluations over the set's range), else False."""
+        uses = cs.profile_impl.uses()
+        if uses is None or not set(uses) <= {"knee", "knee_deg", "s"}:
+            return False
+        lo, hi = cs.range_rad
+        n = TABLE_POINTS
+        step = (hi - lo) / (n - 1)
+        return lo, step, [self._evaluate(cs, lo + i * step, 0.0, 0.0) for i in range(n)]
+
+    def _evaluate(self, cs, knee: float, v: float, t: float) -> float:
         d = self.direction
         st = ProfileState(knee_rad=knee, knee_velocity_rad_s=v, time_s=max(0.0, t - self._rep_t0),
                           repetition=self.ctx.rep, set_index=cs.index,

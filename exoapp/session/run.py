@@ -134,8 +134,11 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
                           "[emg] mvc_V in the calibration file", file=p.source,
                           key="calibration", value=p.calibration)
+    # the pressure limit may equal the supply; the transmitter's noise and resolution must
+    # not trip it, so the supervisor allows 1 % of the transmitter's range above it
+    p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
     limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
-                                     max_pressure_Pa=p.limits.max_pressure_Pa,
+                                     max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
                                      max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
                                      velocity_filter_s=0.03)
     supervisor = SafetySupervisor(limits)

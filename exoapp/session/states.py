@@ -277,6 +277,10 @@ class SessionMachine:
             model=self._model, states=State, transitions=TRANSITIONS, initial=S.IDLE,
             queued=True, auto_transitions=False, send_event=True,
             ignore_invalid_triggers=False, after_state_change="after_any")
+        # the table is static: which triggers each state has, looked up per tick without
+        # asking the machine (transitions' get_triggers scans every event each call)
+        self._by_state: dict[State, frozenset[str]] = {
+            st: frozenset(self._machine.get_triggers(st.name)) for st in S}
 
     @property
     def state(self) -> State:
@@ -285,7 +289,7 @@ class SessionMachine:
     def allowed(self, trigger: str, **kw: Any) -> bool:
         """True if ``trigger`` would execute a transition now (guards evaluated)."""
         self._known(trigger)
-        if trigger not in self._machine.get_triggers(self.state.name):
+        if trigger not in self._by_state[self.state]:
             return False
         return bool(getattr(self._model, f"may_{trigger}")(**kw))
 
@@ -300,7 +304,7 @@ class SessionMachine:
         callback, was queued), False if the current state or a guard refused it.
         """
         self._known(trigger)
-        if trigger not in self._machine.get_triggers(self.state.name):
+        if trigger not in self._by_state[self.state]:
             return False
         before = len(self.history)
         queued = bool(self._machine._transition_queue)

@@ -92,6 +92,41 @@ class PlantTruth:
     def muscle_force(self, name: str) -> float:
         return self.ns.forces[self.true_model.index(name)] if self.ns is not None else 0.0
 
+    @property
+    def impedance_torque_Nm(self) -> float:
+        """Knee torque of the active muscles' intrinsic impedance, joint-torque convention:
+        ``k (q - q_ref) + b qd`` (the mechanics applies it as the generalized force
+        ``-(k (q - q_ref) + b qd)``); 0 when the subject is relaxed."""
+        self._sync()
+        m = self.mech
+        return m.k_imp[1] * (m.q[1] - m.q_ref[1]) + m.b_imp[1] * m.qd[1]
+
+    @property
+    def muscle_forces_total_N(self) -> tuple[float, ...]:
+        """The subject's muscle forces including their intrinsic impedance (N).
+
+        The knee's intrinsic stiffness and damping are those *of the active muscles*, so the
+        torque the muscles really apply is the activation torque plus that impedance
+        torque; its sharing among the knee muscles is the subject's own static optimum.
+        This is the ground truth a muscle-force report compares with (1-DOF knee
+        mechanics; with the 3-DOF leg it equals :attr:`muscle_forces_N`)."""
+        ns = self.ns
+        if ns is None:
+            return ()
+        forces = list(ns.forces)
+        if self.config.mechanics != "knee":
+            return tuple(forces)
+        from exoapp.sim.nervous import so_single_joint
+
+        self._sync()
+        m = self.mech
+        tau = m.tau_muscle[1] + self.impedance_torque_Nm
+        knee = m.q[1]
+        f = so_single_joint([fn(knee) for fn in ns._k_fns], ns._k_h, ns._k_fmax, tau)
+        for i, v in zip(ns._k_idx, f):
+            forces[i] = v
+        return tuple(forces)
+
     def activation(self, name: str) -> float:
         return self.ns.activation[self.true_model.index(name)] if self.ns is not None else 0.0
 

@@ -75,7 +75,7 @@ def test_thesis_table4_loads():
     assert all(s.mode is Mode.DIRECT and s.repetitions == 10 for s in p.sets[:9])
     rep = p.sets[9]
     assert rep.profile == "table4_set3" and rep.mode is Mode.INDIRECT
-    assert rep.indirect_reference_rad == pytest.approx(-3 * math.pi / 8)
+    assert rep.indirect_reference_rad == pytest.approx(-math.pi / 2)  # where direct starts
     assert p.rest_s == 2.0 and 0 < p.emg.threshold_frac_mvc <= 1
     assert p.knee_velocity_rad_s < math.radians(45)
 

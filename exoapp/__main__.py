@@ -1,0 +1,5 @@
+import sys
+
+from exoapp.cli import main
+
+sys.exit(main())

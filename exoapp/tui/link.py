@@ -1,0 +1,273 @@
+"""The operator console's link to its session process. Imports no textual.
+
+:class:`ConsoleSession` is a :class:`exoapp.session.process.SessionProcess` (same ring,
+operator queue, per-tick e-stop flag, clean :meth:`stop`) whose child differs in what an
+operator at a console needs and the headless child does not give:
+
+* **FAULT does not end the session.** The headless child stops at the first fault
+  (``SessionEngine.stop_at_end``); here a fault vents and waits for the operator's
+  ``reset`` (FAULT -> IDLE, the interrupted set restarts from its first repetition) and
+  ``start`` (IDLE -> DITHER), or for ``abort`` (ends the session, outcome ``fault``).
+  DONE and ABORTED still end it.
+* **Set-up overrides**: device, controller, backend and a calibration file chosen on the
+  set-up screen are applied to the protocol file's table before validation
+  (:func:`load_console_protocol`, also used by the set-up screen to show errors in place).
+* **Events out**: every state transition (trigger, source, destination, the reason, the
+  fault cause) goes to the console through a queue, so it can show *why* a state was
+  entered; the loop only appends to an unbounded queue (never blocks).
+* **Orphan guard**: if the console's process dies (killed terminal), the session aborts by
+  itself within a second: valves vented, data kept.
+
+See the module doc of :mod:`exoapp.session.process` for the data paths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import multiprocessing as mp
+import os
+import queue
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from exoapp.session.codes import State
+from exoapp.session.process import TELEMETRY_FIELDS, SessionProcess, _UiHook
+
+__all__ = ["ConsoleSpec", "ConsoleSession", "load_console_protocol"]
+
+
+@dataclass(frozen=True)
+class ConsoleSpec:
+    """What the console's session child runs (picklable). ``None`` = the protocol's own."""
+
+    protocol: str
+    subject_name: str = "S01"
+    seed: int = 0
+    out_dir: str | None = None
+    realtime: bool = True
+    backend: str | None = None
+    device: str | None = None
+    controller: str | None = None
+    calibration: str | None = None      # calibration file (e.g. from the calibration screen)
+    auto_start: bool = False            # True: no operator start needed after the dither
+    rt_priority: int | None = 50
+    operator_slack_s: float = 1800.0    # added to the session's time cap (pauses, waits)
+
+
+def load_console_protocol(protocol: str, *, backend: str | None = None,
+                          device: str | None = None, controller: str | None = None,
+                          calibration: str | None = None, check_feasibility: bool = True):
+    """The protocol file ``protocol`` (a path or a shipped name) with the set-up screen's
+    overrides applied before validation. Errors are :class:`exoapp.errors.ConfigError`
+    naming file, key and value (``err.key`` tells which field is at fault)."""
+    from exoapp.session.protocol import load_protocol, protocol_from_dict
+
+    over: dict[str, Any] = {}
+    if backend:
+        over["backend"] = backend
+    if device:
+        over["device"] = _path_or_name(device)
+    if calibration:
+        over["calibration"] = str(Path(calibration).resolve())
+    if not over and not controller:
+        return load_protocol(protocol, check_feasibility=check_feasibility)
+    base = load_protocol(protocol, check_feasibility=False)   # name resolution, first errors
+    raw = Path(base.source).read_bytes()
+    data = tomllib.loads(raw.decode("utf-8"))
+    data.update(over)
+    if controller:
+        cur = data.get("controller") if isinstance(data.get("controller"), dict) else {}
+        if cur.get("name") != controller:           # gains belong to the old plugin
+            data["controller"] = {"name": controller}
+    digest = hashlib.sha256(raw + repr((sorted(over.items()), controller)).encode()
+                            ).hexdigest()[:16]
+    return protocol_from_dict(data, source=base.source, digest=digest,
+                              check_feasibility=check_feasibility)
+
+
+def _path_or_name(ref: str) -> str:
+    p = Path(ref)
+    return str(p.resolve()) if p.is_file() else ref
+
+
+class _OperatorHook(_UiHook):
+    """The headless child's tick hook (e-stop flag, operator queue, telemetry row) with
+    the console's behaviour (module doc)."""
+
+    def __init__(self, inner, engine, supervisor, ring, inbox, estop, auto_start, outbox):
+        super().__init__(inner, engine, supervisor, ring, inbox, estop, auto_start)
+        engine.stop_at_end = False          # a fault waits for the operator (module doc)
+        self.auto_start, self.outbox = auto_start, outbox
+        self._sent = 0
+        self._ppid = os.getppid()
+
+    def before(self, t, s, v):
+        if self.estop.is_set() and not self.sup.latched:
+            self.sup.trip("external", "operator emergency stop")
+        self.k += 1
+        if self.k % 5 == 0:
+            self._operator()
+        if self.k % 250 == 0 and os.getppid() != self._ppid:
+            self._end("aborted" if self.e.state is not State.FAULT else "fault",
+                      "the console went away")
+        e = self.e
+        if self.hold and e.state is State.WAIT_EMG:
+            e.ctx.emg_above_since_s = None
+        out = self.inner.before(t, s, v)
+        if self.hold and e.state is State.WAIT_EMG:
+            e.ctx.emg_above_since_s = None
+        return out
+
+    def _operator(self) -> None:
+        e = self.e
+        for _ in range(8):
+            try:
+                trig = self.inbox.get_nowait()
+            except (queue.Empty, OSError, EOFError, ValueError):
+                return
+            if trig == "start":
+                self.hold = False
+                if e.state is State.IDLE:              # after a fault reset
+                    e.request("start", "operator")
+            elif trig == "abort" and e.state is State.FAULT:
+                self._end("fault", "operator abort while faulted")  # no abort out of FAULT
+            else:
+                if trig == "reset":
+                    self.hold = not self.auto_start
+                e.request(trig, "operator")
+
+    def _end(self, outcome: str, reason: str) -> None:
+        e = self.e
+        if not e.finished:
+            e.finished, e.outcome = True, outcome
+            self._emit({"kind": "end", "outcome": outcome, "reason": reason,
+                        "t_s": e.ctx.now_s})
+
+    def after(self, t, s, cmd, out, timing, fault):
+        super().after(t, s, cmd, out, timing, fault)
+        e = self.e
+        hist = e.machine.history
+        while self._sent < len(hist):
+            d = hist[self._sent].as_dict()
+            self._sent += 1
+            d["kind"] = "transition"
+            if d["dest"] == "fault":
+                d["cause"] = e.ctx.fault_cause
+            self._emit(d)
+        st = e.state
+        if st is State.DONE:
+            self._end("completed", "all sets done")
+        elif st is State.ABORTED:
+            self._end("aborted", "operator abort")
+
+    def _emit(self, event: dict) -> None:
+        try:
+            self.outbox.put_nowait(event)
+        except Exception:   # a full or closed queue must never stop the loop
+            pass
+
+
+def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outbox, estop,
+                   conn) -> None:
+    """The session child (mirrors :func:`exoapp.session.process._child`)."""
+    import warnings
+
+    from exoapp.control.telemetry import SharedRing
+    from exoapp.session.batch import make_subjects
+    from exoapp.session.run import _expected_duration, run_session
+
+    warnings.simplefilter("ignore")
+    outbox.cancel_join_thread()      # never hang at exit on an unread event
+    if spec.realtime:
+        from exoapp.control.runner import apply_realtime_settings
+
+        n = os.cpu_count() or 1
+        apply_realtime_settings(n - 1 if n > 1 else None, spec.rt_priority)
+    ring = SharedRing(capacity, len(TELEMETRY_FIELDS), name=ring_name)
+    result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
+    try:
+        p = load_console_protocol(spec.protocol, backend=spec.backend, device=spec.device,
+                                  controller=spec.controller, calibration=spec.calibration,
+                                  check_feasibility=False)
+        subj = make_subjects(1, spec.seed)[0]
+        subj = dataclasses.replace(subj, name=spec.subject_name)
+
+        def wrap(inner, engine, sup):
+            return _OperatorHook(inner, engine, sup, ring, inbox, estop, spec.auto_start,
+                                 outbox)
+
+        cap = _expected_duration(p) * 3 + 120.0 + spec.operator_slack_s
+        res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
+                          realtime=spec.realtime, wrap_hook=wrap, max_duration_s=cap)
+        result = dataclasses.asdict(res)
+    except Exception as e:  # reported to the console, never a traceback on its screen
+        result["error"] = f"{type(e).__name__}: {e}"
+    finally:
+        try:
+            conn.send(result)
+        except Exception:
+            pass
+        ring.close()
+
+
+class ConsoleSession(SessionProcess):
+    """:class:`SessionProcess` running the console's child (module doc); adds
+    :meth:`events` and :meth:`reset`."""
+
+    def __init__(self, spec: ConsoleSpec, ring_capacity: int = 16384):
+        from exoapp.control.telemetry import SharedRing
+
+        # the same attributes SessionProcess.__init__ sets, with the console's child
+        self.spec = spec
+        ctx = mp.get_context("spawn")
+        self.ring = SharedRing(ring_capacity, len(TELEMETRY_FIELDS))
+        self.inbox = ctx.Queue()
+        self.outbox = ctx.Queue()
+        self.estop_flag = ctx.Event()
+        self._parent, child = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=_console_child, name="exoapp-console-session",
+                                 daemon=True,
+                                 args=(spec, self.ring.name, ring_capacity, self.inbox,
+                                       self.outbox, self.estop_flag, child))
+        self._result: dict | None = None
+        self._started = False
+
+    def start(self) -> "ConsoleSession":
+        self._started = True
+        return super().start()
+
+    @property
+    def started(self) -> bool:
+        return self._started
+
+    def events(self, limit: int = 64) -> list[dict]:
+        """Transition and end events since the last call (never blocks)."""
+        out = []
+        for _ in range(limit):
+            try:
+                out.append(self.outbox.get_nowait())
+            except (queue.Empty, OSError, EOFError, ValueError):
+                break
+        return out
+
+    def reset(self) -> None:
+        """Operator fault reset: lower the e-stop flag, then ask the engine to reset."""
+        self.clear_estop()
+        self.send("reset")
+
+    def stop(self, timeout: float = 10.0) -> dict | None:
+        if not self._started:
+            return None
+        return super().stop(timeout)
+
+    def close(self) -> None:
+        super().close()
+        for q in (self.inbox, self.outbox):
+            try:
+                q.close()
+                q.cancel_join_thread()
+            except Exception:
+                pass

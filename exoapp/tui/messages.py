@@ -1,0 +1,81 @@
+"""Messages of the operator console (Textual). Workers and the telemetry poller only post
+these; screens react to them. :class:`Telemetry` replaces a stale one still queued, so a
+busy screen skips frames instead of falling behind."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from textual.message import Message
+
+__all__ = ["Telemetry", "SessionEvent", "SessionStarted", "SessionEnded", "ProtocolChecked",
+           "CalibrationDone", "ReportReady", "EstopRaised", "Stopped"]
+
+
+class Telemetry(Message):
+    """New telemetry rows are in the app's :class:`~exoapp.tui.view.TelemetryView`."""
+
+    def can_replace(self, message: Message) -> bool:
+        return isinstance(message, Telemetry)
+
+
+class SessionEvent(Message):
+    """A state transition (or the end) reported by the session process."""
+
+    def __init__(self, event: dict) -> None:
+        super().__init__()
+        self.event = event
+
+
+class SessionStarted(Message):
+    """The session process was started (or failed to: ``error``)."""
+
+    def __init__(self, error: str | None = None) -> None:
+        super().__init__()
+        self.error = error
+
+
+class SessionEnded(Message):
+    """The session process has ended; ``result`` as sent by the child."""
+
+    def __init__(self, result: dict) -> None:
+        super().__init__()
+        self.result = result
+
+
+class ProtocolChecked(Message):
+    """The set-up screen's validation: the protocol, or the error and its field."""
+
+    def __init__(self, protocol: Any = None, error: str | None = None,
+                 field: str | None = None) -> None:
+        super().__init__()
+        self.protocol, self.error, self.field = protocol, error, field
+
+
+class CalibrationDone(Message):
+    """A calibration routine finished: ``outcome`` has ``result`` or ``error``."""
+
+    def __init__(self, kind: str, outcome: dict) -> None:
+        super().__init__()
+        self.kind, self.outcome = kind, outcome
+
+
+class ReportReady(Message):
+    """The report of the ended session (``summary`` or ``error``)."""
+
+    def __init__(self, summary: dict | None, report_dir: str | None,
+                 error: str | None = None) -> None:
+        super().__init__()
+        self.summary, self.report_dir, self.error = summary, report_dir, error
+
+
+class EstopRaised(Message):
+    """The operator pressed the emergency stop (``what`` was stopped)."""
+
+    def __init__(self, what: str) -> None:
+        super().__init__()
+        self.what = what
+
+
+class Stopped(Message):
+    """A clean stop requested for quitting has finished."""

@@ -1,0 +1,119 @@
+"""Braille line charts with numpy (no textual): the live plots' renderer.
+
+A character cell holds 2 x 4 braille dots, so a ``width x height`` chart has a
+``2 width x 4 height`` dot canvas. Each series is drawn as a connected line: every dot
+column gets the span between the lowest and highest sample in it, joined to the previous
+column's last sample. Everything is vectorized, so a 10 s window of a 1 kHz loop (10 000
+samples) renders in well under a millisecond per series; plotting cost does not depend on
+the loop rate. Deterministic: the same data give the same characters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["Canvas", "render", "nice_limits"]
+
+# dot (column, row) -> bit of U+2800 + mask
+_BITS = np.array([[0x01, 0x08], [0x02, 0x10], [0x04, 0x20], [0x40, 0x80]], dtype=np.int32)
+
+
+class Canvas:
+    """Rendered chart: ``chars[r][c]`` the character, ``owner[r][c]`` the index of the
+    series drawn last in that cell (-1: empty, ``len(series)+i``: horizontal line i)."""
+
+    def __init__(self, chars: list[str], owner: np.ndarray) -> None:
+        self.chars, self.owner = chars, owner
+
+    def runs(self, row: int) -> list[tuple[str, int]]:
+        """(text, owner) runs of one row, for styling."""
+        text, own = self.chars[row], self.owner[row]
+        out: list[tuple[str, int]] = []
+        if not text:
+            return out
+        start = 0
+        for c in range(1, len(text) + 1):
+            if c == len(text) or own[c] != own[start]:
+                out.append((text[start:c], int(own[start])))
+                start = c
+        return out
+
+
+def nice_limits(lo: float, hi: float, min_span: float = 1e-9) -> tuple[float, float]:
+    """Padded limits (5 % each side) that always have a positive span."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -1.0, 1.0
+    if hi - lo < min_span:
+        mid = 0.5 * (lo + hi)
+        half = max(abs(mid) * 0.05, min_span, 1e-6)
+        return mid - half, mid + half
+    pad = 0.05 * (hi - lo)
+    return lo - pad, hi + pad
+
+
+def _dots(x: np.ndarray, y: np.ndarray, xlim, ylim, pw: int, ph: int) -> np.ndarray:
+    """Boolean (ph, pw) dot grid of one series (NaN samples break the line)."""
+    grid = np.zeros((ph, pw), dtype=bool)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return grid
+    x0, x1 = xlim
+    y0, y1 = ylim
+    px = np.floor((x - x0) / (x1 - x0) * pw).astype(np.int64, copy=False) if x1 > x0 \
+        else np.zeros(len(x), np.int64)
+    py = np.rint((y1 - np.clip(y, y0, y1)) / (y1 - y0) * (ph - 1))
+    inside = ok & (px >= 0) & (px < pw)
+    px = np.clip(px, 0, pw - 1)
+    py = np.where(ok, py, 0).astype(np.int64)
+    lo = np.full(pw, ph, dtype=np.int64)
+    hi = np.full(pw, -1, dtype=np.int64)
+    np.minimum.at(lo, px[inside], py[inside])
+    np.maximum.at(hi, px[inside], py[inside])
+    # join each column to the previous sample (the line between samples)
+    idx = np.flatnonzero(inside)
+    if len(idx) > 1:
+        prev, cur = idx[:-1], idx[1:]
+        joined = (cur - prev == 1) & (px[cur] != px[prev])
+        c = px[cur[joined]]
+        pp = py[prev[joined]]
+        np.minimum.at(lo, c, np.minimum(pp, py[cur[joined]]))
+        np.maximum.at(hi, c, np.maximum(pp, py[cur[joined]]))
+    rows = np.arange(ph)[:, None]
+    grid |= (rows >= lo[None, :]) & (rows <= hi[None, :])
+    return grid
+
+
+def _cells(grid: np.ndarray, width: int, height: int) -> np.ndarray:
+    g = grid.reshape(height, 4, width, 2).astype(np.int32)
+    return np.einsum("hrwc,rc->hw", g, _BITS)
+
+
+def render(width: int, height: int, series: Sequence[tuple[np.ndarray, np.ndarray]],
+           xlim: tuple[float, float], ylim: tuple[float, float],
+           hlines: Sequence[float] = ()) -> Canvas:
+    """Draw ``series`` ((x, y) arrays) and horizontal lines ``hlines`` (y values, dashed)
+    on a ``width x height`` cell canvas."""
+    width, height = max(1, int(width)), max(1, int(height))
+    pw, ph = 2 * width, 4 * height
+    mask = np.zeros((height, width), dtype=np.int32)
+    owner = np.full((height, width), -1, dtype=np.int32)
+    n = len(series)
+    for i, yv in enumerate(hlines):
+        if not math.isfinite(yv) or not ylim[0] <= yv <= ylim[1]:
+            continue
+        grid = np.zeros((ph, pw), dtype=bool)
+        r = int(round((ylim[1] - yv) / (ylim[1] - ylim[0]) * (ph - 1)))
+        grid[r, :] = (np.arange(pw) // 2) % 3 != 2          # dashed
+        m = _cells(grid, width, height)
+        mask |= m
+        owner[m > 0] = n + i
+    for i, (x, y) in enumerate(series):
+        grid = _dots(np.asarray(x, float), np.asarray(y, float), xlim, ylim, pw, ph)
+        m = _cells(grid, width, height)
+        mask |= m
+        owner[m > 0] = i
+    chars = ["".join(chr(0x2800 + v) if v else " " for v in row) for row in mask.tolist()]
+    return Canvas(chars, owner)

@@ -1,0 +1,1 @@
+"""Screens of the operator console: set-up, calibration, session, summary, help, confirm."""

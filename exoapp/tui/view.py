@@ -1,0 +1,223 @@
+"""What the session screen shows, computed from telemetry rows (no textual).
+
+:class:`TelemetryView` keeps the last ``window_s`` seconds of rows (fields
+:data:`exoapp.session.process.TELEMETRY_FIELDS`), the transition events, and derives the
+numbers the screen prints: state and why, counters, rest countdown, loop health, safety.
+The screen only formats what this gives it, so all of it is testable without a terminal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from exoapp.control.safety import CAUSES
+from exoapp.session.codes import State
+from exoapp.session.process import TCOL, TELEMETRY_FIELDS
+
+__all__ = ["TelemetryView", "Health", "cause_name", "state_label"]
+
+_NF = len(TELEMETRY_FIELDS)
+
+
+def cause_name(code: float) -> str | None:
+    """Supervisor fault cause of a telemetry ``fault_code`` (None: no fault)."""
+    c = int(code) if math.isfinite(code) else 0
+    if c <= 0:
+        return None
+    return CAUSES[c - 1] if c <= len(CAUSES) else "other"
+
+
+def state_label(state: State | None) -> str:
+    return "STARTING" if state is None else state.name.replace("_", " ")
+
+
+@dataclass(frozen=True)
+class Health:
+    rate_Hz: float            # measured over the last second of loop time
+    nominal_Hz: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    tick_p99_ms: float        # compute time of a tick (end - start)
+    late_ticks: int           # ticks started more than one period late (deadline missed)
+    ui_missed: int            # rows the console did not see (the ring overtook it)
+
+
+class TelemetryView:
+    """Rolling window of telemetry plus the derived read-outs (module doc)."""
+
+    def __init__(self, nominal_Hz: float = 1000.0, window_s: float = 10.0) -> None:
+        self.nominal_Hz = float(nominal_Hz)
+        self.window_s = float(window_s)
+        self._cap = max(1024, int(2 * window_s * nominal_Hz) + 1)
+        self._buf = np.full((self._cap, _NF), np.nan)
+        self._n = 0
+        self.rows_total = 0
+        self.ui_missed = 0
+        self.late_ticks = 0
+        self.events: list[dict] = []
+        self.fault_reason: str | None = None     # the last FAULT transition's reason
+        self.fault_cause: str | None = None
+        self.hold = True                          # the EMG gate waits for the operator
+
+    # ------------------------------------------------------------------ input
+    def push(self, rows: np.ndarray, skipped: int = 0) -> None:
+        if skipped:
+            self.ui_missed += int(skipped)
+        n = len(rows)
+        if not n:
+            return
+        rows = np.asarray(rows, float).reshape(n, _NF)
+        self.rows_total += n
+        period = 1.0 / self.nominal_Hz
+        self.late_ticks += int(np.count_nonzero(rows[:, TCOL["lateness_s"]] > period))
+        if n >= self._cap:
+            self._buf[:] = rows[-self._cap:]
+            self._n = self._cap
+        else:
+            if self._n + n > self._cap:           # drop the oldest, keep a window
+                keep = self._cap - n
+                self._buf[:keep] = self._buf[self._n - keep:self._n]
+                self._n = keep
+            self._buf[self._n:self._n + n] = rows
+            self._n += n
+        t_last = self._buf[self._n - 1, 0]
+        first = int(np.searchsorted(self._buf[:self._n, 0], t_last - 1.5 * self.window_s))
+        if first > 0 and self._n - first < self._cap // 2:
+            self._buf[:self._n - first] = self._buf[first:self._n]
+            self._n -= first
+
+    def event(self, ev: dict) -> None:
+        self.events.append(ev)
+        del self.events[:-200]
+        if ev.get("kind") == "transition":
+            if ev.get("dest") == "fault":
+                self.fault_reason = ev.get("reason") or None
+                self.fault_cause = ev.get("cause") or None
+            elif ev.get("source") == "fault":
+                self.fault_reason = self.fault_cause = None
+            if ev.get("trigger") == "emg_ok":
+                self.hold = False
+
+    # ------------------------------------------------------------------ read-outs
+    @property
+    def empty(self) -> bool:
+        return self._n == 0
+
+    @property
+    def rows(self) -> np.ndarray:
+        return self._buf[:self._n]
+
+    @property
+    def latest(self) -> np.ndarray | None:
+        return None if self._n == 0 else self._buf[self._n - 1]
+
+    def value(self, name: str) -> float:
+        r = self.latest
+        return math.nan if r is None else float(r[TCOL[name]])
+
+    @property
+    def state(self) -> State | None:
+        r = self.latest
+        return None if r is None else State(int(r[TCOL["state"]]))
+
+    def window(self, *names: str) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(time relative to the newest row, [columns]) over the last ``window_s``."""
+        rows = self.rows
+        if not len(rows):
+            return np.empty(0), [np.empty(0) for _ in names]
+        t = rows[:, 0]
+        first = int(np.searchsorted(t, t[-1] - self.window_s))
+        t = t[first:] - t[-1]
+        return t, [rows[first:, TCOL[n]] for n in names]
+
+    def counters(self) -> dict:
+        """Set (1-based), repetition (1-based), their totals and the rest left (s)."""
+        r = self.latest
+        if r is None:
+            return {"set": 0, "sets": 0, "rep": 0, "reps": 0, "rest_s": math.nan}
+        st = self.state
+        rest = float(r[TCOL["rest_remaining_s"]]) if st is State.REST else math.nan
+        return {"set": int(r[TCOL["set_index"]]) + 1, "sets": int(r[TCOL["n_sets"]]),
+                "rep": int(r[TCOL["rep"]]) + 1, "reps": int(r[TCOL["reps"]]),
+                "rest_s": rest}
+
+    def health(self) -> Health:
+        rows = self.rows
+        if len(rows) < 2:
+            return Health(math.nan, self.nominal_Hz, math.nan, math.nan, math.nan,
+                          self.late_ticks, self.ui_missed)
+        t = rows[:, 0]
+        first = int(np.searchsorted(t, t[-1] - 1.0))
+        seg = rows[first:]
+        span = seg[-1, 0] - seg[0, 0]
+        rate = (len(seg) - 1) / span if span > 0 else math.nan
+        late = seg[:, TCOL["lateness_s"]] * 1e3
+        tick = seg[:, TCOL["tick_s"]] * 1e3
+        return Health(rate, self.nominal_Hz, float(np.percentile(late, 99)),
+                      float(np.max(late)), float(np.percentile(tick, 99)),
+                      self.late_ticks, self.ui_missed)
+
+    def emg(self) -> tuple[float, float]:
+        """(envelope, threshold) of the target muscle, fractions of MVC."""
+        return self.value("emg_env"), self.value("emg_threshold")
+
+    def safety(self) -> tuple[bool, str]:
+        """(ok, text): the latched fault and its cause, or that all limits hold."""
+        st = self.state
+        cause = cause_name(self.value("fault_code"))
+        if st is State.FAULT or cause is not None:
+            why = self.fault_reason or (cause or "fault")
+            name = self.fault_cause or cause or "fault"
+            return False, f"FAULT latched ({name}): {why}"
+        return True, "OK: all limits within bounds"
+
+    def reason(self, operator_hold: bool | None = None) -> str:
+        """Why the session is in its state, in words, with the key to press next."""
+        st = self.state
+        hold = self.hold if operator_hold is None else operator_hold
+        if st is None:
+            return "starting the session process (in-session stiction test first)"
+        c = self.counters()
+        if st is State.WAIT_EMG:
+            env, thr = self.emg()
+            if hold:
+                return "holding the start position: press s when the subject is ready"
+            if math.isfinite(env) and math.isfinite(thr) and env >= thr:
+                return (f"waiting for EMG: envelope {env:.3f} >= threshold {thr:.3f} "
+                        "x MVC, holding")
+            return (f"waiting for EMG: envelope {env:.3f} < threshold {thr:.3f} x MVC "
+                    "(subject: push)")
+        if st is State.TRACK:
+            return f"tracking: set {c['set']}, repetition {c['rep']} of {c['reps']}"
+        if st is State.REST:
+            rest = c["rest_s"]
+            more = c["set"] < c["sets"]
+            left = f"{rest:.1f} s left" if math.isfinite(rest) else "resting"
+            return f"rest after set {c['set']}: {left}" + (" (n: skip rest)" if more else "")
+        if st is State.DITHER:
+            return "dithering the valves to break stiction before the set"
+        if st is State.PAUSED:
+            return "paused by the operator, valves vented: p to resume"
+        if st is State.FAULT:
+            return "fault latched, valves vented: r to reset (after fixing the cause)"
+        if st is State.IDLE:
+            return "fault reset: press s to restart the interrupted set, a to end"
+        if st is State.CALIBRATE_STICTION:
+            return "stiction test (subject relaxed)"
+        if st is State.DONE:
+            return "all sets done"
+        if st is State.ABORTED:
+            return "aborted by the operator (data kept)"
+        return ""
+
+    def last_reason(self) -> str:
+        """The last transition's trigger and the reason it gave."""
+        for ev in reversed(self.events):
+            if ev.get("kind") == "transition":
+                why = ev.get("reason") or ""
+                return f"{ev.get('trigger')}: {ev.get('source')} -> {ev.get('dest')}" + \
+                    (f" ({why})" if why else "")
+        return ""

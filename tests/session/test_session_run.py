@@ -1,0 +1,203 @@
+"""Whole sessions on the simulator: the engine, the runner, recording, faults, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from exoapp.cli import main
+from exoapp.session.codes import State
+from exoapp.session.protocol import load_protocol
+from exoapp.session.run import run_session
+from exoapp.session.samples import read_session
+
+REPO = Path(__file__).resolve().parents[2]
+
+MINI = """
+name = "mini"
+device = "sim_rig"
+backend = "sim"
+target_muscle = "rectus_femoris"
+range_rad = [-1.5707963267948966, -0.7853981633974483]
+knee_velocity_rad_s = 0.5
+loop_rate_Hz = 500
+[controller]
+name = "pi"
+[emg]
+threshold_frac_mvc = 0.08
+hold_s = 0.2
+[timing]
+dither_s = 0.3
+rest_s = 0.5
+[recording]
+enabled = true
+directory = "sessions"
+"""
+
+
+def _protocol(tmp_path, sets: str, extra: str = "") -> Path:
+    p = tmp_path / "mini.toml"
+    p.write_text(MINI + extra + sets)
+    return p
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    res = run_session(load_protocol("quick_demo"), out_dir=out, seed=3)
+    return res, read_session(res.directory)
+
+
+def test_quick_demo_runs_through_every_state(demo):
+    res, s = demo
+    assert res.outcome == "completed" and not res.faults
+    assert s.complete and s.manifest["outcome"] == "completed"
+    path = [(e["source"], e["dest"]) for e in s.events if e["kind"] == "transition"]
+    dests = [d for _, d in path]
+    for st in ("calibrate_stiction", "dither", "wait_emg", "track", "rest", "done"):
+        assert st in dests, (st, dests)
+    # every repetition of both sets counted (2 + 2)
+    assert sum(1 for e in s.events if e.get("trigger") == "rep_done") == 4
+    # stiction recovered by the in-session saw-tooth (sim_rig: 60 N)
+    assert s.manifest["calibration"]["stiction_N"] == pytest.approx(60, rel=0.1)
+
+
+def test_emg_wait_holds_the_leg_and_tracking_follows_the_profile(demo):
+    _, s = demo
+    st, knee = s.column("state"), s.column("true_knee_angle_rad")
+    first_set = s.column("set_index") == 1
+    wait = (st == State.WAIT_EMG) & first_set
+    assert wait.any()
+    # the machine holds: the knee stays near where the wait began (stick-slip of the 60 N
+    # seals and the start load ramping in give a few degrees)
+    assert np.ptp(knee[wait]) < 0.25
+    assert np.median(np.abs(knee[wait] - knee[wait][0])) < 0.06
+    track = (st == State.TRACK) & (s.column("set_index") == 1)
+    assert np.allclose(s.column("desired_muscle_force_N")[track], 200.0)   # table4_set1
+    # direct mode: the controller's model predicts exactly the desired force
+    np.testing.assert_allclose(s.column("predicted_muscle_force_N")[track], 200.0, atol=1e-6)
+    # the measured actuator force follows the desired one (PI, moving leg)
+    fd, fm = s.column("desired_actuator_force_N")[track], s.column("force_N")[track]
+    assert np.sqrt(np.mean((fm - fd) ** 2)) < 0.06 * np.mean(np.abs(fd))
+    # the virtual subject's true rectus femoris force is near the desired one on average
+    ft = s.column("f_true_rectus_femoris")[track & (s.column("direction") > 0)]
+    assert abs(np.mean(ft) - 200.0) < 30.0
+    # EMG envelope of the target muscle is above the threshold when tracking starts
+    env = s.column("emg_env_rectus_femoris")
+    first = int(np.flatnonzero(track)[0])
+    assert env[first] > 0.05
+
+
+def test_safe_outside_actuating_states_and_vented_at_the_end(demo):
+    _, s = demo
+    st = s.column("state")
+    va, vb = s.column("valve_a_V"), s.column("valve_b_V")
+    for code in (State.IDLE, State.DONE, State.PAUSED, State.FAULT, State.ABORTED):
+        sel = st == code
+        assert np.all(va[sel] == 0.0) and np.all(vb[sel] == 0.0)
+    assert va[-1] == 0.0 and vb[-1] == 0.0 or st[-1] in (State.REST,)
+
+
+def test_missing_emg_is_a_fault_not_a_trigger(tmp_path):
+    p = load_protocol(_protocol(tmp_path, '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\n'
+                                          'repetitions = 1\n'))
+    from exoapp.io.registry import open_backend
+    from exoapp.session.run import build_subject
+
+    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(p),
+                                   "plant": {"emg_muscles": ("rectus_femoris",),
+                                             "control_period_s": 0.002,
+                                             "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
+    backend.plant.inject_fault("emg_rectus_femoris_V", "nan", start_s=0.0)
+    try:
+        res = run_session(p, backend=backend, out_dir=tmp_path, max_duration_s=20)
+    finally:
+        backend.close()
+    assert res.outcome == "fault"
+    assert res.faults and res.faults[0]["cause"] == "emg"
+    s = read_session(res.directory)
+    assert "TRACK" not in {e.get("dest", "").upper() for e in s.events}
+    assert s.manifest["faults"][0]["cause"] == "emg"
+    assert s.column("valve_a_V")[-1] == 0.0 and s.column("valve_b_V")[-1] == 0.0
+
+
+def test_indirect_mode_holds_the_knee_muscle_torque(tmp_path):
+    sets = ('[[sets]]\nprofile = "table4_set3"\nmode = "indirect"\nrepetitions = 1\n')
+    res = run_session(load_protocol(_protocol(tmp_path, sets)), out_dir=tmp_path, seed=1)
+    assert res.outcome == "completed"
+    s = read_session(res.directory)
+    track = s.column("state") == State.TRACK
+    f_pred = s.column("predicted_muscle_force_N")[track]
+    knee = s.column("knee_angle_rad")[track]
+    # constant muscle torque: the predicted rectus femoris force falls as the knee extends
+    assert f_pred[knee < -1.5].mean() > f_pred[knee > -0.9].mean() + 50
+    assert np.all(s.column("mode")[track] == 1)
+
+
+def test_physiologists_profile_from_the_guide_runs_in_a_session(tmp_path):
+    guide = (REPO / "docs" / "profiles.md").read_text()
+    toml = guide.split("```toml", 1)[1].split("```", 1)[0]
+    prof = tmp_path / "rf_late_extension.toml"
+    prof.write_text(toml)
+    sets = (f'[[sets]]\nprofile = "{prof}"\nmode = "direct"\nrepetitions = 2\n')
+    p = load_protocol(_protocol(tmp_path, sets))
+    res = run_session(p, out_dir=tmp_path, seed=2)
+    assert res.outcome == "completed"
+    s = read_session(res.directory)
+    track = s.column("state") == State.TRACK
+    fd = s.column("desired_muscle_force_N")[track]
+    assert fd.min() == pytest.approx(250, abs=1) and fd.max() == pytest.approx(450, abs=1)
+
+
+def test_bad_protocol_is_refused_before_anything_runs(tmp_path, capsys):
+    bad = _protocol(tmp_path, '[[sets]]\nprofile = "no_such_profile"\nmode = "direct"\n')
+    out = tmp_path / "out"
+    rc = main(["run", str(bad), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no_such_profile" in err and str(bad) in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    bad.write_text(MINI.replace("loop_rate_Hz = 500", "loop_rate_kHz = 0.5"))
+    rc = main(["run", str(bad), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "loop_rate_kHz" in err and not out.exists()
+
+
+def test_sigkill_mid_set_leaves_readable_data(tmp_path):
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "exoapp.cli", "run", "quick_demo",
+                             "--out", str(out), "--quiet", "--realtime", "--no-report"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        samples = None
+        while time.time() < deadline:
+            found = list(out.glob("*/samples.bin"))
+            if found and found[0].stat().st_size > 200_000:
+                samples = found[0]
+                break
+            time.sleep(0.2)
+        assert samples is not None, "the session never wrote samples"
+        os.killpg(proc.pid, signal.SIGKILL)   # the runner and its worker, mid-set
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    s = read_session(samples.parent)
+    assert not s.complete and s.manifest["ended_cleanly"] is False
+    assert s.manifest["outcome"] == "running"
+    assert len(s.data) > 1000
+    t = s.column("t_s")
+    assert np.all(np.diff(t) > 0)           # every row read back is whole and in order
+    assert np.isfinite(s.column("force_N")).all()
