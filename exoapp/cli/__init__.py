@@ -30,6 +30,7 @@ COMMAND_MODULES = (
     "exoapp.cli.track_cmd",
     "exoapp.cli.sim_cmd",
     "exoapp.cli.hw_cmd",
+    "exoapp.cli.tui_cmd",
 )
 
 
@@ -53,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if not argv and sys.stdin.isatty() and sys.stdout.isatty():
+        argv = ["tui"]               # `exoapp` alone in a terminal opens the console
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -21,8 +21,8 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
 * ``TRACK``: direct mode: per tick the profile's desired force at the current state, the
   exact inverse (quasi-static Eq. 14 with the velocity terms), the linkage to cylinder
   force. Indirect mode (Sec. 9.1): the knee muscle torque held constant at the value the
-  direct method starts from. A repetition is counted when the knee has reached the end of
-  the range and come back to the start. Entering TRACK blends from the hold force to the
+  direct method starts from. A repetition is counted when the knee has covered at least
+  ``REACH_FRACTION`` of the range and come back to the start. Entering TRACK blends from the hold force to the
   profile's over ``blend_s`` (bumpless transfer). A declarative profile of the knee
   angle alone is evaluated at ``TABLE_POINTS`` angles when its set starts and interpolated
   per tick (exact for constant and linear profiles); any other profile is evaluated every
@@ -53,7 +53,8 @@ from exoapp.session.states import SessionMachine
 
 #: the rig's posture (hip, ankle) when the protocol does not say: seated, hip flexed 90 deg
 SEATED_HIP_RAD = math.pi / 2
-EDGE_TOL_RAD = 0.04          # how close to a range end counts as "reached"
+EDGE_TOL_RAD = 0.04          # how close to the start counts as "back"
+REACH_FRACTION = 0.8         # a repetition reaches at least this fraction of the range
 #: profiles of the knee angle alone are evaluated at this many points per set, then
 #: interpolated linearly each tick (exact for the constant and linear Table 4 sets)
 TABLE_POINTS = 2001
@@ -320,13 +321,19 @@ class SessionEngine:
         k = self.knee
         if not math.isfinite(k):
             return
-        if not self._reached_end and k >= hi - EDGE_TOL_RAD:
+        if not self._reached_end and k >= lo + REACH_FRACTION * (hi - lo):
             self._reached_end = True
         elif self._reached_end and k <= lo + EDGE_TOL_RAD:
             self._reached_end = False
             self._rep_t0 = t
             self.machine.fire("rep_done", reason=f"repetition {self.ctx.rep + 1} done")
             return
+        intent = self.plant.intent if self.plant is not None else None
+        if intent is not None and intent.done and not self._reached_end \
+                and t - self._rep_t0 > 1.0:
+            # the virtual subject finished its strokes but one was not counted (stopped
+            # short of the range): ask for the repetitions still missing
+            intent.start(max(1, cs.repetitions - self.ctx.rep))
         if t - self._rep_t0 > self.rep_timeout_s:
             self.ctx.fault_cause = "stall"
             self.machine.fire("fault", reason=f"no repetition completed in "

@@ -47,14 +47,16 @@ class SessionResult:
 
 
 def build_subject(protocol, base=None):
-    """The virtual subject's intent from the protocol: its range, speed, repetitions."""
+    """The virtual subject's intent from the protocol: its range and speed; the session
+    starts the repetitions (no autostart); brief pauses at the ends (0.3 s / 0.2 s)."""
     from exoapp.sim.subject import VirtualSubject
 
     vs = base if base is not None else VirtualSubject()
     lo, hi = protocol.range_rad
     intent = dataclasses.replace(vs.intent, start_rad=lo, end_rad=hi,
                                  velocity_rad_s=protocol.knee_velocity_rad_s,
-                                 autostart_s=None)
+                                 autostart_s=None, dwell_start_s=min(vs.intent.dwell_start_s, 0.3),
+                                 dwell_end_s=min(vs.intent.dwell_end_s, 0.2))
     return dataclasses.replace(vs, intent=intent)
 
 

@@ -322,8 +322,9 @@ class SessionMachine:
             self.fire("fault", reason or "calibration no longer valid",
                       cause="calibration_invalid")
             return "fault"
+        here = self._by_state[self.state]
         for trig in AUTO_TRIGGERS:
-            if self.fire(trig, reason):
+            if trig in here and self.fire(trig, reason):
                 return trig
         return None
 

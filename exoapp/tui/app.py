@@ -50,6 +50,18 @@ class ConsoleConfig:
     rt_priority: int | None = 50
 
 
+def _prepare_multiprocessing() -> None:
+    """Start multiprocessing's resource tracker now, while ``sys.stderr`` is the real one:
+    under a running Textual app it is a capture object whose ``fileno()`` is -1, and the
+    tracker's spawn would fail ("bad value(s) in fds_to_keep")."""
+    try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    except Exception:
+        pass
+
+
 def _default_session(spec):
     from exoapp.tui.link import ConsoleSession
 
@@ -88,6 +100,7 @@ class ConsoleApp(App):
                  report_writer: Callable[[str], tuple[dict, str]] = _default_report,
                  start_screen: str = "setup", poll_hz: float = POLL_HZ) -> None:
         super().__init__()
+        _prepare_multiprocessing()
         self.config = config or ConsoleConfig()
         self.session_factory = session_factory
         self.calibration_factory = calibration_factory
@@ -103,6 +116,7 @@ class ConsoleApp(App):
         self.session_result: dict | None = None
         self.view = TelemetryView()
         self.estop_count = 0
+        self.estop_pending = False        # raised, not yet reset
         self._ended = False
         self._shut = False
         self.session_screen = None
@@ -165,6 +179,7 @@ class ConsoleApp(App):
         what = []
         if self.session is not None and getattr(self.session, "started", True):
             self.session.estop()
+            self.estop_pending = True
             what.append("session")
         if self.cal_job is not None and self.cal_job.result(0) is None:
             self.cal_job.cancel()
@@ -252,6 +267,7 @@ class ConsoleApp(App):
             self.view.hold = False
         if trigger == "reset":
             self.view.hold = True
+            self.estop_pending = False
             self.session.reset()
         else:
             self.session.send(trigger)

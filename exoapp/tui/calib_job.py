@@ -145,3 +145,32 @@ def fit_curves(kind: str, result: dict, n: int = 120) -> tuple[list, list[str], 
     return ([(t, 1.0 - np.exp(-t / tau)) for tau in taus],
             [f"{v:g} V: tau {tau * 1e3:.0f} ms" for v, tau in zip(volts, taus)],
             {"x": "time (s)", "y": "pressure step (normalized)"})
+
+
+def summary_lines(kind: str, result: dict) -> list[str]:
+    """The fitted numbers of one routine, for the screen."""
+    r = result
+    if kind == "stiction":
+        return [f"stiction      {r['stiction_N']:8.1f} N",
+                f"push / pull   {r['push_breakaway_N']:+.1f} / {r['pull_breakaway_N']:+.1f} N",
+                f"external load {r['external_load_N']:+8.2f} N",
+                f"spread (SD)   {r['spread_N']:8.2f} N over {r['teeth']} teeth"]
+    if kind == "viscous":
+        return [f"C_v           {r['viscous_N_s_m']:8.1f} N s/m",
+                f"intercept     {r['intercept_N']:+8.2f} N",
+                f"R^2           {r['r2']:8.4f} ({r['points']} strokes)",
+                "speeds        " + ", ".join(f"{v:g}" for v in r["speeds_m_s"]) + " m/s"]
+    lines = [f"tau at {r['voltages_V'][-1]:g} V  {r['tau_s'] * 1e3:6.1f} ms (R^2 {r['r2']:.3f})"]
+    for v, tau, r2 in zip(r["voltages_V"], r["taus_s"], r["r2s"]):
+        lines.append(f"  {v:4.1f} V      {tau * 1e3:6.1f} ms  R^2 {r2:.3f}")
+    return lines
+
+
+def result_objects(results: dict[str, dict]) -> dict:
+    """The routines' result dataclasses again (for write_calibration)."""
+    from exoapp.control import calibration as cal
+
+    cls = {"stiction": cal.StictionResult, "viscous": cal.ViscousResult,
+           "valve": cal.ValveResult}
+    return {k: cls[k](**{f: tuple(v) if isinstance(v, list) else v for f, v in d.items()})
+            for k, d in results.items() if k in cls}

@@ -9,7 +9,8 @@ from typing import Any
 from textual.message import Message
 
 __all__ = ["Telemetry", "SessionEvent", "SessionStarted", "SessionEnded", "ProtocolChecked",
-           "CalibrationDone", "ReportReady", "EstopRaised", "Stopped"]
+           "CalibrationDone", "CalibrationWritten", "ReportReady", "EstopRaised",
+           "Stopped"]
 
 
 class Telemetry(Message):
@@ -79,3 +80,11 @@ class EstopRaised(Message):
 
 class Stopped(Message):
     """A clean stop requested for quitting has finished."""
+
+
+class CalibrationWritten(Message):
+    """The calibration file was written (or ``error``); ``then`` what to do next."""
+
+    def __init__(self, path: str, error: str | None, then: str | None = None) -> None:
+        super().__init__()
+        self.path, self.error, self.then = path, error, then

@@ -65,7 +65,7 @@ def _dots(x: np.ndarray, y: np.ndarray, xlim, ylim, pw: int, ph: int) -> np.ndar
     px = np.floor((x - x0) / (x1 - x0) * pw).astype(np.int64, copy=False) if x1 > x0 \
         else np.zeros(len(x), np.int64)
     py = np.rint((y1 - np.clip(y, y0, y1)) / (y1 - y0) * (ph - 1))
-    inside = ok & (px >= 0) & (px < pw)
+    inside = ok & (x >= x0) & (x <= x1)
     px = np.clip(px, 0, pw - 1)
     py = np.where(ok, py, 0).astype(np.int64)
     lo = np.full(pw, ph, dtype=np.int64)
@@ -84,6 +84,23 @@ def _dots(x: np.ndarray, y: np.ndarray, xlim, ylim, pw: int, ph: int) -> np.ndar
     rows = np.arange(ph)[:, None]
     grid |= (rows >= lo[None, :]) & (rows <= hi[None, :])
     return grid
+
+
+def _densify(x: np.ndarray, y: np.ndarray, xlim, pw: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sparse series (fewer samples than dot columns): add linearly interpolated samples
+    at every dot column between the first and the last sample, so the line has no gaps."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 2 or ok.sum() >= pw or xlim[1] <= xlim[0]:
+        return x, y
+    xs, ys = x[ok], y[ok]
+    order = np.argsort(xs, kind="stable")
+    xs, ys = xs[order], ys[order]
+    cols = xlim[0] + (np.arange(pw) + 0.5) * (xlim[1] - xlim[0]) / pw
+    cols = cols[(cols > xs[0]) & (cols < xs[-1])]
+    xx = np.concatenate([xs, cols])
+    yy = np.concatenate([ys, np.interp(cols, xs, ys)])
+    order = np.argsort(xx, kind="stable")
+    return xx[order], yy[order]
 
 
 def _cells(grid: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -111,7 +128,8 @@ def render(width: int, height: int, series: Sequence[tuple[np.ndarray, np.ndarra
         mask |= m
         owner[m > 0] = n + i
     for i, (x, y) in enumerate(series):
-        grid = _dots(np.asarray(x, float), np.asarray(y, float), xlim, ylim, pw, ph)
+        x, y = _densify(np.asarray(x, float), np.asarray(y, float), xlim, pw)
+        grid = _dots(x, y, xlim, ylim, pw, ph)
         m = _cells(grid, width, height)
         mask |= m
         owner[m > 0] = i

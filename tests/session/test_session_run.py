@@ -176,7 +176,7 @@ def test_sigkill_mid_set_leaves_readable_data(tmp_path):
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "exoapp.cli", "run", "quick_demo",
-                             "--out", str(out), "--quiet", "--realtime", "--no-report"],
+                             "--out", str(out), "--quiet", "--no-report"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:

@@ -1,0 +1,49 @@
+"""``exoapp tui``: the operator console in the terminal (Textual).
+
+Textual is imported only when the command runs, so the other commands (and ``exoapp
+--help``) never load it.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from exoapp.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "tui", help="operator console in the terminal (set-up, calibration, live session)",
+        description="Open the operator console: set-up, calibration, live session with "
+                    "plots and controls, summary. Emergency stop: ctrl+e or ! on every "
+                    "screen; ? lists all keys. Closing the terminal stops the session "
+                    "cleanly (valves vented, data kept).")
+    p.add_argument("--protocol", metavar="FILE", default="quick_demo",
+                   help="protocol file or shipped name (default quick_demo)")
+    p.add_argument("--backend", default=None,
+                   help="override the protocol's backend (sim, nidaq, can, ...)")
+    p.add_argument("--subject", default="S01", help="subject ID (default S01)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="data folder (default: the protocol's recording directory)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulator")
+    p.add_argument("--lockstep", action="store_true",
+                   help="simulator only: run the loop faster than real time (no timing "
+                        "checks), for demos")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        raise InputError("exoapp tui needs a terminal (stdin and stdout must be a TTY)")
+    from exoapp.tui.app import ConsoleApp, ConsoleConfig
+
+    cfg = ConsoleConfig(protocol=args.protocol, subject=args.subject, backend=args.backend,
+                        out_dir=args.out, realtime=not args.lockstep, seed=args.seed)
+    app = ConsoleApp(cfg)
+    try:
+        app.run()
+    finally:
+        res = app.shutdown()          # clean stop whatever ended the app
+    if res and res.get("directory"):
+        print(f"session {res.get('outcome')}: data in {res['directory']}")
+    return int(app.return_code or 0)

@@ -1,0 +1,217 @@
+"""Session screen: state and why, counters, live plots, loop health, safety; the controls.
+
+It only formats what the app's :class:`~exoapp.tui.view.TelemetryView` holds, on each
+:class:`~exoapp.tui.messages.Telemetry` message (posted by the app's poller at 20 Hz), and
+turns keys into operator triggers for the session process.
+"""
+
+from __future__ import annotations
+
+import math
+
+from textual.app import ComposeResult
+from textual.containers import Grid, Horizontal
+from textual.screen import Screen
+from textual.widgets import Footer, Static
+
+from exoapp.session.codes import State
+from exoapp.tui import messages as M
+from exoapp.tui.view import TelemetryView, state_label
+from exoapp.tui.widgets.chart import Chart
+from exoapp.tui.widgets.gauge import ThresholdGauge
+
+__all__ = ["SessionScreen", "progress_text", "health_text"]
+
+_PAUSABLE = (State.DITHER, State.WAIT_EMG, State.TRACK, State.REST)
+
+
+def progress_text(v: TelemetryView) -> str:
+    c = v.counters()
+    if not c["sets"]:
+        return "set -/-\nrep -/-\nrest -"
+    rest = c["rest_s"]
+    return (f"set {c['set']}/{c['sets']}\nrep {min(c['rep'], c['reps'])}/{c['reps']}\n"
+            + (f"rest {rest:4.1f} s" if math.isfinite(rest) else "rest -"))
+
+
+def health_text(v: TelemetryView) -> str:
+    h = v.health()
+    if not math.isfinite(h.rate_Hz):
+        return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\nmissed 0"
+    return (f"{h.rate_Hz:4.0f} / {h.nominal_Hz:.0f} Hz\n"
+            f"late p99 {h.lateness_p99_ms:.2f} ms\n"
+            f"missed {h.late_ticks} max {h.lateness_max_ms:.1f} ms")
+
+
+class SessionScreen(Screen):
+    BINDINGS = [("s", "start", "Start"), ("p", "pause", "Pause/resume"),
+                ("n", "skip_rest", "Skip rest"), ("a", "abort", "Abort"),
+                ("r", "reset", "Reset fault"), ("q", "app.request_quit", "Quit")]
+
+    def compose(self) -> ComposeResult:
+        yield Static("", id="session-title", classes="titlebar")
+        with Horizontal(id="status-row"):
+            for name, title in (("state", "state"), ("progress", "progress"),
+                                ("health", "loop"), ("safety", "safety")):
+                w = Static("", id=f"{name}-panel", classes="panel")
+                w.border_title = title
+                yield w
+        yield ThresholdGauge("EMG vs threshold", id="emg-gauge")
+        with Grid(id="plots"):
+            yield self._chart("plot-force", "actuator force (N)", ["desired", "measured"])
+            yield self._chart("plot-muscle", "target muscle force (N)",
+                              ["desired", "predicted", "true (sim)"])
+            yield self._chart("plot-knee", "knee angle (rad; -1.57 = bent 90 deg)",
+                              ["knee"])
+            yield self._chart("plot-emg", "EMG envelope (x MVC)", ["envelope"],
+                              ["threshold"])
+        yield Footer()
+
+    @staticmethod
+    def _chart(id_: str, title: str, labels, lines=()) -> Chart:
+        c = Chart(labels, lines, id=id_, classes="plot")
+        c.border_title = title
+        c.border_subtitle = "last 10 s"
+        return c
+
+    def on_mount(self) -> None:
+        self.app.session_screen = self
+        self.ended: dict | None = None
+        self._render_all()
+
+    def on_unmount(self) -> None:
+        if self.app.session_screen is self:
+            self.app.session_screen = None
+
+    # ------------------------------------------------------------------ updates
+    def on_telemetry(self, message: M.Telemetry) -> None:
+        self._render_all()
+
+    def on_session_event(self, message: M.SessionEvent) -> None:
+        self._render_status()
+
+    def on_session_started(self, message: M.SessionStarted) -> None:
+        self._render_status()
+
+    def on_session_ended(self, message: M.SessionEnded) -> None:
+        self.ended = message.result
+        self._render_status()
+
+    def on_estop_raised(self, message: M.EstopRaised) -> None:
+        self._render_status()
+
+    def _render_all(self) -> None:
+        self._render_status()
+        self._render_plots()
+
+    def _render_status(self) -> None:
+        app, v = self.app, self.app.view
+        c = app.config
+        p = app.protocol
+        name = getattr(p, "name", c.protocol)
+        muscle = getattr(p, "target_muscle", "?")
+        self.query_one("#session-title", Static).update(
+            f"session {name}: subject {c.subject}, target {muscle}, backend "
+            f"{getattr(p, 'backend', c.backend or '?')}, {app.mode_label}")
+        st = v.state
+        state = self.query_one("#state-panel", Static)
+        if self.ended is not None:
+            out = self.ended.get("outcome", "?")
+            err = self.ended.get("error")
+            head = f"[b]ENDED: {out}[/b]"
+            body = err or "writing the report..."
+        elif app.session is None:
+            head, body = "[b]READY[/b]", "press s to start the session"
+        else:
+            head = f"[b]{state_label(st)}[/b]"
+            body = v.reason()
+            last = v.last_reason()
+            if last:
+                body += f"\n[dim]{last}[/dim]"
+        state.update(f"{head}  {body}")
+        for s in State:
+            state.set_class(st is s and self.ended is None, f"state-{s.name.lower()}")
+        self.query_one("#progress-panel", Static).update(progress_text(v))
+        self.query_one("#health-panel", Static).update(health_text(v))
+        ok, text = v.safety()
+        if ok and app.estop_pending and app.session_running:
+            ok, text = False, "E-STOP raised: venting"
+        safety = self.query_one("#safety-panel", Static)
+        safety.update(text)
+        safety.set_class(not ok, "fault")
+        env, thr = v.emg()
+        self.query_one("#emg-gauge", ThresholdGauge).set_value(env, thr)
+
+    def _render_plots(self) -> None:
+        v = self.app.view
+        t, (fd, fm, md, mp, mt, knee, env, thr) = v.window(
+            "desired_force_N", "force_N", "desired_muscle_force_N",
+            "predicted_muscle_force_N", "true_muscle_force_N", "knee_angle_rad", "emg_env",
+            "emg_threshold")
+        xl = (-v.window_s, 0.0)
+        self.query_one("#plot-force", Chart).set_data([(t, fd), (t, fm)], xl)
+        muscle = [(t, md), (t, mp)]
+        if len(mt) and math.isfinite(mt[-1]):
+            muscle.append((t, mt))
+        self.query_one("#plot-muscle", Chart).set_data(muscle, xl)
+        self.query_one("#plot-knee", Chart).set_data([(t, knee)], xl)
+        th = [float(thr[-1])] if len(thr) and math.isfinite(thr[-1]) else []
+        self.query_one("#plot-emg", Chart).set_data([(t, env)], xl, hlines=th)
+
+    # ------------------------------------------------------------------ controls
+    def _refuse(self, text: str) -> None:
+        self.notify(text, severity="warning", timeout=3)
+
+    def action_start(self) -> None:
+        app, v = self.app, self.app.view
+        if self.ended is not None:
+            return self._refuse("the session has ended")
+        if app.session is None:
+            app.start_session()
+            self._render_status()
+            return
+        st = v.state
+        if st is State.WAIT_EMG and v.hold:
+            app.send("start")
+        elif st is State.IDLE:
+            app.send("start")
+        elif st is None:
+            self._refuse("the session is starting (stiction test, dither)")
+        else:
+            self._refuse(f"already running ({state_label(st)})")
+        self._render_status()
+
+    def action_pause(self) -> None:
+        st = self.app.view.state
+        if st is State.PAUSED:
+            self.app.send("resume")
+        elif st in _PAUSABLE:
+            self.app.send("pause")
+        else:
+            self._refuse(f"cannot pause in {state_label(st)}")
+
+    def action_skip_rest(self) -> None:
+        if self.app.view.state is State.REST:
+            self.app.send("skip_rest")
+        else:
+            self._refuse("not resting")
+
+    def action_reset(self) -> None:
+        if self.app.view.state is State.FAULT:
+            self.app.send("reset")
+            self.notify("fault reset sent: s restarts the interrupted set", timeout=4)
+        else:
+            self._refuse("no fault latched")
+
+    def action_abort(self) -> None:
+        from exoapp.tui.screens.confirm import ConfirmScreen
+
+        if not self.app.session_running:
+            return self._refuse("no session running")
+
+        def answer(yes: bool | None) -> None:
+            if yes:
+                self.app.send("abort")
+        self.app.push_screen(ConfirmScreen(
+            "Abort the session? The remaining sets will not be run. The data recorded so "
+            "far is kept.", yes="Abort session"), answer)

@@ -1,0 +1,105 @@
+"""Summary screen: outcome, faults, per-set numbers and figures of the report, where the
+data went and how to export it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from textual.app import ComposeResult
+from textual.containers import VerticalScroll
+from textual.screen import Screen
+from textual.widgets import DataTable, Footer, Static
+
+__all__ = ["SummaryScreen", "set_rows", "spread_rows"]
+
+
+def _f(v, fmt: str = ".1f") -> str:
+    return "n/a" if v is None else format(v, fmt)
+
+
+def _session(summary: dict | None) -> dict:
+    if not summary:
+        return {}
+    ses = summary.get("sessions") or []
+    return ses[0] if len(ses) == 1 else (summary.get("combined") or {})
+
+
+def set_rows(summary: dict | None) -> list[tuple[str, ...]]:
+    """Per set: index, profile, mode, reps, desired mean, achieved mean, SD, RMS error N
+    and %, EMG mean and SD."""
+    return [(str(e.get("index")), str(e.get("profile") or ""), str(e.get("mode")),
+             str(e.get("n_reps")), _f(e.get("force_desired_mean_N")),
+             _f(e.get("force_achieved_mean_N")), _f(e.get("force_achieved_sd_N")),
+             _f(e.get("rms_error_N")), _f(e.get("rms_error_pct")),
+             _f(e.get("emg_mean"), ".3f"), _f(e.get("emg_sd"), ".3f"))
+            for e in _session(summary).get("sets", [])]
+
+
+def spread_rows(summary: dict | None) -> list[tuple[str, ...]]:
+    """Direct vs indirect: profile, sets, force SD direct / indirect, ratio, EMG ratio."""
+    return [(str(d.get("profile")), f"{d.get('direct_sets')} / {d.get('indirect_sets')}",
+             f"{_f(d.get('force_sd_direct_N'))} / {_f(d.get('force_sd_indirect_N'))}",
+             _f(d.get("force_spread_ratio"), ".3f"), _f(d.get("emg_spread_ratio"), ".3f"))
+            for d in _session(summary).get("direct_indirect", [])]
+
+
+class SummaryScreen(Screen):
+    BINDINGS = [("n", "new", "New session"), ("q", "app.request_quit", "Quit")]
+
+    def __init__(self, result: dict, summary: dict | None, report_dir: str | None,
+                 error: str | None = None) -> None:
+        super().__init__()
+        self.result, self.summary = result, summary
+        self.report_dir, self.error = report_dir, error
+
+    def compose(self) -> ComposeResult:
+        r = self.result
+        out = r.get("outcome", "?")
+        yield Static(f"summary: session {out}", classes="titlebar")
+        with VerticalScroll(id="summary"):
+            d = r.get("directory")
+            lines = [f"[b]outcome[/b]   {out}"
+                     + (f" after {r['sim_time_s']:.1f} s of session time"
+                        if r.get("sim_time_s") else "")]
+            for f in r.get("faults") or ():
+                lines.append(f"[b]fault[/b]     {f.get('cause')}: {f.get('reason')}")
+            if r.get("error"):
+                lines.append(f"[b]error[/b]     {r['error']}")
+            lines.append(f"[b]data[/b]      {d or 'nothing recorded'}")
+            if self.report_dir:
+                lines.append(f"[b]report[/b]    {Path(self.report_dir) / 'report.md'}"
+                             f"  (summary.json next to it)")
+            if self.error:
+                lines.append(f"[b]report[/b]    not written: {self.error}")
+            yield Static("\n".join(lines), id="summary-head")
+            yield Static("[b]per set[/b] (target muscle force while tracking; RMS error "
+                         "of achieved vs desired)", classes="section")
+            sets = DataTable(id="sets-table", show_cursor=False, zebra_stripes=True)
+            sets.add_columns("set", "profile", "mode", "reps", "desired N", "achieved N",
+                             "SD N", "RMS N", "RMS %", "EMG", "EMG SD")
+            rows = set_rows(self.summary)
+            sets.add_rows(rows or [("-",) * 11])
+            yield sets
+            spread = spread_rows(self.summary)
+            if spread:
+                yield Static("[b]direct vs indirect[/b] (spread over the range of motion)",
+                             classes="section")
+                t = DataTable(id="spread-table", show_cursor=False)
+                t.add_columns("profile", "sets dir / ind", "force SD N dir / ind",
+                              "force ratio", "EMG ratio")
+                t.add_rows(spread)
+                yield t
+            figs = (self.summary or {}).get("figures") or []
+            if figs:
+                base = Path(self.report_dir or ".")
+                yield Static("[b]figures[/b]\n" + "\n".join(f"  {base / f}" for f in figs),
+                             id="figures")
+            if d:
+                yield Static("[b]export[/b]\n"
+                             f"  exoapp export {d} --format csv\n"
+                             f"  exoapp export {d} --format sto\n"
+                             f"  exoapp report {d}", id="export")
+        yield Footer()
+
+    def action_new(self) -> None:
+        self.app.new_session()
