@@ -39,6 +39,8 @@ def run(args) -> int:
 
     cfg = ConsoleConfig(protocol=args.protocol, subject=args.subject, backend=args.backend,
                         out_dir=args.out, realtime=not args.lockstep, seed=args.seed)
+    if cfg.realtime:
+        _keep_off_loop_cpu()
     app = ConsoleApp(cfg)
     try:
         app.run()
@@ -47,3 +49,18 @@ def run(args) -> int:
     if res and res.get("directory"):
         print(f"session {res.get('outcome')}: data in {res['directory']}")
     return int(app.return_code or 0)
+
+
+def _keep_off_loop_cpu() -> None:
+    """The session's loop process takes the last CPU (docs/realtime.md); keep the console
+    (and what it spawns before the loop re-pins itself) off it. Best effort."""
+    import os
+
+    try:
+        cpus = os.sched_getaffinity(0)
+        n = os.cpu_count() or 1
+        rest = cpus - {n - 1}
+        if n > 1 and rest:
+            os.sched_setaffinity(0, rest)
+    except (AttributeError, OSError):
+        pass

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from exoapp.errors import ConfigError
+from exoapp.errors import ConfigError, ExoError
 
 __all__ = ["SessionResult", "run_session", "build_subject"]
 
@@ -116,7 +116,17 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             plant.setdefault("control_period_s", 1.0 / float(p.loop_rate_Hz))
             config.update(device=device, subject=vsubj, seed=int(seed), plant=plant)
             config.setdefault("mechanics", "knee")
-        backend = open_backend(p.backend, config)
+        if p.backend == "can" and config.get("emulator"):
+            from exoapp.session.emulated import open_emulated_can
+
+            vsubj = build_subject(p, subject)
+            plant = dict(config.get("plant", {}) or {})
+            plant.setdefault("emg_muscles", (p.target_muscle,))
+            plant.setdefault("posture_rad", (posture[0], p.range_rad[0], posture[1]))
+            plant.setdefault("control_period_s", 1.0 / float(p.loop_rate_Hz))
+            backend = open_emulated_can(device, vsubj, plant, seed, p.loop_rate_Hz, config)
+        else:
+            backend = open_backend(p.backend, config)
     name = vsubj.name if vsubj is not None else p.backend
     rate = float(p.loop_rate_Hz)
     if p.target_muscle not in backend.emg_muscles:
@@ -216,7 +226,16 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                            supervisor=supervisor, config=cfg,
                            hook=hook)
         cap = max_duration_s or _expected_duration(p) * 3 + 120.0
-        result = loop.run(duration_s=cap)
+        try:
+            result = loop.run(duration_s=cap)
+        except ExoError as e:   # the backend failed: the loop vented and re-raised
+            cause = supervisor.fault.cause if supervisor.fault is not None else "backend_io"
+            engine.ctx.fault_cause = cause
+            engine.machine.fire("fault", reason=str(e), cause=cause)
+            outcome = "fault"
+            faults = tuple(engine.faults) or ({"cause": cause, "reason": str(e)},)
+            return SessionResult(str(directory) if directory else None, outcome, faults,
+                                 t_sim + engine.ctx.now_s, time.perf_counter() - wall0, name)
         sim_t = t_sim + result.duration_s
         if result.stopped_by == "signal":
             outcome = "interrupted"

@@ -98,7 +98,7 @@ class ConsoleApp(App):
                  session_factory: Callable[[Any], Any] = _default_session,
                  calibration_factory: Callable[..., Any] = _default_calibration,
                  report_writer: Callable[[str], tuple[dict, str]] = _default_report,
-                 start_screen: str = "setup", poll_hz: float = POLL_HZ) -> None:
+                 start_screen: Any = "setup", poll_hz: float = POLL_HZ) -> None:
         super().__init__()
         _prepare_multiprocessing()
         self.config = config or ConsoleConfig()
@@ -123,12 +123,21 @@ class ConsoleApp(App):
 
     # ------------------------------------------------------------------ lifecycle
     def on_mount(self) -> None:
-        from exoapp.tui.screens.setup import SetupScreen
-
         self.set_interval(1.0 / self.poll_hz, self._poll, name="telemetry")
         self._install_signals()
-        if self.start_screen == "setup":
-            self.push_screen(SetupScreen())
+        first = self.start_screen
+        if isinstance(first, str):
+            first = self._screen_class(first)()
+        self.push_screen(first)
+
+    @staticmethod
+    def _screen_class(name: str):
+        from exoapp.tui.screens.calibration import CalibrationScreen
+        from exoapp.tui.screens.session import SessionScreen
+        from exoapp.tui.screens.setup import SetupScreen
+
+        return {"setup": SetupScreen, "calibration": CalibrationScreen,
+                "session": SessionScreen}[name]
 
     def _install_signals(self) -> None:
         import asyncio

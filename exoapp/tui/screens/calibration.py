@@ -21,6 +21,7 @@ from textual.widgets import Button, Checkbox, Footer, Static
 from exoapp.tui import messages as M
 from exoapp.tui.calib_job import KINDS, fit_curves, result_objects, summary_lines
 from exoapp.tui.widgets.chart import Chart
+from exoapp.tui.widgets.titlebar import TitleBar
 
 __all__ = ["CalibrationScreen"]
 
@@ -41,8 +42,8 @@ class CalibrationScreen(Screen):
         p = self.app.protocol
         dev = getattr(p, "device_name", "?")
         be = getattr(p, "backend", "sim")
-        yield Static(f"calibration: device {dev}, backend {be} (bench: rod free for "
-                     "stiction and C_v, clamped for the valve)", classes="titlebar")
+        yield TitleBar(f"calibration: device {dev}, backend {be} (bench: rod free for "
+                       "stiction and C_v, clamped for the valve)")
         with Horizontal(id="cal-panels"):
             for key, (kind, (label, _)) in zip(_KEYS, KINDS.items()):
                 with Vertical(classes="cal-panel", id=f"panel-{kind}"):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from textual.app import ComposeResult
+from textual.binding import Binding
 from textual.containers import Grid, Horizontal
 from textual.screen import Screen
 from textual.widgets import Footer, Static
@@ -18,6 +19,7 @@ from exoapp.session.codes import State
 from exoapp.tui import messages as M
 from exoapp.tui.view import TelemetryView, state_label
 from exoapp.tui.widgets.chart import Chart
+from exoapp.tui.widgets.titlebar import TitleBar
 from exoapp.tui.widgets.gauge import ThresholdGauge
 
 __all__ = ["SessionScreen", "progress_text", "health_text"]
@@ -36,20 +38,22 @@ def progress_text(v: TelemetryView) -> str:
 
 def health_text(v: TelemetryView) -> str:
     h = v.health()
+    skip = f" ui-skip {h.ui_missed}" if h.ui_missed else ""
     if not math.isfinite(h.rate_Hz):
-        return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\nmissed 0"
-    return (f"{h.rate_Hz:4.0f} / {h.nominal_Hz:.0f} Hz\n"
+        return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\novers {h.late_ticks}{skip}"
+    return (f"{h.rate_Hz:.0f} / {h.nominal_Hz:.0f} Hz\n"
             f"late p99 {h.lateness_p99_ms:.2f} ms\n"
-            f"missed {h.late_ticks} max {h.lateness_max_ms:.1f} ms")
+            f"overruns {h.late_ticks}{skip}")
 
 
 class SessionScreen(Screen):
-    BINDINGS = [("s", "start", "Start"), ("p", "pause", "Pause/resume"),
+    BINDINGS = [("s", "start", "Start"), ("p", "pause", "Pause"),
                 ("n", "skip_rest", "Skip rest"), ("a", "abort", "Abort"),
-                ("r", "reset", "Reset fault"), ("q", "app.request_quit", "Quit")]
+                ("r", "reset", "Reset"),
+                Binding("q", "app.request_quit", "Quit", show=False)]
 
     def compose(self) -> ComposeResult:
-        yield Static("", id="session-title", classes="titlebar")
+        yield TitleBar(id="session-title")
         with Horizontal(id="status-row"):
             for name, title in (("state", "state"), ("progress", "progress"),
                                 ("health", "loop"), ("safety", "safety")):
@@ -110,7 +114,7 @@ class SessionScreen(Screen):
         p = app.protocol
         name = getattr(p, "name", c.protocol)
         muscle = getattr(p, "target_muscle", "?")
-        self.query_one("#session-title", Static).update(
+        self.query_one("#session-title", TitleBar).update(
             f"session {name}: subject {c.subject}, target {muscle}, backend "
             f"{getattr(p, 'backend', c.backend or '?')}, {app.mode_label}")
         st = v.state

@@ -17,6 +17,8 @@ from textual.widgets import Button, Footer, Input, Label, Select, Static
 
 from exoapp.tui import messages as M
 
+from exoapp.tui.widgets.titlebar import TitleBar
+
 __all__ = ["SetupScreen", "field_of_error"]
 
 _SUBJECT_RE = re.compile(r"^[A-Za-z0-9_.-]{1,32}$")
@@ -50,7 +52,7 @@ class SetupScreen(Screen):
     def compose(self) -> ComposeResult:
         cfg = self.app.config
         devices, backends, controllers = _choices()
-        yield Static("exoapp operator console: set-up", id="title", classes="titlebar")
+        yield TitleBar("exoapp operator console: set-up")
         with VerticalScroll(id="setup-form"):
             yield from self._field("subject", "Subject ID",
                                    Input(cfg.subject, id="subject",

@@ -10,6 +10,8 @@ from textual.containers import VerticalScroll
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
+from exoapp.tui.widgets.titlebar import TitleBar
+
 __all__ = ["SummaryScreen", "set_rows", "spread_rows"]
 
 
@@ -55,7 +57,7 @@ class SummaryScreen(Screen):
     def compose(self) -> ComposeResult:
         r = self.result
         out = r.get("outcome", "?")
-        yield Static(f"summary: session {out}", classes="titlebar")
+        yield TitleBar(f"summary: session {out}")
         with VerticalScroll(id="summary"):
             d = r.get("directory")
             lines = [f"[b]outcome[/b]   {out}"

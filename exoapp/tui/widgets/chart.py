@@ -34,7 +34,7 @@ def _fmt(v: float) -> str:
     elif a >= 10:
         s = f"{v:.1f}"
     else:
-        s = f"{v:.3g}" if a >= 0.01 or v == 0 else f"{v:.1e}"
+        s = f"{v:.3g}" if a >= 0.01 or v == 0 else f"{v:.0e}"
     return s[:_GUTTER - 1]
 
 
