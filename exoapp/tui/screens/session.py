@@ -33,7 +33,7 @@ def progress_text(v: TelemetryView) -> str:
         return "set -/-\nrep -/-\nrest -"
     rest = c["rest_s"]
     return (f"set {c['set']}/{c['sets']}\nrep {min(c['rep'], c['reps'])}/{c['reps']}\n"
-            + (f"rest {rest:4.1f} s" if math.isfinite(rest) else "rest -"))
+            + (f"rest {rest:.1f} s" if math.isfinite(rest) else "rest -"))
 
 
 def health_text(v: TelemetryView) -> str:

@@ -1,0 +1,74 @@
+"""Benchmark: the whole Table 4 protocol for N virtual subjects, headless, on the simulator.
+
+Run:  python benchmarks/bench_table4.py [--subjects 3] [--perturb 0] [--out DIR]
+
+Prints the wall time of the batch (parallel processes, one per subject), the simulated time,
+and the report's headline numbers: per-set RMS error of the true target-muscle force and
+the direct/indirect spread ratio. The issue's target: 3 subjects in at most 60 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--subjects", type=int, default=3)
+    ap.add_argument("--perturb", type=float, default=0.0)
+    ap.add_argument("--protocol", default="thesis_table4")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    from exoapp.session.batch import run_batch
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.report import write_report
+
+    out = Path(a.out or tempfile.mkdtemp(prefix="bench_table4_"))
+    p = load_protocol(a.protocol)
+    t0 = time.perf_counter()
+    results = run_batch(p.source, subjects=a.subjects, seed=0, out_dir=out,
+                        perturb=a.perturb, show_progress=False)
+    t_batch = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    summary = write_report(out, figures=False)
+    t_report = time.perf_counter() - t1
+    comb = summary.get("combined", {})
+    res = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "subjects": a.subjects, "perturb": a.perturb, "wall_batch_s": t_batch,
+        "wall_report_s": t_report,
+        "outcomes": [r["outcome"] for r in results],
+        "sim_time_s": [r["sim_time_s"] for r in results],
+        "sets": [{k: s.get(k) for k in ("index", "profile", "mode", "rms_error_pct")}
+                 for s in comb.get("sets", [])],
+        "direct_indirect": comb.get("direct_indirect", []),
+        "out": str(out),
+    }
+    if a.json:
+        json.dump(res, sys.stdout, indent=1, default=str)
+        print()
+        return 0
+    print(f"machine: {res['machine']}")
+    print(f"{a.subjects} subjects ({'perturbed ' + str(a.perturb) if a.perturb else 'true model = controller model'}): "
+          f"batch {t_batch:.1f} s wall (+ report {t_report:.1f} s), outcomes {res['outcomes']}, "
+          f"simulated {sum(res['sim_time_s']):.0f} s in all")
+    for s in res["sets"]:
+        print(f"  set {s['index']:>2}: {s['profile']:<12s} {s['mode']:<8s} "
+              f"RMS error of the true target force {s['rms_error_pct']:.1f} %")
+    for d in res["direct_indirect"]:
+        print(f"  direct/indirect spread of the target force: {d.get('force_spread_ratio'):.3f} "
+              f"(EMG {d.get('emg_spread_ratio'):.3f})")
+    print(f"sessions in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

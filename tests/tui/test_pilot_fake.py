@@ -1,0 +1,210 @@
+"""Console behaviour with a fake session (fast, deterministic): keys, e-stop everywhere,
+confirmations, set-up validation in place, summary."""
+
+from __future__ import annotations
+
+import pytest
+
+from exoapp.session.codes import State
+from exoapp.tui.screens.confirm import ConfirmScreen
+from exoapp.tui.screens.help import HelpScreen
+from exoapp.tui.screens.session import SessionScreen
+from exoapp.tui.screens.summary import SummaryScreen
+from tests.tui.conftest import run_async, tracking_fake
+from tests.tui.fakes import rows
+
+
+async def _settle(pilot, n=3):
+    for _ in range(n):
+        await pilot.pause(0.06)
+
+
+@run_async
+async def test_start_pause_resume_skip_reset_abort_keys(make_app):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")                      # starts the session process
+        await _settle(pilot)
+        assert fake.started and app.view.state is State.TRACK
+        scr = app.screen
+        assert isinstance(scr, SessionScreen)
+        await pilot.press("p")
+        assert fake.sent[-1] == "pause"
+        fake.feed(rows(State.PAUSED, 30.0, 0.5))
+        await _settle(pilot)
+        await pilot.press("p")
+        assert fake.sent[-1] == "resume"
+        await pilot.press("n")                      # not resting: refused, nothing sent
+        assert fake.sent[-1] == "resume"
+        fake.feed(rows(State.REST, 30.5, 0.5, rep=1, rest_s=0.6))
+        await _settle(pilot)
+        assert "rest 0." in str(scr.query_one("#progress-panel").render())
+        await pilot.press("n")
+        assert fake.sent[-1] == "skip_rest"
+        await pilot.press("r")                      # no fault: refused
+        assert fake.sent[-1] == "skip_rest"
+        fake.feed(rows(State.FAULT, 31.0, 0.2, fault_code=14))
+        fake.transition("fault", "rest", "fault", "external: operator emergency stop",
+                        31.0, cause="external")
+        await _settle(pilot)
+        assert "FAULT latched (external)" in str(scr.query_one("#safety-panel").render())
+        await pilot.press("r")
+        assert fake.sent[-1] == "reset"
+        fake.feed(rows(State.IDLE, 31.2, 0.2))
+        await _settle(pilot)
+        await pilot.press("s")                      # restart the set after the reset
+        assert fake.sent[-1] == "start"
+        await pilot.press("a")                      # abort asks first
+        await pilot.pause()
+        assert isinstance(app.screen, ConfirmScreen)
+        await pilot.press("n")
+        await pilot.pause()
+        assert isinstance(app.screen, SessionScreen) and "abort" not in fake.sent
+        await pilot.press("a")
+        await pilot.pause()
+        await pilot.press("y")
+        assert fake.sent[-1] == "abort"
+
+
+@pytest.mark.parametrize("key", ["ctrl+e", "exclamation_mark"])
+@run_async
+async def test_estop_works_on_every_screen_and_modal(make_app, key):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        await pilot.press(key)
+        assert fake.estops == 1
+        await pilot.press("a")                      # inside the confirmation dialog
+        await pilot.pause()
+        assert isinstance(app.screen, ConfirmScreen)
+        await pilot.press(key)
+        assert fake.estops == 2
+        await pilot.press("escape")
+        await pilot.press("question_mark")          # inside the help screen
+        await pilot.pause()
+        assert isinstance(app.screen, HelpScreen)
+        await pilot.press(key)
+        assert fake.estops == 3
+        assert "E-STOP" in str(app.screen_stack[1].query_one("#safety-panel").render())
+
+
+@run_async
+async def test_estop_on_setup_with_a_text_field_focused(make_app):
+    app, fake = make_app("setup")
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.pause()
+        assert app.focused.id == "subject"
+        await pilot.press("!")                      # a priority binding: not typed
+        await pilot.press("ctrl+e")
+        assert app.estop_count == 2
+        assert app.query_one("#subject").value == "S01"
+
+
+@run_async
+async def test_estop_stops_a_running_calibration(make_app):
+    app, _ = make_app("calibration")
+
+    class Slow:
+        def __init__(self, *a):
+            self.cancelled = False
+
+        def start(self):
+            return self
+
+        def result(self, timeout=0.0):
+            return {"kind": "valve", "error": "stopped by the operator (valves vented)"} \
+                if self.cancelled else None
+
+        def cancel(self):
+            self.cancelled = True
+
+    app.calibration_factory = Slow
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("3")
+        await pilot.pause()
+        assert app.cal_job is not None
+        await pilot.press("ctrl+e")
+        await _settle(pilot, 4)
+        assert app.cal_job is None
+        assert "stopped" in str(app.screen.query_one("#status-valve").render())
+
+
+@run_async
+async def test_calibration_shows_fit_and_continues(make_app, tmp_path):
+    app, fake = make_app("calibration", out_dir=str(tmp_path))
+    async with app.run_test(size=(160, 48)) as pilot:
+        for k in ("1", "2", "3"):
+            await pilot.press(k)
+            await _settle(pilot, 2)
+        assert set(app.calibration) == {"stiction", "viscous", "valve"}
+        assert "62.0 N" in str(app.screen.query_one("#numbers-stiction").render())
+        assert "199.2 N s/m" in str(app.screen.query_one("#numbers-viscous").render())
+        await pilot.click("#use-cal")
+        await pilot.press("w")
+        await _settle(pilot, 3)
+        assert app.calibration_file and app.calibration_file.startswith(str(tmp_path))
+        await pilot.press("enter")
+        await _settle(pilot)
+        assert isinstance(app.screen, SessionScreen)
+        assert app.session_spec().calibration == app.calibration_file
+
+
+@run_async
+async def test_setup_errors_in_place(make_app, tmp_path):
+    app, _ = make_app("setup")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nbackend = "sim"\n')
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.pause()
+        inp = app.query_one("#subject")
+        inp.value = "bad name!"
+        await pilot.press("enter")
+        await pilot.pause()
+        err = app.query_one("#error-subject")
+        assert err.has_class("shown") and "letters, digits" in str(err.render())
+        inp.value = "S02"
+        app.query_one("#protocol").value = str(bad)
+        await pilot.press("enter")
+        for _ in range(40):
+            await pilot.pause(0.05)
+            if app.query_one("#error-protocol").has_class("shown"):
+                break
+        text = str(app.query_one("#error-protocol").render())
+        assert "bad.toml" in text and "key '" in text
+        assert not app.query_one("#error-subject").has_class("shown")
+
+
+@run_async
+async def test_quit_while_running_asks_and_stops_cleanly(make_app):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        await pilot.press("q")
+        await pilot.pause()
+        assert isinstance(app.screen, ConfirmScreen)
+        await pilot.press("y")
+        await _settle(pilot, 4)
+    assert fake.stopped
+
+
+@run_async
+async def test_session_end_shows_summary(make_app):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        fake.finish({"outcome": "completed", "directory": "/data/sessions/S01",
+                     "faults": [], "sim_time_s": 25.4})
+        for _ in range(40):
+            await pilot.pause(0.05)
+            if isinstance(app.screen, SummaryScreen):
+                break
+        scr = app.screen
+        assert isinstance(scr, SummaryScreen)
+        table = scr.query_one("#sets-table")
+        assert table.row_count == 2
+        assert "exoapp export /data/sessions/S01 --format csv" in \
+            str(scr.query_one("#export").render())
+        assert "force_by_set.png" in str(scr.query_one("#figures").render())
