@@ -18,6 +18,9 @@ def register(sub) -> None:
                     "report. Ctrl-C stops cleanly: valves vented, data kept.")
     p.add_argument("protocol", help="protocol file (TOML) or shipped name (thesis_table4)")
     p.add_argument("--backend", default=None, help="override the protocol's backend")
+    p.add_argument("--emulate", action="store_true",
+                   help="with --backend can: run against the in-process actuator-box "
+                        "emulator on python-can's virtual bus (no hardware)")
     p.add_argument("--subjects", type=int, default=1, help="virtual subjects (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the subjects and noise")
     p.add_argument("--perturb", type=float, default=0.0, metavar="SD",
@@ -35,6 +38,8 @@ def run(args) -> int:
     from exoapp.session.batch import run_batch
     from exoapp.session.protocol import load_protocol
 
+    if args.emulate and args.backend != "can":
+        raise InputError("--emulate needs --backend can (the simulator needs no emulator)")
     if args.subjects < 1 or args.subjects > 64:
         raise InputError(f"--subjects {args.subjects}: must be 1..64")
     if not math.isfinite(args.perturb) or not 0 <= args.perturb <= 1:
@@ -46,6 +51,7 @@ def run(args) -> int:
         results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
                             out_dir=out, realtime=args.realtime, perturb=args.perturb,
                             workers=args.workers, backend=args.backend,
+                            emulate=args.emulate,
                             show_progress=not args.quiet and sys.stderr.isatty())
     except KeyboardInterrupt:
         print(f"exoapp: interrupted: valves vented; sessions recorded so far are in {out}",

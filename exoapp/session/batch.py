@@ -61,7 +61,7 @@ def _progress(engine) -> None:
 
 
 def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
-            backend: str | None) -> dict[str, Any]:
+            backend: str | None, emulate: bool = False) -> dict[str, Any]:
     import warnings
 
     from exoapp.session.protocol import load_protocol
@@ -71,6 +71,11 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
     p = load_protocol(protocol_path, check_feasibility=False)
     if backend is not None and backend != p.backend:
         p = dataclasses.replace(p, backend=backend)
+    if emulate:
+        from types import MappingProxyType
+
+        p = dataclasses.replace(p, backend_options=MappingProxyType(
+            dict(p.backend_options, emulator=True)))
 
     def named(engine):
         engine.subject_name = subject.name
@@ -84,7 +89,7 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
 def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
               out_dir: str | Path, realtime: bool = False, perturb: float = 0.0,
               workers: int | None = None, backend: str | None = None,
-              show_progress: bool = True) -> list[dict[str, Any]]:
+              emulate: bool = False, show_progress: bool = True) -> list[dict[str, Any]]:
     """Run the protocol for ``subjects`` virtual subjects; returns each session's result
     (dicts of :class:`~exoapp.session.run.SessionResult`) in subject order."""
     from exoapp.model.subject import load_subject
@@ -105,7 +110,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                              initargs=(q,)) as pool:
         futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out), realtime,
-                            backend) for k, s in enumerate(subs)]
+                            backend, emulate) for k, s in enumerate(subs)]
         try:
             with bars:
                 while not all(f.done() for f in futs):

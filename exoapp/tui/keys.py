@@ -1,10 +1,11 @@
 """The console's key map, one table (no textual): the bindings, the help screen and
 docs/tui.md all come from it.
 
-The emergency stop is ``ctrl+e`` and ``!``: both are priority bindings of the app, so they
-reach it from every screen and dialog, even with a text field focused (``!`` cannot be
-typed into the set-up fields because of this). F-keys are not used for it: some terminals
-and multiplexers do not pass them through.
+The emergency stop is ``ctrl+e`` (and ``!``): priority bindings of the app, so they reach it
+from every screen and dialog. ``ctrl+e`` works even while a text field has the focus;
+``!`` is then typed into the field (Textual lets a focused text field consume printable
+keys), which only happens on the set-up screen, where nothing actuates. F-keys are not used:
+some terminals and multiplexers do not pass them through.
 """
 
 from __future__ import annotations
@@ -16,14 +17,15 @@ ESTOP_KEYS = ("ctrl+e", "exclamation_mark")
 #: (where, keys as shown, what it does)
 KEYMAP: tuple[tuple[str, str, str], ...] = (
     ("everywhere", "ctrl+e  or  !", "EMERGENCY STOP: vent both chambers within one control "
-                                   "tick (also stops a running calibration)"),
+                                   "tick (also stops a running calibration); in a text "
+                                   "field only ctrl+e"),
     ("everywhere", "?  or  f1", "this help"),
     ("everywhere", "ctrl+q", "quit; a running session is stopped cleanly, data kept"),
     ("set-up", "tab / shift+tab", "next / previous field"),
     ("set-up", "enter", "check the set-up (errors show next to the field) and go on"),
     ("calibration", "1  2  3", "run the stiction / viscous C_v / valve calibration"),
     ("calibration", "w", "write the results to a calibration file (in the data folder)"),
-    ("calibration", "enter", "continue to the session screen"),
+    ("calibration", "c  (or enter)", "continue to the session screen"),
     ("calibration", "escape", "back to the set-up"),
     ("session", "s", "start the session (stiction test, dither, hold the start); press "
                      "again to let the subject start (opens the EMG gate); after a fault "

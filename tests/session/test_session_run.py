@@ -184,7 +184,7 @@ def test_sigkill_mid_set_leaves_readable_data(tmp_path):
         samples = None
         while time.time() < deadline:
             found = list(out.glob("*/samples.bin"))
-            if found and found[0].stat().st_size > 200_000:
+            if found and found[0].stat().st_size > 1_200_000:   # into the first set
                 samples = found[0]
                 break
             time.sleep(0.2)
@@ -197,7 +197,8 @@ def test_sigkill_mid_set_leaves_readable_data(tmp_path):
     s = read_session(samples.parent)
     assert not s.complete and s.manifest["ended_cleanly"] is False
     assert s.manifest["outcome"] == "running"
-    assert len(s.data) > 1000
+    assert len(s.data) > 3000
+    assert (s.column("state") == State.TRACK).any()   # killed mid-set
     t = s.column("t_s")
     assert np.all(np.diff(t) > 0)           # every row read back is whole and in order
     assert np.isfinite(s.column("force_N")).all()

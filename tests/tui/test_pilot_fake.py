@@ -95,10 +95,14 @@ async def test_estop_on_setup_with_a_text_field_focused(make_app):
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.pause()
         assert app.focused.id == "subject"
-        await pilot.press("!")                      # a priority binding: not typed
-        await pilot.press("ctrl+e")
+        await pilot.press("ctrl+e")                 # not the Input's "end of line"
+        assert app.estop_count == 1
+        await pilot.press("!")                      # a text field consumes printables
+        assert app.estop_count == 1
+        assert app.screen.query_one("#subject").value.endswith("!")
+        await pilot.press("tab", "tab")             # off the text fields: ! is e-stop
+        await pilot.press("!")
         assert app.estop_count == 2
-        assert app.query_one("#subject").value == "S01"
 
 
 @run_async
@@ -144,7 +148,7 @@ async def test_calibration_shows_fit_and_continues(make_app, tmp_path):
         await pilot.press("w")
         await _settle(pilot, 3)
         assert app.calibration_file and app.calibration_file.startswith(str(tmp_path))
-        await pilot.press("enter")
+        await pilot.press("c")
         await _settle(pilot)
         assert isinstance(app.screen, SessionScreen)
         assert app.session_spec().calibration == app.calibration_file
@@ -157,22 +161,22 @@ async def test_setup_errors_in_place(make_app, tmp_path):
     bad.write_text('name = "x"\nbackend = "sim"\n')
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.pause()
-        inp = app.query_one("#subject")
+        inp = app.screen.query_one("#subject")
         inp.value = "bad name!"
         await pilot.press("enter")
         await pilot.pause()
-        err = app.query_one("#error-subject")
+        err = app.screen.query_one("#error-subject")
         assert err.has_class("shown") and "letters, digits" in str(err.render())
         inp.value = "S02"
-        app.query_one("#protocol").value = str(bad)
+        app.screen.query_one("#protocol").value = str(bad)
         await pilot.press("enter")
         for _ in range(40):
             await pilot.pause(0.05)
-            if app.query_one("#error-protocol").has_class("shown"):
+            if app.screen.query_one("#error-protocol").has_class("shown"):
                 break
-        text = str(app.query_one("#error-protocol").render())
+        text = str(app.screen.query_one("#error-protocol").render())
         assert "bad.toml" in text and "key '" in text
-        assert not app.query_one("#error-subject").has_class("shown")
+        assert not app.screen.query_one("#error-subject").has_class("shown")
 
 
 @run_async

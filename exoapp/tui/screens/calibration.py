@@ -14,6 +14,7 @@ import time
 
 from textual import on, work
 from textual.app import ComposeResult
+from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import Button, Checkbox, Footer, Static
@@ -31,7 +32,9 @@ _KEYS = {"1": "stiction", "2": "viscous", "3": "valve"}
 class CalibrationScreen(Screen):
     BINDINGS = [("1", "run('stiction')", "Stiction"), ("2", "run('viscous')", "C_v"),
                 ("3", "run('valve')", "Valve"), ("w", "write", "Write file"),
-                ("enter", "continue", "Continue"), ("escape", "back", "Back")]
+                ("c", "continue", "Continue"),
+                Binding("enter", "continue", "Continue", show=False),
+                ("escape", "back", "Back")]
 
     def __init__(self) -> None:
         super().__init__()
@@ -58,7 +61,7 @@ class CalibrationScreen(Screen):
                            "test)", value=self.app.use_calibration, id="use-cal",
                            disabled="stiction" not in self.app.calibration)
             yield Static("", id="cal-file")
-            yield Button("Continue to the session", id="continue", variant="primary")
+            yield Button("Continue to the session (c)", id="continue", variant="primary")
         yield Footer()
 
     def on_mount(self) -> None:

@@ -56,6 +56,7 @@ class Chart(Widget):
         self._lines: list[Strip] = []
         self._built_for: tuple | None = None
         self.ylim: tuple[float, float] = (-1.0, 1.0)
+        self.updates = 0                       # set_data calls (tests: refresh rate)
 
     def set_data(self, series: Sequence[tuple[np.ndarray, np.ndarray]],
                  xlim: tuple[float, float], hlines: Sequence[float] = (),
@@ -66,6 +67,7 @@ class Chart(Widget):
         if labels is not None:
             self.labels = list(labels)
         self._built_for = None
+        self.updates += 1
         self.refresh()
 
     def _limits(self) -> tuple[float, float]:

@@ -1,0 +1,108 @@
+"""A whole short session driven through the console on the simulator (quick_demo):
+set-up, calibration, start, EMG wait, pause, resume, tracking, e-stop, reset, abort,
+summary. The session process runs in lockstep (faster than real time); every wait is on
+a state, so the test does not depend on the machine's speed."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from exoapp.control.safety import cause_code
+from exoapp.session.codes import State
+from exoapp.session.samples import read_session
+from exoapp.tui.app import ConsoleApp, ConsoleConfig
+from exoapp.tui.screens.calibration import CalibrationScreen
+from exoapp.tui.screens.confirm import ConfirmScreen
+from exoapp.tui.screens.session import SessionScreen
+from exoapp.tui.screens.summary import SummaryScreen
+from exoapp.tui.widgets.chart import Chart
+from tests.tui.conftest import run_async
+
+
+async def wait_for(pilot, cond, timeout: float, what: str):
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        await pilot.pause(0.05)
+    return time.monotonic() - t0
+
+
+@run_async
+async def test_whole_session_on_the_simulator(tmp_path):
+    app = ConsoleApp(ConsoleConfig(protocol="quick_demo", subject="T01",
+                                   out_dir=str(tmp_path), realtime=False))
+    st = lambda: app.view.state  # noqa: E731
+    async with app.run_test(size=(160, 48)) as pilot:
+        # set-up -> calibration (the protocol is validated in a worker)
+        await pilot.pause()
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: isinstance(app.screen, CalibrationScreen), 30,
+                       "the calibration screen")
+        await pilot.press("3")                          # valve step, in its own process
+        await wait_for(pilot, lambda: "valve" in app.calibration, 60, "the valve fit")
+        assert "ms" in str(app.screen.query_one("#numbers-valve").render())
+        await pilot.press("c")
+        await wait_for(pilot, lambda: isinstance(app.screen, SessionScreen), 10,
+                       "the session screen")
+        scr = app.screen
+        # start: stiction test, dither, then the start position is held for the operator
+        await pilot.press("s")
+        await wait_for(pilot, lambda: st() is State.WAIT_EMG, 60, "WAIT_EMG")
+        assert "press s" in str(scr.query_one("#state-panel").render())
+        await pilot.press("p")
+        await wait_for(pilot, lambda: st() is State.PAUSED, 10, "PAUSED")
+        await pilot.press("p")
+        await wait_for(pilot, lambda: st() is not State.PAUSED, 10, "resume")
+        assert st() in (State.WAIT_EMG, State.FAULT)
+        # let the subject start: EMG wait, then tracking
+        await pilot.press("s")
+        await wait_for(pilot, lambda: st() is not State.WAIT_EMG or
+                       "waiting for EMG" in str(scr.query_one("#state-panel").render()),
+                       10, "the EMG gate")
+        await wait_for(pilot, lambda: st() in (State.TRACK, State.REST, State.FAULT), 30,
+                       "tracking")
+        chart = scr.query_one("#plot-force", Chart)
+        n0, t0 = chart.updates, time.monotonic()
+        await pilot.pause(1.0)
+        rate = (chart.updates - n0) / (time.monotonic() - t0)
+        assert rate >= 10, f"plots refreshed {rate:.1f} times a second"
+        await wait_for(pilot, lambda: app.view.counters()["set"] == 2 or
+                       st() in (State.REST, State.FAULT), 60, "the end of set 1")
+        faulted_before = st() is State.FAULT
+        # emergency stop -> FAULT (external), vented; operator reset -> IDLE
+        await pilot.press("ctrl+e")
+        await wait_for(pilot, lambda: st() is State.FAULT, 10, "FAULT after the e-stop")
+        if not faulted_before:
+            assert app.view.fault_cause == "external"
+            assert "external" in str(scr.query_one("#safety-panel").render())
+        await pilot.press("r")
+        await wait_for(pilot, lambda: st() is State.IDLE, 10, "IDLE after the reset")
+        assert app.view.safety()[0]
+        # abort (asks first) -> the session ends -> report -> summary
+        await pilot.press("a")
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "confirm")
+        await pilot.press("y")
+        await wait_for(pilot, lambda: isinstance(app.screen, SummaryScreen), 90,
+                       "the summary screen")
+        summ = app.screen
+        res = app.session_result
+        assert res["outcome"] == "aborted"
+        d = Path(res["directory"])
+        assert d.parent == tmp_path
+        assert summ.query_one("#sets-table").row_count >= 1
+        assert f"exoapp export {d} --format csv" in str(summ.query_one("#export").render())
+        figs = (summ.summary or {}).get("figures") or []
+        assert figs and all((Path(summ.report_dir) / f).is_file() for f in figs)
+    # the e-stop vented in the very tick that saw it
+    s = read_session(d)
+    flags = s.column("safety_flags")
+    hit = np.flatnonzero(flags == cause_code("external"))
+    assert len(hit), "no tick recorded the external (e-stop) fault"
+    k = hit[0]
+    assert s.column("valve_a_V")[k] == 0.0 and s.column("valve_b_V")[k] == 0.0
+    if not faulted_before:
+        assert s.column("state")[k - 1] != State.FAULT
