@@ -1,6 +1,7 @@
 """Benchmark: the whole Table 4 protocol for N virtual subjects, headless, on the simulator.
 
 Run:  python benchmarks/bench_table4.py [--subjects 3] [--perturb 0] [--out DIR]
+      python benchmarks/bench_table4.py --subjects 1 --backend can --emulate   (over CAN)
 
 Prints the wall time of the batch (parallel processes, one per subject), the simulated time,
 and the report's headline numbers: per-set RMS error of the true target-muscle force and
@@ -25,6 +26,9 @@ def main(argv=None) -> int:
     ap.add_argument("--perturb", type=float, default=0.0)
     ap.add_argument("--protocol", default="thesis_table4")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--backend", default=None, help="e.g. can (with --emulate)")
+    ap.add_argument("--emulate", action="store_true",
+                    help="run over the CAN actuator-box emulator on the virtual bus")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     from exoapp.session.batch import run_batch
@@ -35,7 +39,8 @@ def main(argv=None) -> int:
     p = load_protocol(a.protocol)
     t0 = time.perf_counter()
     results = run_batch(p.source, subjects=a.subjects, seed=0, out_dir=out,
-                        perturb=a.perturb, show_progress=False)
+                        perturb=a.perturb, backend=a.backend, emulate=a.emulate,
+                        show_progress=False)
     t_batch = time.perf_counter() - t0
     t1 = time.perf_counter()
     summary = write_report(out, figures=False)

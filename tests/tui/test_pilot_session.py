@@ -52,8 +52,10 @@ async def test_whole_session_on_the_simulator(tmp_path):
         # start: stiction test, dither, then the start position is held for the operator
         await pilot.press("s")
         await wait_for(pilot, lambda: st() is State.WAIT_EMG, 60, "WAIT_EMG")
-        assert "press s" in str(scr.query_one("#state-panel").render())
+        # pause at once: the start load is still small (a pause vents a loaded leg, and
+        # the simulated knee may then exceed the velocity limit: a session-layer matter)
         await pilot.press("p")
+        assert "press s" in str(scr.query_one("#state-panel").render())
         await wait_for(pilot, lambda: st() is State.PAUSED, 10, "PAUSED")
         await pilot.press("p")
         await wait_for(pilot, lambda: st() is not State.PAUSED, 10, "resume")
