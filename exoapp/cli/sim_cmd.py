@@ -86,6 +86,12 @@ def _save(fig, path: str) -> None:
 def _step(args) -> int:
     from exoapp.sim.experiments import step_response
 
+    from exoapp.errors import InputError
+
+    for v in args.voltage:
+        if not 5.0 < v <= 10.0:
+            raise InputError(f"--voltage {v:g}: a step that charges the chamber is above "
+                             "the 5 V closed centre and at most 10 V (MPYE range 0-10 V)")
     dev = load_device_arg(args)
     res = [step_response(dev, v, args.chamber, args.rod_position, args.duration,
                          seed=args.seed) for v in args.voltage]

@@ -1,6 +1,7 @@
 """Messages of the operator console (Textual). Workers and the telemetry poller only post
 these; screens react to them. :class:`Telemetry` replaces a stale one still queued, so a
-busy screen skips frames instead of falling behind."""
+busy screen skips frames instead of falling behind. None of them bubble: the app forwards
+some to the session screen, and a bubbling copy would come back to the app."""
 
 from __future__ import annotations
 
@@ -13,14 +14,14 @@ __all__ = ["Telemetry", "SessionEvent", "SessionStarted", "SessionEnded", "Proto
            "Stopped"]
 
 
-class Telemetry(Message):
+class Telemetry(Message, bubble=False):
     """New telemetry rows are in the app's :class:`~exoapp.tui.view.TelemetryView`."""
 
     def can_replace(self, message: Message) -> bool:
         return isinstance(message, Telemetry)
 
 
-class SessionEvent(Message):
+class SessionEvent(Message, bubble=False):
     """A state transition (or the end) reported by the session process."""
 
     def __init__(self, event: dict) -> None:
@@ -28,7 +29,7 @@ class SessionEvent(Message):
         self.event = event
 
 
-class SessionStarted(Message):
+class SessionStarted(Message, bubble=False):
     """The session process was started (or failed to: ``error``)."""
 
     def __init__(self, error: str | None = None) -> None:
@@ -36,7 +37,7 @@ class SessionStarted(Message):
         self.error = error
 
 
-class SessionEnded(Message):
+class SessionEnded(Message, bubble=False):
     """The session process has ended; ``result`` as sent by the child."""
 
     def __init__(self, result: dict) -> None:
@@ -44,7 +45,7 @@ class SessionEnded(Message):
         self.result = result
 
 
-class ProtocolChecked(Message):
+class ProtocolChecked(Message, bubble=False):
     """The set-up screen's validation: the protocol, or the error and its field."""
 
     def __init__(self, protocol: Any = None, error: str | None = None,
@@ -53,7 +54,7 @@ class ProtocolChecked(Message):
         self.protocol, self.error, self.field = protocol, error, field
 
 
-class CalibrationDone(Message):
+class CalibrationDone(Message, bubble=False):
     """A calibration routine finished: ``outcome`` has ``result`` or ``error``."""
 
     def __init__(self, kind: str, outcome: dict) -> None:
@@ -61,7 +62,7 @@ class CalibrationDone(Message):
         self.kind, self.outcome = kind, outcome
 
 
-class ReportReady(Message):
+class ReportReady(Message, bubble=False):
     """The report of the ended session (``summary`` or ``error``)."""
 
     def __init__(self, summary: dict | None, report_dir: str | None,
@@ -70,7 +71,7 @@ class ReportReady(Message):
         self.summary, self.report_dir, self.error = summary, report_dir, error
 
 
-class EstopRaised(Message):
+class EstopRaised(Message, bubble=False):
     """The operator pressed the emergency stop (``what`` was stopped)."""
 
     def __init__(self, what: str) -> None:
@@ -78,11 +79,11 @@ class EstopRaised(Message):
         self.what = what
 
 
-class Stopped(Message):
+class Stopped(Message, bubble=False):
     """A clean stop requested for quitting has finished."""
 
 
-class CalibrationWritten(Message):
+class CalibrationWritten(Message, bubble=False):
     """The calibration file was written (or ``error``); ``then`` what to do next."""
 
     def __init__(self, path: str, error: str | None, then: str | None = None) -> None:

@@ -19,6 +19,7 @@ __all__ = ["Canvas", "render", "nice_limits"]
 
 # dot (column, row) -> bit of U+2800 + mask
 _BITS = np.array([[0x01, 0x08], [0x02, 0x10], [0x04, 0x20], [0x40, 0x80]], dtype=np.int32)
+_GLYPHS = np.array([" "] + [chr(0x2800 + v) for v in range(1, 256)])
 
 
 class Canvas:
@@ -27,18 +28,34 @@ class Canvas:
 
     def __init__(self, chars: list[str], owner: np.ndarray) -> None:
         self.chars, self.owner = chars, owner
+        self._runs: list | None = None
 
     def runs(self, row: int) -> list[tuple[str, int]]:
-        """(text, owner) runs of one row, for styling."""
-        text, own = self.chars[row], self.owner[row]
-        out: list[tuple[str, int]] = []
-        if not text:
-            return out
-        start = 0
-        for c in range(1, len(text) + 1):
-            if c == len(text) or own[c] != own[start]:
-                out.append((text[start:c], int(own[start])))
-                start = c
+        """(text, owner) runs of one row, for styling. A blank cell joins the run before
+        it (a space looks the same in any colour), so a row has few runs."""
+        if self._runs is None:
+            self._runs = self._all_runs()
+        return self._runs[row]
+
+    def _all_runs(self) -> list[list[tuple[str, int]]]:
+        own = self.owner
+        h, w = own.shape
+        if w == 0:
+            return [[] for _ in range(h)]
+        filled = own >= 0
+        idx = np.where(filled, np.arange(w)[None, :], 0)
+        np.maximum.accumulate(idx, axis=1, out=idx)
+        o = np.take_along_axis(own, idx, axis=1)
+        o[~filled & (idx == 0) & ~filled[:, :1]] = -1     # leading blanks stay blank
+        rr, cc = np.nonzero(np.diff(o, axis=1))
+        cuts: list[list[int]] = [[] for _ in range(h)]
+        for r, c in zip(rr.tolist(), cc.tolist()):
+            cuts[r].append(c + 1)
+        out = []
+        for r in range(h):
+            text, orow = self.chars[r], o[r]
+            b = [0, *cuts[r], w]
+            out.append([(text[i:j], int(orow[i])) for i, j in zip(b[:-1], b[1:])])
         return out
 
 
@@ -133,5 +150,6 @@ def render(width: int, height: int, series: Sequence[tuple[np.ndarray, np.ndarra
         m = _cells(grid, width, height)
         mask |= m
         owner[m > 0] = i
-    chars = ["".join(chr(0x2800 + v) if v else " " for v in row) for row in mask.tolist()]
+    cells = _GLYPHS[mask]
+    chars = ["".join(row) for row in cells.tolist()]
     return Canvas(chars, owner)

@@ -51,11 +51,12 @@ async def test_whole_session_on_the_simulator(tmp_path):
         scr = app.screen
         # start: stiction test, dither, then the start position is held for the operator
         await pilot.press("s")
-        await wait_for(pilot, lambda: st() is State.WAIT_EMG, 60, "WAIT_EMG")
+        await wait_for(pilot, lambda: st() in (State.WAIT_EMG, State.FAULT), 60,
+                       "WAIT_EMG")
+        assert "press s" in app.view.reason()
         # pause at once: the start load is still small (a pause vents a loaded leg, and
         # the simulated knee may then exceed the velocity limit: a session-layer matter)
         await pilot.press("p")
-        assert "press s" in str(scr.query_one("#state-panel").render())
         await wait_for(pilot, lambda: st() is State.PAUSED, 10, "PAUSED")
         await pilot.press("p")
         await wait_for(pilot, lambda: st() is not State.PAUSED, 10, "resume")
@@ -98,7 +99,9 @@ async def test_whole_session_on_the_simulator(tmp_path):
         assert summ.query_one("#sets-table").row_count >= 1
         assert f"exoapp export {d} --format csv" in str(summ.query_one("#export").render())
         figs = (summ.summary or {}).get("figures") or []
-        assert figs and all((Path(summ.report_dir) / f).is_file() for f in figs)
+        trail = [(e.get("trigger"), e.get("reason")) for e in app.view.events]
+        assert figs, f"no figures (no tracking samples?): {trail}"
+        assert all((Path(summ.report_dir) / f).is_file() for f in figs)
     # the e-stop vented in the very tick that saw it
     s = read_session(d)
     flags = s.column("safety_flags")

@@ -24,6 +24,13 @@ from exoapp.tui.widgets.gauge import ThresholdGauge
 
 __all__ = ["SessionScreen", "progress_text", "health_text"]
 
+
+def _set(widget: Static, text: str) -> None:
+    """Update a fixed-size panel only when its text changed, without a layout pass."""
+    if getattr(widget, "_shown", None) != text:
+        widget._shown = text
+        widget.update(text, layout=False)
+
 _PAUSABLE = (State.DITHER, State.WAIT_EMG, State.TRACK, State.REST)
 
 
@@ -132,16 +139,16 @@ class SessionScreen(Screen):
             last = v.last_reason()
             if last:
                 body += f"\n[dim]{last}[/dim]"
-        state.update(f"{head}  {body}")
+        _set(state, f"{head}  {body}")
         for s in State:
             state.set_class(st is s and self.ended is None, f"state-{s.name.lower()}")
-        self.query_one("#progress-panel", Static).update(progress_text(v))
-        self.query_one("#health-panel", Static).update(health_text(v))
+        _set(self.query_one("#progress-panel", Static), progress_text(v))
+        _set(self.query_one("#health-panel", Static), health_text(v))
         ok, text = v.safety()
         if ok and app.estop_pending and app.session_running:
             ok, text = False, "E-STOP raised: venting"
         safety = self.query_one("#safety-panel", Static)
-        safety.update(text)
+        _set(safety, text)
         safety.set_class(not ok, "fault")
         env, thr = v.emg()
         self.query_one("#emg-gauge", ThresholdGauge).set_value(env, thr)
