@@ -62,6 +62,20 @@ def _prepare_multiprocessing() -> None:
         pass
 
 
+def _last_reason(directory: str) -> str | None:
+    """The last recorded transition and its reason (why the session ended where it did)."""
+    try:
+        from exoapp.session.samples import read_session
+
+        evs = [e for e in read_session(directory).events if e.get("kind") == "transition"]
+    except Exception:
+        return None
+    if not evs:
+        return None
+    e = evs[-1]
+    return f"{e.get('trigger')}: {e.get('reason')}" if e.get("reason") else e.get("trigger")
+
+
 def _default_session(spec):
     from exoapp.tui.link import ConsoleSession
 
@@ -297,12 +311,9 @@ class ConsoleApp(App):
             if target is not None:
                 target.post_message(M.Telemetry())
         if not s.alive:
-            res = s.result(0)
-            if res is None and s.alive:
-                return
             self._ended = True
-            self.session_result = res or {"outcome": "crashed", "directory": None,
-                                          "faults": []}
+            self.session_result = s.result(0) or {"outcome": "crashed", "directory": None,
+                                                   "faults": []}
             for ev in s.events():
                 self.view.event(ev)
             self.post_message(M.SessionEnded(self.session_result))
@@ -319,6 +330,9 @@ class ConsoleApp(App):
 
     @work(thread=True, exclusive=True, group="report")
     def _report_worker(self, directory: str) -> None:
+        why = _last_reason(directory)
+        if why and self.session_result is not None:
+            self.session_result.setdefault("why", why)
         try:
             summary, out = self.report_writer(directory)
             self.post_message(M.ReportReady(summary, out))

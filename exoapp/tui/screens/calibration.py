@@ -16,6 +16,7 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import Button, Checkbox, Footer, Static
 
@@ -122,7 +123,7 @@ class CalibrationScreen(Screen):
 
     def _status(self, kind: str, text: str, cls: str = "") -> None:
         st = self.query_one(f"#status-{kind}", Static)
-        st.update(text)
+        st.update(escape(text))
         for c in ("running", "error", "done"):
             st.set_class(c == cls, c)
 
@@ -166,10 +167,10 @@ class CalibrationScreen(Screen):
 
     def on_calibration_written(self, message: M.CalibrationWritten) -> None:
         if message.error:
-            self.query_one("#cal-file", Static).update(f"not written: {message.error}")
+            self.query_one("#cal-file", Static).update(escape(f"not written: {message.error}"))
             return
         self.app.calibration_file = message.path
-        self.query_one("#cal-file", Static).update(f"written: {message.path}")
+        self.query_one("#cal-file", Static).update(escape(f"written: {message.path}"))
         if message.then == "continue":
             self._go()
 

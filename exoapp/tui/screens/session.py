@@ -12,6 +12,7 @@ import math
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Grid, Horizontal
+from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import Footer, Static
 
@@ -129,16 +130,16 @@ class SessionScreen(Screen):
         if self.ended is not None:
             out = self.ended.get("outcome", "?")
             err = self.ended.get("error")
-            head = f"[b]ENDED: {out}[/b]"
-            body = err or "writing the report..."
+            head = f"[b]ENDED: {escape(str(out))}[/b]"
+            body = escape(err) if err else "writing the report..."
         elif app.session is None:
             head, body = "[b]READY[/b]", "press s to start the session"
         else:
             head = f"[b]{state_label(st)}[/b]"
-            body = v.reason()
+            body = escape(v.reason())
             last = v.last_reason()
             if last:
-                body += f"\n[dim]{last}[/dim]"
+                body += f"\n[dim]{escape(last)}[/dim]"
         _set(state, f"{head}  {body}")
         for s in State:
             state.set_class(st is s and self.ended is None, f"state-{s.name.lower()}")
@@ -148,7 +149,7 @@ class SessionScreen(Screen):
         if ok and app.estop_pending and app.session_running:
             ok, text = False, "E-STOP raised: venting"
         safety = self.query_one("#safety-panel", Static)
-        _set(safety, text)
+        _set(safety, escape(text))
         safety.set_class(not ok, "fault")
         env, thr = v.emg()
         self.query_one("#emg-gauge", ThresholdGauge).set_value(env, thr)

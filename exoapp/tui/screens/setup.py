@@ -12,6 +12,7 @@ import re
 from textual import on, work
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Input, Label, Select, Static
 
@@ -101,7 +102,7 @@ class SetupScreen(Screen):
 
     def show_error(self, field: str, text: str) -> None:
         lab = self.query_one(f"#error-{field}", Label)
-        lab.update(text)
+        lab.update(escape(text))
         lab.set_class(bool(text), "shown")
         self.query_one(f"#field-{field}").set_class(bool(text), "invalid")
 

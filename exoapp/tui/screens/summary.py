@@ -7,6 +7,7 @@ from pathlib import Path
 
 from textual.app import ComposeResult
 from textual.containers import VerticalScroll
+from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
@@ -63,16 +64,19 @@ class SummaryScreen(Screen):
             lines = [f"[b]outcome[/b]   {out}"
                      + (f" after {r['sim_time_s']:.1f} s of session time"
                         if r.get("sim_time_s") else "")]
+            if r.get("why"):
+                lines.append(f"[b]last[/b]      {escape(str(r['why']))}")
             for f in r.get("faults") or ():
-                lines.append(f"[b]fault[/b]     {f.get('cause')}: {f.get('reason')}")
+                lines.append(f"[b]fault[/b]     {escape(str(f.get('cause')))}: "
+                             f"{escape(str(f.get('reason')))}")
             if r.get("error"):
-                lines.append(f"[b]error[/b]     {r['error']}")
-            lines.append(f"[b]data[/b]      {d or 'nothing recorded'}")
+                lines.append(f"[b]error[/b]     {escape(str(r['error']))}")
+            lines.append(f"[b]data[/b]      {escape(str(d or 'nothing recorded'))}")
             if self.report_dir:
-                lines.append(f"[b]report[/b]    {Path(self.report_dir) / 'report.md'}"
+                lines.append(f"[b]report[/b]    {escape(str(Path(self.report_dir) / 'report.md'))}"
                              f"  (summary.json next to it)")
             if self.error:
-                lines.append(f"[b]report[/b]    not written: {self.error}")
+                lines.append(f"[b]report[/b]    not written: {escape(str(self.error))}")
             yield Static("\n".join(lines), id="summary-head")
             yield Static("[b]per set[/b] (target muscle force while tracking; RMS error "
                          "of achieved vs desired)", classes="section")
@@ -94,13 +98,15 @@ class SummaryScreen(Screen):
             figs = (self.summary or {}).get("figures") or []
             if figs:
                 base = Path(self.report_dir or ".")
-                yield Static("[b]figures[/b]\n" + "\n".join(f"  {base / f}" for f in figs),
+                yield Static("[b]figures[/b]\n" + "\n".join(f"  {escape(str(base / f))}"
+                                                             for f in figs),
                              id="figures")
             if d:
+                e = escape(str(d))
                 yield Static("[b]export[/b]\n"
-                             f"  exoapp export {d} --format csv\n"
-                             f"  exoapp export {d} --format sto\n"
-                             f"  exoapp report {d}", id="export")
+                             f"  exoapp export {e} --format csv\n"
+                             f"  exoapp export {e} --format sto\n"
+                             f"  exoapp report {e}", id="export")
         yield Footer()
 
     def action_new(self) -> None:
