@@ -18,14 +18,16 @@ import multiprocessing as mp
 import time
 from typing import Any
 
-__all__ = ["KINDS", "CalibrationJob", "run_calibration", "fit_curves"]
+__all__ = ["KINDS", "SHORT", "CalibrationJob", "run_calibration", "fit_curves"]
 
 #: kind -> (label, sim mechanics)
 KINDS = {
     "stiction": ("stiction (saw-tooth breakaway)", "free_rod"),
     "viscous": ("viscous C_v (triangle sweeps)", "free_rod"),
-    "valve": ("valve time constant (pressure steps)", "clamped"),
+    "valve": ("valve tau (pressure steps)", "clamped"),
 }
+#: short button labels
+SHORT = {"stiction": "stiction", "viscous": "viscous C_v", "valve": "valve tau"}
 
 
 def run_calibration(kind: str, device: str | None = None, backend: str = "sim",
@@ -148,22 +150,21 @@ def fit_curves(kind: str, result: dict, n: int = 120) -> tuple[list, list[str], 
 
 
 def summary_lines(kind: str, result: dict) -> list[str]:
-    """The fitted numbers of one routine, for the screen."""
+    """The fitted numbers of one routine, for the screen (short lines: 80 columns)."""
     r = result
     if kind == "stiction":
-        return [f"stiction      {r['stiction_N']:8.1f} N",
-                f"push / pull   {r['push_breakaway_N']:+.1f} / {r['pull_breakaway_N']:+.1f} N",
-                f"external load {r['external_load_N']:+8.2f} N",
-                f"spread (SD)   {r['spread_N']:8.2f} N over {r['teeth']} teeth"]
+        return [f"stiction {r['stiction_N']:.1f} N",
+                f"push/pull {r['push_breakaway_N']:+.0f}/{r['pull_breakaway_N']:+.0f} N",
+                f"ext load {r['external_load_N']:+.2f} N",
+                f"SD {r['spread_N']:.2f} N, {r['teeth']} teeth"]
     if kind == "viscous":
-        return [f"C_v           {r['viscous_N_s_m']:8.1f} N s/m",
-                f"intercept     {r['intercept_N']:+8.2f} N",
-                f"R^2           {r['r2']:8.4f} ({r['points']} strokes)",
-                "speeds        " + ", ".join(f"{v:g}" for v in r["speeds_m_s"]) + " m/s"]
-    lines = [f"tau at {r['voltages_V'][-1]:g} V  {r['tau_s'] * 1e3:6.1f} ms (R^2 {r['r2']:.3f})"]
-    for v, tau, r2 in zip(r["voltages_V"], r["taus_s"], r["r2s"]):
-        lines.append(f"  {v:4.1f} V      {tau * 1e3:6.1f} ms  R^2 {r2:.3f}")
-    return lines
+        sp = r["speeds_m_s"]
+        return [f"C_v {r['viscous_N_s_m']:.1f} N s/m",
+                f"offset {r['intercept_N']:+.2f} N",
+                f"R^2 {r['r2']:.4f}, {r['points']} pts",
+                f"v {min(sp):g}..{max(sp):g} m/s"]
+    return [f"{v:4.1f}V {tau * 1e3:5.1f}ms R2 {r2:.2f}"
+            for v, tau, r2 in zip(r["voltages_V"], r["taus_s"], r["r2s"])]
 
 
 def result_objects(results: dict[str, dict]) -> dict:

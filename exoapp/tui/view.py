@@ -19,6 +19,16 @@ from exoapp.session.process import TCOL, TELEMETRY_FIELDS
 
 __all__ = ["TelemetryView", "Health", "cause_name", "state_label"]
 
+_REASONS = {
+    State.DITHER: "dithering the valves (breaks stiction)",
+    State.PAUSED: "paused, valves vented. p: resume",
+    State.FAULT: "valves vented. r: reset once the cause is fixed",
+    State.IDLE: "fault reset. s: restart the set, a: end the session",
+    State.CALIBRATE_STICTION: "stiction test (subject relaxed)",
+    State.DONE: "all sets done",
+    State.ABORTED: "aborted by the operator (data kept)",
+}
+
 _NF = len(TELEMETRY_FIELDS)
 
 
@@ -169,49 +179,35 @@ class TelemetryView:
         st = self.state
         cause = cause_name(self.value("fault_code"))
         if st is State.FAULT or cause is not None:
-            why = self.fault_reason or (cause or "fault")
             name = self.fault_cause or cause or "fault"
-            return False, f"FAULT latched ({name}): {why}"
-        return True, "OK: all limits within bounds"
+            why = self.fault_reason or ""
+            if why.startswith(f"{name}: "):
+                why = why[len(name) + 2:]
+            return False, f"FAULT ({name})" + (f"\n{why}" if why else "")
+        return True, "OK: all limits hold"
 
     def reason(self, operator_hold: bool | None = None) -> str:
         """Why the session is in its state, in words, with the key to press next."""
         st = self.state
         hold = self.hold if operator_hold is None else operator_hold
         if st is None:
-            return "starting the session process (in-session stiction test first)"
+            return "starting: stiction test, then dither"
         c = self.counters()
         if st is State.WAIT_EMG:
             env, thr = self.emg()
             if hold:
-                return "holding the start position: press s when the subject is ready"
+                return "holding the start. s: let the subject start"
             if math.isfinite(env) and math.isfinite(thr) and env >= thr:
-                return (f"waiting for EMG: envelope {env:.3f} >= threshold {thr:.3f} "
-                        "x MVC, holding")
-            return (f"waiting for EMG: envelope {env:.3f} < threshold {thr:.3f} x MVC "
-                    "(subject: push)")
+                return f"waiting for EMG: {env:.3f} >= {thr:.3f} x MVC, holding"
+            return f"waiting for EMG: {env:.3f} < {thr:.3f} x MVC (subject: push)"
         if st is State.TRACK:
-            return f"tracking: set {c['set']}, repetition {c['rep']} of {c['reps']}"
+            return f"tracking set {c['set']}, repetition {c['rep']} of {c['reps']}"
         if st is State.REST:
             rest = c["rest_s"]
             more = c["set"] < c["sets"]
             left = f"{rest:.1f} s left" if math.isfinite(rest) else "resting"
-            return f"rest after set {c['set']}: {left}" + (" (n: skip rest)" if more else "")
-        if st is State.DITHER:
-            return "dithering the valves to break stiction before the set"
-        if st is State.PAUSED:
-            return "paused by the operator, valves vented: p to resume"
-        if st is State.FAULT:
-            return "fault latched, valves vented: r to reset (after fixing the cause)"
-        if st is State.IDLE:
-            return "fault reset: press s to restart the interrupted set, a to end"
-        if st is State.CALIBRATE_STICTION:
-            return "stiction test (subject relaxed)"
-        if st is State.DONE:
-            return "all sets done"
-        if st is State.ABORTED:
-            return "aborted by the operator (data kept)"
-        return ""
+            return f"rest after set {c['set']}: {left}" + (" (n: skip)" if more else "")
+        return _REASONS.get(st, "")
 
     def last_reason(self) -> str:
         """The last transition's trigger and the reason it gave."""

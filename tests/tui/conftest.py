@@ -29,7 +29,7 @@ def make_app(quick_demo):
         app = ConsoleApp(ConsoleConfig(**config), session_factory=lambda spec: fake,
                          calibration_factory=FakeCalibration, report_writer=_report,
                          start_screen=start_screen)
-        if start_screen != "setup":
+        if start_screen != "setup":  # a screen (instance or name) past the set-up
             app.protocol = quick_demo
         return app, fake
     return build

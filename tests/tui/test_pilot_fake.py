@@ -47,7 +47,7 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         fake.transition("fault", "rest", "fault", "external: operator emergency stop",
                         31.0, cause="external")
         await _settle(pilot)
-        assert "FAULT latched (external)" in str(scr.query_one("#safety-panel").render())
+        assert "FAULT (external)" in str(scr.query_one("#safety-panel").render())
         await pilot.press("r")
         assert fake.sent[-1] == "reset"
         fake.feed(rows(State.IDLE, 31.2, 0.2))
@@ -205,6 +205,7 @@ async def test_session_end_shows_summary(make_app):
             await pilot.pause(0.05)
             if isinstance(app.screen, SummaryScreen):
                 break
+        await _settle(pilot, 2)
         scr = app.screen
         assert isinstance(scr, SummaryScreen)
         table = scr.query_one("#sets-table")

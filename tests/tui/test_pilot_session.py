@@ -35,14 +35,33 @@ async def wait_for(pilot, cond, timeout: float, what: str):
     return time.monotonic() - t0
 
 
+def _protocol(tmp_path) -> Path:
+    """quick_demo with a knee velocity limit of 3 rad/s (as thesis_table4 has) instead of
+    the default 2 x 0.5 rad/s: a pause vents a loaded leg, and the simulated knee can then
+    swing past 1 rad/s and trip the limit, which would end the scripted walk early."""
+    from exoapp.session.protocol import PROTOCOLS_DIR
+
+    p = tmp_path / "quick_demo.toml"
+    p.write_text((PROTOCOLS_DIR / "quick_demo.toml").read_text(encoding="utf-8")
+                 + "\n[limits]\nmax_knee_velocity_rad_s = 3.0\n", encoding="utf-8")
+    return p
+
+
 @run_async
 async def test_whole_session_on_the_simulator(tmp_path):
-    app = ConsoleApp(ConsoleConfig(protocol="quick_demo", subject="T01",
-                                   out_dir=str(tmp_path), realtime=False))
+    proto = _protocol(tmp_path)
+    data = tmp_path / "data"
+    app = ConsoleApp(ConsoleConfig(protocol=str(proto), subject="T01", out_dir=str(data),
+                                   realtime=False))
     st = lambda: app.view.state  # noqa: E731
+
+    def seen(trigger):
+        return any(e.get("trigger") == trigger for e in app.view.events)
+
     async with app.run_test(size=(160, 48)) as pilot:
         # set-up -> calibration (the protocol is validated in a worker)
         await pilot.pause()
+        assert app.screen.query_one("#protocol").value == str(proto)
         await pilot.press("enter")
         await wait_for(pilot, lambda: isinstance(app.screen, CalibrationScreen), 30,
                        "the calibration screen")
@@ -55,39 +74,30 @@ async def test_whole_session_on_the_simulator(tmp_path):
         scr = app.screen
         # start: stiction test, dither, then the start position is held for the operator
         await pilot.press("s")
-        await wait_for(pilot, lambda: st() in (State.WAIT_EMG, State.FAULT), 60,
-                       "WAIT_EMG")
-        assert "press s" in app.view.reason()
-        # pause at once: the start load is still small (a pause vents a loaded leg, and
-        # the simulated knee may then exceed the velocity limit: a session-layer matter)
+        await wait_for(pilot, lambda: st() is State.WAIT_EMG, 60, "WAIT_EMG")
+        assert "s: let the subject start" in app.view.reason()
         await pilot.press("p")
         await wait_for(pilot, lambda: st() is State.PAUSED, 10, "PAUSED")
+        assert "paused" in str(scr.query_one("#state-panel").render())
         await pilot.press("p")
-        await wait_for(pilot, lambda: st() is not State.PAUSED, 10, "resume")
-        assert st() in (State.WAIT_EMG, State.FAULT)
-        # let the subject start: EMG wait, then tracking
+        await wait_for(pilot, lambda: st() is State.WAIT_EMG, 10, "resumed WAIT_EMG")
+        # let the subject start: the EMG gate opens, tracking, a first repetition
         await pilot.press("s")
-        await wait_for(pilot, lambda: st() is not State.WAIT_EMG or
-                       "waiting for EMG" in str(scr.query_one("#state-panel").render()),
-                       10, "the EMG gate")
-        await wait_for(pilot, lambda: st() in (State.TRACK, State.REST, State.FAULT), 30,
-                       "tracking")
+        await wait_for(pilot, lambda: seen("emg_ok"), 30, "EMG above the threshold")
+        await wait_for(pilot, lambda: seen("rep_done"), 30, "a repetition")
+        # emergency stop -> FAULT (external), vented
+        await pilot.press("ctrl+e")
+        await wait_for(pilot, lambda: st() is State.FAULT, 10, "FAULT after the e-stop")
+        assert app.view.fault_cause == "external", app.view.events[-3:]
+        assert "external" in str(scr.query_one("#safety-panel").render())
+        # plots stay live while telemetry streams (the >= 10 Hz requirement is checked with
+        # a steady fake stream in test_refresh.py; here the lockstep child competes)
         chart = scr.query_one("#plot-force", Chart)
         n0, t0 = chart.updates, time.monotonic()
         await pilot.pause(1.0)
         rate = (chart.updates - n0) / (time.monotonic() - t0)
-        # the >= 10 Hz requirement is checked with a steady fake stream (test_refresh.py);
-        # here the lockstep child competes for the CPU: only check that plots stay live
         assert rate >= 3, f"plots refreshed {rate:.1f} times a second"
-        await wait_for(pilot, lambda: app.view.counters()["set"] == 2 or
-                       st() in (State.REST, State.FAULT), 60, "the end of set 1")
-        faulted_before = st() is State.FAULT
-        # emergency stop -> FAULT (external), vented; operator reset -> IDLE
-        await pilot.press("ctrl+e")
-        await wait_for(pilot, lambda: st() is State.FAULT, 10, "FAULT after the e-stop")
-        if not faulted_before:
-            assert app.view.fault_cause == "external"
-            assert "external" in str(scr.query_one("#safety-panel").render())
+        # operator reset -> IDLE
         await pilot.press("r")
         await wait_for(pilot, lambda: st() is State.IDLE, 10, "IDLE after the reset")
         assert app.view.safety()[0]
@@ -97,23 +107,24 @@ async def test_whole_session_on_the_simulator(tmp_path):
         await pilot.press("y")
         await wait_for(pilot, lambda: isinstance(app.screen, SummaryScreen), 90,
                        "the summary screen")
+        await pilot.pause(0.2)
         summ = app.screen
         res = app.session_result
         assert res["outcome"] == "aborted"
         d = Path(res["directory"])
-        assert d.parent == tmp_path
+        assert d.parent == data
         assert summ.query_one("#sets-table").row_count >= 1
         assert f"exoapp export {d} --format csv" in str(summ.query_one("#export").render())
         figs = (summ.summary or {}).get("figures") or []
-        trail = [(e.get("trigger"), e.get("reason")) for e in app.view.events]
-        assert figs, f"no figures (no tracking samples?): {trail}"
+        assert figs, "no figures in the report"
         assert all((Path(summ.report_dir) / f).is_file() for f in figs)
+        assert "force_by_set.png" in str(summ.query_one("#figures").render())
     # the e-stop vented in the very tick that saw it
     s = read_session(d)
     flags = s.column("safety_flags")
     hit = np.flatnonzero(flags == cause_code("external"))
     assert len(hit), "no tick recorded the external (e-stop) fault"
-    k = hit[0]
+    k = int(hit[0])
     assert s.column("valve_a_V")[k] == 0.0 and s.column("valve_b_V")[k] == 0.0
-    if not faulted_before:
-        assert s.column("state")[k - 1] != State.FAULT
+    assert s.column("state")[k - 1] != State.FAULT
+    assert s.column("valve_a_V")[k - 1] != 0.0 or s.column("valve_b_V")[k - 1] != 0.0

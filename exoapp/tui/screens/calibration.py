@@ -21,7 +21,7 @@ from textual.screen import Screen
 from textual.widgets import Button, Checkbox, Footer, Static
 
 from exoapp.tui import messages as M
-from exoapp.tui.calib_job import KINDS, fit_curves, result_objects, summary_lines
+from exoapp.tui.calib_job import KINDS, SHORT, fit_curves, result_objects, summary_lines
 from exoapp.tui.widgets.chart import Chart
 from exoapp.tui.widgets.titlebar import TitleBar
 
@@ -50,19 +50,22 @@ class CalibrationScreen(Screen):
                        "stiction and C_v, clamped for the valve)")
         with Horizontal(id="cal-panels"):
             for key, (kind, (label, _)) in zip(_KEYS, KINDS.items()):
-                with Vertical(classes="cal-panel", id=f"panel-{kind}"):
-                    yield Button(f"{key}  {label}", id=f"run-{kind}", classes="cal-run")
+                with Vertical(classes="cal-panel", id=f"panel-{kind}") as panel:
+                    panel.border_title = label
+                    yield Button(f"{key}  run {SHORT[kind]}", id=f"run-{kind}",
+                                 classes="cal-run", compact=True)
                     yield Static("not run", id=f"status-{kind}", classes="cal-status")
                     yield Static("", id=f"numbers-{kind}", classes="cal-numbers")
         chart = Chart(id="fit-chart")
         chart.border_title = "fit: run a calibration to see it"
         yield chart
         with Horizontal(id="cal-bottom"):
-            yield Checkbox("use the fitted stiction in the session (skips its stiction "
-                           "test)", value=self.app.use_calibration, id="use-cal",
+            yield Checkbox("use this stiction in the session",
+                           value=self.app.use_calibration, id="use-cal",
                            disabled="stiction" not in self.app.calibration)
             yield Static("", id="cal-file")
-            yield Button("Continue to the session (c)", id="continue", variant="primary")
+            yield Button("c  continue", id="continue", variant="primary",
+                         compact=True)
         yield Footer()
 
     def on_mount(self) -> None:

@@ -48,7 +48,7 @@ def health_text(v: TelemetryView) -> str:
     h = v.health()
     skip = f" ui-skip {h.ui_missed}" if h.ui_missed else ""
     if not math.isfinite(h.rate_Hz):
-        return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\novers {h.late_ticks}{skip}"
+        return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\noverruns {h.late_ticks}{skip}"
     return (f"{h.rate_Hz:.0f} / {h.nominal_Hz:.0f} Hz\n"
             f"late p99 {h.lateness_p99_ms:.2f} ms\n"
             f"overruns {h.late_ticks}{skip}")
@@ -63,7 +63,7 @@ class SessionScreen(Screen):
     def compose(self) -> ComposeResult:
         yield TitleBar(id="session-title")
         with Horizontal(id="status-row"):
-            for name, title in (("state", "state"), ("progress", "progress"),
+            for name, title in (("state", "state"), ("progress", "sets"),
                                 ("health", "loop"), ("safety", "safety")):
                 w = Static("", id=f"{name}-panel", classes="panel")
                 w.border_title = title
@@ -87,7 +87,10 @@ class SessionScreen(Screen):
         return c
 
     def on_mount(self) -> None:
-        self.app.session_screen = self
+        app = self.app
+        app.session_screen = self
+        if app.session is None:
+            app.view = TelemetryView(getattr(app.protocol, "loop_rate_Hz", 1000.0))
         self.ended: dict | None = None
         self._render_all()
 

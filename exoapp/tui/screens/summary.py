@@ -28,19 +28,24 @@ def _session(summary: dict | None) -> dict:
 
 
 def set_rows(summary: dict | None) -> list[tuple[str, ...]]:
-    """Per set: index, profile, mode, reps, desired mean, achieved mean, SD, RMS error N
-    and %, EMG mean and SD."""
-    return [(str(e.get("index")), str(e.get("profile") or ""), str(e.get("mode")),
-             str(e.get("n_reps")), _f(e.get("force_desired_mean_N")),
-             _f(e.get("force_achieved_mean_N")), _f(e.get("force_achieved_sd_N")),
-             _f(e.get("rms_error_N")), _f(e.get("rms_error_pct")),
-             _f(e.get("emg_mean"), ".3f"), _f(e.get("emg_sd"), ".3f"))
+    """Per set: index, mode, reps, desired mean, achieved mean, SD, RMS error N and %,
+    EMG mean and SD, profile (last: the longest)."""
+    return [(str(e.get("index")), str(e.get("mode")), str(e.get("n_reps")),
+             _f(e.get("force_desired_mean_N")), _f(e.get("force_achieved_mean_N")),
+             _f(e.get("force_achieved_sd_N")), _f(e.get("rms_error_N")),
+             _f(e.get("rms_error_pct")), _f(e.get("emg_mean"), ".3f"),
+             _f(e.get("emg_sd"), ".3f"), str(e.get("profile") or ""))
             for e in _session(summary).get("sets", [])]
+
+
+def _sets(v) -> str:
+    return ", ".join(str(i) for i in v) if isinstance(v, (list, tuple)) else str(v)
 
 
 def spread_rows(summary: dict | None) -> list[tuple[str, ...]]:
     """Direct vs indirect: profile, sets, force SD direct / indirect, ratio, EMG ratio."""
-    return [(str(d.get("profile")), f"{d.get('direct_sets')} / {d.get('indirect_sets')}",
+    return [(str(d.get("profile")),
+             f"{_sets(d.get('direct_sets'))} / {_sets(d.get('indirect_sets'))}",
              f"{_f(d.get('force_sd_direct_N'))} / {_f(d.get('force_sd_indirect_N'))}",
              _f(d.get("force_spread_ratio"), ".3f"), _f(d.get("emg_spread_ratio"), ".3f"))
             for d in _session(summary).get("direct_indirect", [])]
@@ -81,8 +86,8 @@ class SummaryScreen(Screen):
             yield Static("[b]per set[/b] (target muscle force while tracking; RMS error "
                          "of achieved vs desired)", classes="section")
             sets = DataTable(id="sets-table", show_cursor=False, zebra_stripes=True)
-            sets.add_columns("set", "profile", "mode", "reps", "desired N", "achieved N",
-                             "SD N", "RMS N", "RMS %", "EMG", "EMG SD")
+            sets.add_columns("set", "mode", "reps", "desired N", "achieved N", "SD N",
+                             "RMS N", "RMS %", "EMG", "EMG SD", "profile")
             rows = set_rows(self.summary)
             sets.add_rows(rows or [("-",) * 11])
             yield sets
