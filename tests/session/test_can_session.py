@@ -47,7 +47,7 @@ def test_same_session_over_can_as_over_sim(tmp_path):
     assert fa_can == pytest.approx(fa_sim, rel=0.5, abs=10.0)
 
 
-@pytest.mark.parametrize("kind", ["silent", "corrupt_tx", "bus_off"])
+@pytest.mark.parametrize("kind", ["silent", "drop_tx", "corrupt_tx", "corrupt_rx", "bus_off"])
 def test_can_fault_mid_session_vents_and_is_recorded(tmp_path, kind):
     p = dataclasses.replace(load_protocol(_protocol(tmp_path, SETS)), loop_rate_Hz=1000,
                             backend="can")
