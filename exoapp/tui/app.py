@@ -28,6 +28,8 @@ from textual.binding import Binding
 
 from exoapp.tui import messages as M
 from exoapp.tui.keys import ESTOP_KEYS
+from exoapp.tui.services import (default_calibration, default_report, default_session,
+                                 last_reason, prepare_multiprocessing)
 from exoapp.tui.view import TelemetryView
 
 __all__ = ["ConsoleApp", "ConsoleConfig"]
@@ -50,51 +52,6 @@ class ConsoleConfig:
     rt_priority: int | None = 50
 
 
-def _prepare_multiprocessing() -> None:
-    """Start multiprocessing's resource tracker now, while ``sys.stderr`` is the real one:
-    under a running Textual app it is a capture object whose ``fileno()`` is -1, and the
-    tracker's spawn would fail ("bad value(s) in fds_to_keep")."""
-    try:
-        from multiprocessing import resource_tracker
-
-        resource_tracker.ensure_running()
-    except Exception:
-        pass
-
-
-def _last_reason(directory: str) -> str | None:
-    """The last recorded transition and its reason (why the session ended where it did)."""
-    try:
-        from exoapp.session.samples import read_session
-
-        evs = [e for e in read_session(directory).events if e.get("kind") == "transition"]
-    except Exception:
-        return None
-    if not evs:
-        return None
-    e = evs[-1]
-    return f"{e.get('trigger')}: {e.get('reason')}" if e.get("reason") else e.get("trigger")
-
-
-def _default_session(spec):
-    from exoapp.tui.link import ConsoleSession
-
-    return ConsoleSession(spec)
-
-
-def _default_calibration(kind, device, backend, options, seed):
-    from exoapp.tui.calib_job import CalibrationJob
-
-    return CalibrationJob(kind, device, backend, options, seed)
-
-
-def _default_report(directory: str) -> tuple[dict, str]:
-    from exoapp.session.report import write_report
-
-    out = Path(directory) / "report"
-    return write_report(directory, out), str(out)
-
-
 class ConsoleApp(App):
     """exoapp operator console (see the module doc)."""
 
@@ -109,12 +66,12 @@ class ConsoleApp(App):
     ]
 
     def __init__(self, config: ConsoleConfig | None = None, *,
-                 session_factory: Callable[[Any], Any] = _default_session,
-                 calibration_factory: Callable[..., Any] = _default_calibration,
-                 report_writer: Callable[[str], tuple[dict, str]] = _default_report,
+                 session_factory: Callable[[Any], Any] = default_session,
+                 calibration_factory: Callable[..., Any] = default_calibration,
+                 report_writer: Callable[[str], tuple[dict, str]] = default_report,
                  start_screen: Any = "setup", poll_hz: float = POLL_HZ) -> None:
         super().__init__()
-        _prepare_multiprocessing()
+        prepare_multiprocessing()
         self.config = config or ConsoleConfig()
         self.session_factory = session_factory
         self.calibration_factory = calibration_factory
@@ -158,13 +115,23 @@ class ConsoleApp(App):
 
         try:
             loop = asyncio.get_running_loop()
-            for sig in (signal.SIGHUP, signal.SIGTERM):
-                loop.add_signal_handler(sig, self._on_hangup)
+            loop.add_signal_handler(signal.SIGHUP, self._on_hangup)
+            loop.add_signal_handler(signal.SIGTERM, self._on_terminate)
         except (NotImplementedError, RuntimeError, ValueError, AttributeError):
             pass            # not the main thread (tests) or no such signal
 
     def _on_hangup(self) -> None:
-        """Terminal closed or SIGTERM: clean stop of the session, data kept, then leave."""
+        """Terminal closed: clean stop of the session (data kept), then leave at once.
+
+        Not through ``exit()``: Textual's shutdown writes to the terminal that is gone, its
+        writer thread dies on the I/O error and the shutdown then waits for it forever."""
+        try:
+            self.shutdown()
+        finally:
+            os._exit(0)
+
+    def _on_terminate(self) -> None:
+        """SIGTERM (the terminal is still there): clean stop, then a normal exit."""
         self.shutdown()
         self.exit(return_code=0)
 
@@ -201,14 +168,17 @@ class ConsoleApp(App):
         self.estop_count += 1
         what = []
         if self.session is not None and getattr(self.session, "started", True):
-            self.session.estop()
+            if self.view.empty and not self._ended and hasattr(self.session, "vent_now"):
+                self.session.vent_now()      # its loop is not running yet (stiction test)
+            else:
+                self.session.estop()
             self.estop_pending = True
             what.append("session")
         if self.cal_job is not None and self.cal_job.result(0) is None:
             self.cal_job.cancel()
             what.append("calibration")
-        text = ("E-STOP: " + " and ".join(what) + " vented") if what else \
-            "E-STOP: nothing is actuating (valves vented)"
+        text = ("E-STOP sent: " + " and ".join(what) + " vents within one control tick") \
+            if what else "E-STOP: nothing is actuating (valves vented)"
         self.notify(text, title="EMERGENCY STOP", severity="error", timeout=6)
         for scr in self.screen_stack:
             scr.post_message(M.EstopRaised(", ".join(what) or "nothing"))
@@ -254,7 +224,8 @@ class ConsoleApp(App):
         c = self.config
         cal = self.calibration_file if self.use_calibration else None
         return ConsoleSpec(protocol=c.protocol, subject_name=c.subject, seed=c.seed,
-                           out_dir=c.out_dir, realtime=c.realtime, backend=c.backend,
+                           out_dir=str(self.data_dir), realtime=c.realtime,
+                           backend=c.backend,
                            device=c.device, controller=c.controller, calibration=cal,
                            rt_priority=c.rt_priority)
 
@@ -330,7 +301,7 @@ class ConsoleApp(App):
 
     @work(thread=True, exclusive=True, group="report")
     def _report_worker(self, directory: str) -> None:
-        why = _last_reason(directory)
+        why = last_reason(directory)
         if why and self.session_result is not None:
             self.session_result.setdefault("why", why)
         try:
@@ -381,7 +352,3 @@ class ConsoleApp(App):
     @property
     def mode_label(self) -> str:
         return "real time" if self.config.realtime else "lockstep (faster than real time)"
-
-    @property
-    def pid(self) -> int:
-        return os.getpid()

@@ -11,7 +11,7 @@ from exoapp.tui.screens.help import HelpScreen
 from exoapp.tui.screens.session import SessionScreen
 from exoapp.tui.screens.summary import SummaryScreen
 from tests.tui.conftest import run_async, tracking_fake
-from tests.tui.fakes import rows
+from tests.tui.fakes import FakeSession, rows
 
 
 async def _settle(pilot, n=3):
@@ -213,3 +213,20 @@ async def test_session_end_shows_summary(make_app):
         assert "exoapp export /data/sessions/S01 --format csv" in \
             str(scr.query_one("#export").render())
         assert "force_by_set.png" in str(scr.query_one("#figures").render())
+
+
+@run_async
+async def test_estop_before_the_session_loop_runs_terminates_the_child(make_app):
+    """Before any telemetry (the in-session stiction test) the e-stop flag is not read
+    yet: the console also ends the child (its calibration loop vents on the way out)."""
+    app, fake = make_app("session", fake=FakeSession())
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        assert fake.started and app.view.empty
+        await pilot.press("ctrl+e")
+        assert getattr(fake, "vented", 0) == 1
+        fake.feed(rows(State.FAULT, 0.0, 0.1, fault_code=14))
+        await _settle(pilot)
+        await pilot.press("ctrl+e")             # the loop runs: the flag is enough
+        assert fake.vented == 1 and fake.estops == 2

@@ -1,0 +1,68 @@
+"""The console's link to its session process: protocol overrides, the orphan guard."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from exoapp.errors import ConfigError
+from exoapp.tui.link import load_console_protocol
+
+
+def test_overrides_are_validated_like_the_file():
+    p = load_console_protocol("quick_demo", device="thesis_rig", controller="feedforward_pi",
+                              check_feasibility=False)
+    assert p.device_name == "thesis_rig" and p.controller.name == "feedforward_pi"
+    assert p.name == "quick_demo" and p.source.endswith("quick_demo.toml")
+    with pytest.raises(ConfigError) as e:
+        load_console_protocol("quick_demo", controller="nope", check_feasibility=False)
+    assert "nope" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        load_console_protocol("no_such_protocol")
+    assert "quick_demo" in str(e.value)            # lists the shipped ones
+
+
+ORPHAN = """
+import sys, time
+from exoapp.tui.link import ConsoleSession, ConsoleSpec
+if __name__ == "__main__":
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=sys.argv[1], realtime=False)).start()
+    while s.ring.written == 0:
+        time.sleep(0.05)
+    print("running", flush=True)
+    time.sleep(600)
+"""
+
+
+def test_a_killed_console_leaves_no_session_running(tmp_path):
+    """The console dies (SIGKILL: no clean stop): the session notices its parent is gone,
+    ends itself (vented) and closes the recording."""
+    script = tmp_path / "console.py"
+    script.write_text(ORPHAN)
+    out = tmp_path / "data"
+    p = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert p.stdout.readline().strip() == "running"
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        t0 = time.monotonic()
+        manifest = None
+        while time.monotonic() - t0 < 30:
+            found = list(out.glob("*/manifest.json"))
+            if found:
+                m = json.loads(found[0].read_text())
+                if m.get("outcome") not in (None, "running"):
+                    manifest = m
+                    break
+            time.sleep(0.2)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert manifest is not None, "the orphaned session did not end and close its data"
+    assert manifest["outcome"] == "aborted"
