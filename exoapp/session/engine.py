@@ -116,6 +116,9 @@ class SessionEngine:
         self._env_flat = 0
         self._prev_env = None
         self.supervisor = None                        # set by the runner (fault reset)
+        # tabulate angle-only profiles now, not inside a tick (80 ms would be an overrun)
+        for cs in protocol.sets:
+            self._tables[cs.index] = self._tabulate(cs)
         self.subject_name = getattr(self.plant.subject, "name", "?") \
             if self.plant is not None and self.plant.subject is not None else "?"
 

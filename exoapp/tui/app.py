@@ -147,6 +147,8 @@ class ConsoleApp(App):
         if self.cal_job is not None:
             try:
                 self.cal_job.cancel()
+                if hasattr(self.cal_job, "reap"):
+                    self.cal_job.reap()
             except Exception:
                 pass
         if self.session is not None:

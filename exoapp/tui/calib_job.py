@@ -108,16 +108,20 @@ class CalibrationJob:
         return self._result
 
     def cancel(self) -> None:
-        """E-stop / abort: SIGTERM (the loop vents on its way out), then kill."""
+        """E-stop / abort: SIGTERM (the loop vents on its way out). Never waits: call
+        :meth:`reap` from a worker to make sure the process is gone."""
         if self._proc.is_alive():
             self._proc.terminate()
-            self._proc.join(2.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(1.0)
         if self._result is None:
             self._result = {"kind": self.kind, "error": "stopped by the operator "
                             "(valves vented)"}
+
+    def reap(self, timeout: float = 2.0) -> None:
+        """Wait for the process to end (kill it after ``timeout``); blocking."""
+        self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(1.0)
 
 
 def fit_curves(kind: str, result: dict, n: int = 120) -> tuple[list, list[str], dict]:

@@ -66,3 +66,23 @@ def test_a_killed_console_leaves_no_session_running(tmp_path):
             p.kill()
     assert manifest is not None, "the orphaned session did not end and close its data"
     assert manifest["outcome"] == "aborted"
+
+
+def test_calibration_job_runs_and_is_stopped_by_cancel():
+    from exoapp.tui.calib_job import CalibrationJob
+
+    job = CalibrationJob("valve").start()
+    t0 = time.monotonic()
+    while job.result(0.1) is None and time.monotonic() - t0 < 60:
+        pass
+    out = job.result()
+    assert "error" not in out, out
+    assert 0.05 < out["result"]["tau_s"] < 0.15
+    job.reap()
+    slow = CalibrationJob("viscous").start()     # ~6 s of loop: stop it midway
+    time.sleep(2.5)
+    assert slow.alive
+    slow.cancel()
+    assert "stopped by the operator" in slow.result()["error"]
+    slow.reap()
+    assert not slow.alive

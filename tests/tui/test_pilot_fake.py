@@ -230,3 +230,23 @@ async def test_estop_before_the_session_loop_runs_terminates_the_child(make_app)
         await _settle(pilot)
         await pilot.press("ctrl+e")             # the loop runs: the flag is enough
         assert fake.vented == 1 and fake.estops == 2
+
+
+@run_async
+async def test_resizing_keeps_the_session_screen_whole(make_app):
+    from exoapp.tui.widgets.chart import Chart
+
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        for w, h in ((80, 24), (200, 60), (100, 30), (60, 20), (160, 48)):
+            await pilot.resize_terminal(w, h)
+            fake.feed(rows(State.TRACK, 40.0 + w, 0.1, rep=1))
+            await _settle(pilot, 2)
+            charts = list(app.screen.query(Chart))
+            assert sum(c.size.width for c in charts) // 2 <= w
+            for c in charts:
+                lines = [c.render_line(y) for y in range(c.size.height)]
+                assert all(line.cell_length == c.size.width for line in lines)
+        assert isinstance(app.screen, SessionScreen)

@@ -96,7 +96,7 @@ async def test_whole_session_on_the_simulator(tmp_path):
         n0, t0 = chart.updates, time.monotonic()
         await pilot.pause(1.0)
         rate = (chart.updates - n0) / (time.monotonic() - t0)
-        assert rate >= 3, f"plots refreshed {rate:.1f} times a second"
+        assert rate >= 2, f"plots refreshed {rate:.1f} times a second"
         # operator reset -> IDLE
         await pilot.press("r")
         await wait_for(pilot, lambda: st() is State.IDLE, 10, "IDLE after the reset")

@@ -105,6 +105,8 @@ class CalibrationScreen(Screen):
             if out is None and time.monotonic() - t0 > 600:
                 job.cancel()
                 out = {"kind": kind, "error": "timed out after 600 s"}
+        if hasattr(job, "reap"):
+            job.reap()
         self.post_message(M.CalibrationDone(kind, out))
 
     def on_calibration_done(self, message: M.CalibrationDone) -> None:

@@ -60,6 +60,10 @@ class SessionScreen(Screen):
                 ("r", "reset", "Reset"),
                 Binding("q", "app.request_quit", "Quit", show=False)]
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.ended: dict | None = None
+
     def compose(self) -> ComposeResult:
         yield TitleBar(id="session-title")
         with Horizontal(id="status-row"):
@@ -91,7 +95,6 @@ class SessionScreen(Screen):
         app.session_screen = self
         if app.session is None:
             app.view = TelemetryView(getattr(app.protocol, "loop_rate_Hz", 1000.0))
-        self.ended: dict | None = None
         self._render_all()
 
     def on_unmount(self) -> None:

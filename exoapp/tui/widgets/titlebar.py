@@ -19,6 +19,8 @@ class TitleBar(Horizontal):
         yield Static(" E-STOP: ctrl+e or ! ", classes="estop-hint")
 
     def update(self, text: str) -> None:
+        if text == self._text and self.is_mounted:
+            return
         self._text = text
         if self.is_mounted:
-            self.query_one(".title-text", Static).update(text)
+            self.query_one(".title-text", Static).update(text, layout=False)
