@@ -137,7 +137,7 @@ class KneeKernel:
              va, vb, ps, sup_a, sup_b, exh_a, exh_b, sflow) = S
             tau_m = mech.tau_muscle[1]
             bj = damp + mech.b_imp[1]
-            kimp, qref = mech.k_imp[1], mech.q_ref[1]
+            kimp, qref, wref = mech.k_imp[1], mech.q_ref[1], mech.qd_ref[1]
             for _ in range(n):
                 # ---------------------------------------------------- mechanics
                 fp = pa * aa - pb * ab - patm * arod
@@ -146,6 +146,7 @@ class KneeKernel:
                     qq -= kimp * (q - qref)
                 if q > hi or q < lo:
                     qq += _rom(q, w, lo, hi, rom_k, rom_c)
+                qref += wref * h                # the intended trajectory is continuous
                 v = b * w
                 fstop = 0.0
                 if x < 0.0:
@@ -323,6 +324,7 @@ class KneeKernel:
                     exh_b += ge * (ip - patm * h)
                     ms += m_s
                 sflow = ms / h
+            mech.q_ref[1] = qref
             S[:] = (q, w, qdd, cq, sq, b, bp, x, load, fric, fstop, stuck,
                     fstop != 0.0 or q > hi or q < lo, pa, pb, sa, sb, va, vb, ps, sup_a, sup_b,
                     exh_a, exh_b, sflow)

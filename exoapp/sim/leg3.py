@@ -97,6 +97,7 @@ class Leg3Mechanics(_Base):
             if not lo <= q[j] <= hi:
                 rj += _rom(q[j], w[j], lo, hi, self.rom_k, self.rom_c)
             r[j] = rj
+            self.q_ref[j] += self.qd_ref[j] * h      # the intended trajectory is continuous
         fstop = fric = 0.0
         if self.attached:
             mr = self.m_rod

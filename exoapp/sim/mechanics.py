@@ -65,6 +65,8 @@ class _Base:
         self.qdd = [0.0, 0.0, 0.0]
         self.tau_muscle = [0.0, 0.0, 0.0]
         self.q_ref = [0.0, 0.0, 0.0]
+        # the reference's velocity: q_ref advances with it between nervous-system updates
+        self.qd_ref = [0.0, 0.0, 0.0]
         self.k_imp = [0.0, 0.0, 0.0]
         self.b_imp = [0.0, 0.0, 0.0]
         self.x = self.v = 0.0
@@ -192,6 +194,7 @@ class KneeMechanics(_Base):
             qq -= self.k_imp[1] * (q - self.q_ref[1])
         if q > self.hi or q < self.lo:
             qq += _rom(q, w, self.lo, self.hi, self.rom_k, self.rom_c)
+        self.q_ref[1] += self.qd_ref[1] * h          # the intended trajectory is continuous
         if not self.attached:
             qdd = qq / self.mkk
             w += qdd * h

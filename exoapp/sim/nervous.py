@@ -195,6 +195,7 @@ class NervousSystem:
             mech.k_imp[1] = self._k0 + mo.stiffness_per_torque * ta
             mech.b_imp[1] = self._b0 + mo.damping_per_torque * ta
         mech.q_ref[1] = qi
+        mech.qd_ref[1] = qdi        # the mechanics advances q_ref with it until the next update
 
     def _update_knee(self, t: float, q, wk: float, pad: float) -> None:
         """:meth:`update` for the knee-only case (the default): the same computation with
@@ -322,6 +323,7 @@ class NervousSystem:
             mech.k_imp[1] = self._k0 + self._spt * ta
             mech.b_imp[1] = self._b0 + self._dpt * ta
         mech.q_ref[1] = qi
+        mech.qd_ref[1] = qdi        # the mechanics advances q_ref with it until the next update
 
     def _so3(self, q, d, tau_k: float, active: bool) -> list[float]:
         """Hip and ankle hold + knee torque, shared by the 3-joint static optimization."""

@@ -230,3 +230,29 @@ def test_leg3_subject_holds_hip_and_ankle(sim_rig):
     hip, knee, ankle = p.q
     assert abs(hip - math.pi / 2) < 0.15 and abs(ankle) < 0.3
     assert -math.pi / 2 - 0.2 < knee < -math.pi / 4 + 0.2
+
+
+@pytest.mark.parametrize("kernel", [True, False])
+def test_intrinsic_impedance_follows_a_continuous_intended_trajectory(sim_rig, kernel):
+    """The muscles' intrinsic stiffness acts about the intended trajectory, which moves
+    continuously: between two 200 Hz nervous-system updates its rest point advances with
+    the intended velocity. (It was held as a 200 Hz staircase: at 0.6 rad/s and ~450 N m/rad
+    the impedance torque then jumped ~1.3 N m every 5 ms, a +-20 N sawtooth on the rectus
+    femoris' true force.)"""
+    vs = VirtualSubject(intent=IntentParams(velocity_rad_s=0.6, repetitions=1))
+    p = SimPlant(sim_rig, vs, PlantConfig(emg_muscles=()), use_kernel=kernel)
+    imp, q_ref, q_int = [], [], []
+    for _ in range(2500):
+        p.step(Command(0.0, 0.0), 1e-3)
+        p._sync()
+        imp.append(p.impedance_torque_Nm)
+        q_ref.append(p.mech.q_ref[1])
+        q_int.append(p.ns.intent.reference(p.t)[0])
+    imp, q_ref, q_int = np.array(imp), np.array(q_ref), np.array(q_int)
+    cruise = slice(1300, 2100)                 # mid-stroke: the intent moves at ~0.6 rad/s
+    dq = np.diff(q_int[cruise])
+    assert dq.mean() > 0.5e-3                  # it does move
+    # the rest point tracks the intent within a millisecond's travel (was up to 5 ms')
+    assert np.max(np.abs(q_ref[cruise] - q_int[cruise])) < 1.5e-3
+    # and the impedance torque changes smoothly from one ms to the next
+    assert np.max(np.abs(np.diff(imp[cruise]))) < 0.2
