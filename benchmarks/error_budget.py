@@ -18,10 +18,12 @@ extending, inside the set's range of motion, as the report counts them):
                                                            the estimated, not the true, posture
                                                            (and the entry blend, force limit)
               + residual   tau_true + tau_act + p(q, qd, qdd)   torques outside the model
-                                                           (ROM stops, joint damping)
+                                                           (ROM stops; the integrator's
+                                                           last substep)
 
 ``tau_act_desired = -B(q) F_desired`` is the torque the desired cylinder force gives at the
-true posture, ``p`` the leg's non-muscle, non-actuator torque (gravity, Eq. 13). The split holds the
+true posture, ``p`` the leg's non-muscle, non-actuator torque (gravity, the joints'
+passive viscosity, Eq. 13). The split holds the
 motion fixed: a cylinder error also moves the leg, so "left with a perfect cylinder" is a
 bookkeeping figure, not a run. The what-if options below *run* the counterfactuals, by
 changing this process's simulator (a diagnostic; nothing of it ships):

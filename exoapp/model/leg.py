@@ -101,12 +101,16 @@ class LegModel:
     the pelvis' vertical from the world vertical (0 = upright); ``g_mps2`` the gravity
     magnitude (m/s^2, 0 for weightlessness). Angles in rad, rates rad/s, accelerations
     rad/s^2, torques N m (joint-torque convention, see the module docstring).
+    ``joint_damping_Nms_rad`` is the subject's passive joint viscosity: not part of
+    :meth:`passive_torque` (the rigid-body terms); who models the whole leg adds ``c qd``
+    (the inverse solver, the session planner, the simulated mechanics).
     """
 
     def __init__(self, subject: Subject, pelvis_angle_rad: float = 0.0, *,
                  g_mps2: float = STANDARD_GRAVITY):
         th, sh, ft = subject.thigh, subject.shank, subject.foot
         self.subject = subject
+        self.joint_damping_Nms_rad = float(getattr(subject, "joint_damping_Nms_rad", 0.0))
         self.pelvis_angle_rad = float(pelvis_angle_rad)
         self.g_mps2 = float(g_mps2)
         L1, a1, m1, I1 = th.length_m, th.com_m, th.mass_kg, th.inertia_kgm2

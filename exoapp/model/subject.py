@@ -35,6 +35,15 @@ File format (all keys required except ``notes``; unknown keys are errors)::
     [thigh]  length_m, com_m, mass_kg, inertia_kgm2
     [shank]  length_m, com_m, mass_kg, inertia_kgm2
     [foot]   com_m, com_angle_rad, mass_kg, inertia_kgm2
+    [joints] damping_Nms_rad       # optional (default 0): passive joint viscosity
+
+``joints.damping_Nms_rad`` is the passive viscosity of each leg joint (N m s/rad, soft
+tissue and joint capsule: ``-c qd`` at hip, knee and ankle), the part of the leg's
+resistance to motion that is neither inertia, gravity nor muscle. The simulated plant
+applies it (unless its config overrides it) and the session's planner models it, so a
+virtual subject whose true model is the controller's has the same passive leg. The shipped
+file's 0.3 N m s/rad is an assumption (the thesis gives none; measured relaxed-knee
+viscosities are ~0.1-1 N m s/rad).
 
 Every validation failure raises :class:`exoapp.errors.ConfigError` naming the file, the dotted
 key and the offending value.
@@ -102,6 +111,7 @@ class Subject:
     body_mass_kg: float
     height_m: float
     notes: str = ""
+    joint_damping_Nms_rad: float = 0.0
 
     @property
     def leg_mass_kg(self) -> float:
@@ -144,6 +154,8 @@ class Subject:
         f = self.foot
         d["foot"] = {"com_m": f.com_m, "com_angle_rad": f.com_angle_rad,
                      "mass_kg": f.mass_kg, "inertia_kgm2": f.inertia_kgm2}
+        if self.joint_damping_Nms_rad:
+            d["joints"] = {"damping_Nms_rad": self.joint_damping_Nms_rad}
         return d
 
 
@@ -160,7 +172,8 @@ def _ratio(name: str, new: float, old: float) -> float:
 _SEGMENT_KEYS = ("length_m", "com_m", "mass_kg", "inertia_kgm2")
 _FOOT_KEYS = ("com_m", "com_angle_rad", "mass_kg", "inertia_kgm2")
 _BODY_KEYS = ("mass_kg", "height_m")
-_TOP_KEYS = ("name", "notes", "body", "thigh", "shank", "foot")
+_JOINT_KEYS = ("damping_Nms_rad",)
+_TOP_KEYS = ("name", "notes", "body", "thigh", "shank", "foot", "joints")
 
 
 class _Reader:
@@ -263,8 +276,15 @@ def subject_from_dict(data: dict[str, Any], source: str = "<subject>") -> Subjec
     if height <= leg_length:
         raise r.fail("body.height_m", f"must exceed thigh + shank length {leg_length!r} m, "
                      f"got {height!r}", height)
+    damping = 0.0
+    if "joints" in data:
+        t = r.table(data, "joints", _JOINT_KEYS)
+        damping = r.number(t, "joints", "damping_Nms_rad", positive=False)
+        if damping < 0:
+            raise r.fail("joints.damping_Nms_rad", f"must be >= 0, got {damping!r}", damping)
     return Subject(name=name, thigh=segs["thigh"], shank=segs["shank"], foot=foot,
-                   body_mass_kg=body_mass, height_m=height, notes=notes)
+                   body_mass_kg=body_mass, height_m=height, notes=notes,
+                   joint_damping_Nms_rad=damping)
 
 
 def builtin_subjects() -> dict[str, Path]:

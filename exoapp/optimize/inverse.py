@@ -91,10 +91,14 @@ class InverseSolver:
 
     # -- public --------------------------------------------------------------------------
     def passive(self, q, qd, qdd=None, pelvis_acc=(0.0, 0.0)) -> np.ndarray:
-        """p + M qdd at the three joints (the non-muscle, non-actuator side of Eq. 13)."""
+        """p + c qd + M qdd at the three joints (the non-muscle, non-actuator side of
+        Eq. 13; ``c`` the leg's passive joint viscosity, ``joint_damping_Nms_rad``)."""
         if self.leg is None:
             return np.zeros(3)
         p = self.leg.passive_torque(q, qd, pelvis_acc)
+        c = getattr(self.leg, "joint_damping_Nms_rad", 0.0)
+        if c:
+            p = p + c * np.asarray(qd, dtype=float)
         if qdd is not None:
             p = p + self.leg.mass_matrix(q) @ np.asarray(qdd, dtype=float)
         return p

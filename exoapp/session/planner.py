@@ -3,8 +3,8 @@
 Owned here (the session engine calls it; docs/conventions.md has the signs):
 
 * Direct mode: the profile's desired target-muscle force at the knee state, the exact
-  inverse (quasi-static Eq. 14 with the velocity terms: ``tau_muscle + tau_act + p = 0``),
-  the linkage to cylinder force.
+  inverse (quasi-static Eq. 14 with the velocity terms and the subject's passive joint
+  viscosity: ``tau_muscle + tau_act + p + c qd = 0``), the linkage to cylinder force.
 * Indirect mode (thesis Sec. 9.1): the knee muscle torque held at the value the direct
   method starts from (at ``indirect_reference_rad``, else the start of the range), so the
   target force follows the moment arms.
@@ -65,6 +65,7 @@ class ForcePlanner:
         self.leg, self.link, self.inv = leg, linkage, inverse
         self.hip, self.ankle = float(posture[0]), float(posture[1])
         self.j = model.index(protocol.target_muscle)
+        self._damping = getattr(leg, "joint_damping_Nms_rad", 0.0)   # the knee's viscosity
         # where the physics may be evaluated: the model's range within the device's
         lo, hi = model.joint_ranges_rad["knee"]
         if knee_limits_rad is not None:
@@ -114,7 +115,7 @@ class ForcePlanner:
         ahead = knee + v * lead_s
         kq, kp = self._angles(cs, ahead)
         q = (self.hip, kp, self.ankle)
-        p_act = self.leg.passive_tuple(q, (0.0, v, 0.0))[1]
+        p_act = self.leg.passive_tuple(q, (0.0, v, 0.0))[1] + self._damping * v
         f_a = self.profile_force(cs, kq, v, time_s, repetition, direction)
         f_d = f_a if ahead == knee else self.profile_force(
             cs, self._angles(cs, knee)[0], v, time_s, repetition, direction)

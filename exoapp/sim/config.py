@@ -74,8 +74,9 @@ class PlantConfig:
     (``omega h <= stability_factor``). ``knee_rom_rad`` None = the device's
     ``limits.knee_min_rad/knee_max_rad`` (the exoskeleton's mechanical stops);
     ``hip_rom_rad``/``ankle_rom_rad`` None = the muscle model's joint ranges (leg3 only).
-    ``joint_damping_Nms_rad`` passive joint viscosity (the subject adds its intrinsic
-    damping). ``initial_pressure_*`` None = atmosphere. ``seed`` seeds every random stream
+    ``joint_damping_Nms_rad`` passive joint viscosity; None = the subject's
+    (``joints.damping_Nms_rad`` of its anthropometrics file, which the controller's leg
+    model shares; the active muscles add their intrinsic damping). ``initial_pressure_*`` None = atmosphere. ``seed`` seeds every random stream
     (sensor noise, EMG) together with the subject's own seed.
     """
 
@@ -89,7 +90,7 @@ class PlantConfig:
     control_period_s: float = 0.001
     max_substep_s: float = 0.001
     stability_factor: float = 0.3
-    joint_damping_Nms_rad: float = 0.3
+    joint_damping_Nms_rad: float | None = None
     knee_rom_rad: tuple[float, float] | None = None
     hip_rom_rad: tuple[float, float] | None = None
     ankle_rom_rad: tuple[float, float] | None = None
@@ -126,9 +127,10 @@ class PlantConfig:
         _num(self, "gravity_mps2", lo=0.0)
         for k in ("control_period_s", "max_substep_s", "stability_factor"):
             _num(self, k, lo=0.0, lo_open=True)
-        for k in ("joint_damping_Nms_rad", "rom_stiffness_Nm_rad", "rom_damping_Nms_rad",
-                  "daq_latency_s", "daq_range_V"):
+        for k in ("rom_stiffness_Nm_rad", "rom_damping_Nms_rad", "daq_latency_s",
+                  "daq_range_V"):
             _num(self, k, lo=0.0)
+        _num(self, "joint_damping_Nms_rad", lo=0.0, allow_none=True)
         for k in ("clamp_rod_m", "initial_pressure_a_Pa", "initial_pressure_b_Pa"):
             _num(self, k, lo=0.0, allow_none=True)
         _num(self, "initial_spool_V", lo=0.0)

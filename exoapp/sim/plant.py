@@ -153,24 +153,28 @@ class SimPlant(PlantTruth):
         lim = dev.limits
         knee_rom = cfg.knee_rom_rad or (lim.knee_min_rad, lim.knee_max_rad)
         self.leg = None
+        damping = cfg.joint_damping_Nms_rad
         if cfg.has_leg:
             body = self.subject.anthropometrics() if self.subject is not None else None
             if body is None:
                 from exoapp.model.subject import load_subject
                 body = load_subject()
             self.leg = LegModel(body, cfg.pelvis_angle_rad, g_mps2=cfg.gravity_mps2)
+            if damping is None:
+                damping = body.joint_damping_Nms_rad
+        damping = 0.0 if damping is None else damping
         attached = cyl if cfg.attach_actuator else None
         if cfg.mechanics == "knee":
             return KneeMechanics(self.leg, link, attached, self._friction(), posture,
                                  knee_rom, cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad,
-                                 cfg.joint_damping_Nms_rad, cfg.gravity_mps2)
+                                 damping, cfg.gravity_mps2)
         if cfg.mechanics == "leg3":
             ranges = (self.nominal_model or self.true_model).joint_ranges_rad
             roms = (cfg.hip_rom_rad or ranges["hip"], knee_rom,
                     cfg.ankle_rom_rad or ranges["ankle"])
             return Leg3Mechanics(self.leg, link, attached, self._friction(), posture, roms,
                                  cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad,
-                                 cfg.joint_damping_Nms_rad)
+                                 damping)
         x = cfg.clamp_rod_m
         if x is None:
             x = min(max(link.rod_length(posture[1]), 0.0), cyl.stroke_m)

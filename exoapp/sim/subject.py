@@ -27,7 +27,13 @@ Motor system (:class:`MotorParams`), physiologically motivated defaults:
   about 310 N m/rad and 23 N m s/rad at 100 N m, the order of knee stiffness measured
   under load), lumped as joint impedance outside the
   static optimization: it stabilizes what a 60 ms loop alone cannot (a subject pushing
-  against a load, stick-slip of the seals; ankle and hip in 3-DOF).
+  against a load, stick-slip of the seals; ankle and hip in 3-DOF). Its rest point is the
+  intended trajectory itself, continuous in time: between two nervous-system updates the
+  mechanics advances it with the intended velocity (a 200 Hz staircase would make the
+  stiff impedance a 200 Hz torque sawtooth, ~1.3 N m at 0.6 rad/s).
+* The leg's passive joint viscosity is the body's (``joints.damping_Nms_rad`` of the
+  anthropometrics file, :mod:`exoapp.model.subject`), which the controller's leg model
+  shares.
 * The nervous system (feedback + static optimization) runs at ``ns_rate_Hz`` = 200 Hz:
   the motor command is updated every 5 ms, far above the ~10 Hz bandwidth of voluntary
   force; muscle forces are held between updates.

@@ -31,6 +31,15 @@ def test_default_is_thesis_table_2():
     assert load_subject(DEFAULT_SUBJECT_FILE) == s
 
 
+def test_joint_damping_is_optional_and_shipped():
+    assert load_subject().joint_damping_Nms_rad == 0.3       # the shipped file's assumption
+    d = _default_dict()
+    del d["joints"]
+    assert subject_from_dict(d).joint_damping_Nms_rad == 0.0   # absent: a pure rigid leg
+    s = dataclasses.replace(load_subject(), joint_damping_Nms_rad=0.7)
+    assert subject_from_dict(s.to_dict()) == s
+
+
 def test_subject_is_frozen():
     s = load_subject()
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -79,6 +88,9 @@ BAD = [
     ("thigh", 5, "5"),
     ("thigh.colour", "red", "'red'"),
     ("age", 40, "40"),
+    ("joints.damping_Nms_rad", -0.3, "-0.3"),
+    ("joints.damping_Nms_rad", "0.3", "'0.3'"),
+    ("joints.stiffness", 1.0, "1.0"),
 ]
 
 

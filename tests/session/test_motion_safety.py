@@ -160,3 +160,30 @@ def test_rest_unloads_before_the_subject_lets_go():
     res = run_session(p, seed=0, record=False, wrap_hook=_after_each_tick(tick))
     assert res.outcome == "completed" and peak["rest_ticks"] > 100
     assert peak["v"] < 1.5, peak["v"]
+
+
+def test_the_plan_models_the_subjects_passive_joint_viscosity(table4):
+    """The subject's passive knee viscosity (``joints.damping_Nms_rad``, applied by the
+    simulated leg) is in the plan: ``tau_muscle + tau_act + p + c qd = 0``."""
+    p, planner = table4
+    c = planner.leg.joint_damping_Nms_rad
+    assert c == pytest.approx(0.3)                     # the thesis subject file's value
+    cs, knee, v = p.sets[2], -1.2, 0.6
+    rigid_leg = LegModel(dataclasses.replace(load_subject(p.subject), joint_damping_Nms_rad=0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        model = load_model(p.model)
+    rigid = ForcePlanner(p, model=model, leg=rigid_leg, linkage=planner.link,
+                         inverse=InverseSolver(model, rigid_leg,
+                                               constrained_joints=p.constrained_joints),
+                         posture=(SEATED_HIP_RAD, 0.0))
+    a, b = planner.plan(cs, knee, v), rigid.plan(cs, knee, v)
+    # the same muscle force asked for, the actuator supplies c v less torque (+ = flexion)
+    assert a.muscle_predicted_N == pytest.approx(b.muscle_predicted_N, abs=1e-6)
+    assert a.torque_Nm - b.torque_Nm == pytest.approx(-c * v, abs=1e-9)
+    assert planner.plan(cs, knee, 0.0).torque_Nm == pytest.approx(rigid.plan(cs, knee, 0.0)
+                                                                  .torque_Nm, abs=1e-9)
+    # the inverse solver's passive side carries it too
+    inv = planner.inv
+    q, qd = (SEATED_HIP_RAD, knee, 0.0), (0.0, v, 0.0)
+    assert inv.passive(q, qd)[1] - rigid.inv.passive(q, qd)[1] == pytest.approx(c * v)

@@ -256,3 +256,14 @@ def test_intrinsic_impedance_follows_a_continuous_intended_trajectory(sim_rig, k
     assert np.max(np.abs(q_ref[cruise] - q_int[cruise])) < 1.5e-3
     # and the impedance torque changes smoothly from one ms to the next
     assert np.max(np.abs(np.diff(imp[cruise]))) < 0.2
+
+
+def test_the_plant_applies_the_subjects_passive_joint_viscosity(sim_rig):
+    from exoapp.model.subject import load_subject
+    body = dataclasses.replace(load_subject(), joint_damping_Nms_rad=0.7)
+    assert SimPlant(sim_rig, VirtualSubject(body=body), PlantConfig()).mech.damping == 0.7
+    assert SimPlant(sim_rig, VirtualSubject(body=body),
+                    PlantConfig(joint_damping_Nms_rad=0.1)).mech.damping == 0.1
+    assert SimPlant(sim_rig, None, PlantConfig()).mech.damping == 0.3   # the shipped subject
+    with pytest.raises(ConfigError, match="joint_damping_Nms_rad"):
+        PlantConfig(joint_damping_Nms_rad=-1.0)
