@@ -58,14 +58,23 @@ def _write(args, s) -> list[dict]:
     from exoapp.session.export import export_csv, export_sto
 
     written = []
+    out_suffix = Path(args.out).suffix.lower() if args.out else ""
     if args.format == "csv":
         out = Path(args.out) if args.out else s.directory / "samples.csv"
+        if out.is_dir():
+            out = out / "samples.csv"
+        elif out_suffix == ".sto":
+            raise InputError(f"--out {args.out}: a CSV export to a .sto name; use "
+                             "--format sto, or a .csv name")
         written.append({"path": str(out), "rows": export_csv(s, out,
                                                              track_only=args.track_only)})
     else:
         kinds = ("forces", "angles") if args.which == "both" else (args.which,)
         names = {"forces": "muscle_forces.sto", "angles": "angles.sto"}
-        if args.out and args.out.endswith(".sto"):
+        if out_suffix not in ("", ".sto") and not Path(args.out).is_dir():
+            raise InputError(f"--out {args.out}: an sto export writes .sto files; give a "
+                             "directory, or a .sto file with --which forces|angles")
+        if out_suffix == ".sto":
             if len(kinds) != 1:
                 raise InputError(f"--out {args.out}: one .sto file holds one table; give "
                                  "--which forces or --which angles, or a directory")

@@ -129,3 +129,14 @@ def test_cli_export(session, tmp_path, capsys):
                  "--out", str(tmp_path / "x.sto")]) == 0
     assert main(["export", str(tmp_path / "nope"), "--format", "csv"]) == 2
     assert "no such directory" in capsys.readouterr().err
+    # a file name that is not the format's is refused, not made a directory
+    assert main(["export", str(session), "--format", "sto", "--out",
+                 str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "x.csv" in err and "directory" in err and not (tmp_path / "x.csv").exists()
+    assert main(["export", str(session), "--format", "csv", "--out",
+                 str(tmp_path / "y.sto")]) == 2
+    assert "--format sto" in capsys.readouterr().err and not (tmp_path / "y.sto").exists()
+    # a CSV export into an existing directory writes samples.csv there
+    assert main(["export", str(session), "--format", "csv", "--out", str(tmp_path / "sto")]) == 0
+    assert (tmp_path / "sto" / "samples.csv").is_file()
