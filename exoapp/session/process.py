@@ -30,10 +30,11 @@ import numpy as np
 from exoapp.control.safety import cause_code
 from exoapp.session.codes import State
 
-__all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec"]
+__all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
+           "ESTOP_REASON"]
 
 #: the fault message of the operator's emergency stop
-_ESTOP = "operator emergency stop"
+ESTOP_REASON = "operator emergency stop"
 
 TELEMETRY_FIELDS = (
     "t_s", "state", "set_index", "n_sets", "rep", "reps", "desired_force_N", "force_N",
@@ -58,8 +59,10 @@ class SessionSpec:
     rt_priority: int | None = 50   # SCHED_FIFO priority of the loop process (None: off)
 
 
-class _UiHook:
-    """Wraps the session's tick hook: e-stop flag, operator queue, telemetry."""
+class UiHook:
+    """Wraps the session's tick hook: e-stop flag, operator queue, telemetry. The
+    operator console (:mod:`exoapp.tui.link`) extends it (a fault waits for the operator's
+    reset instead of ending the session; events out)."""
 
     def __init__(self, inner, engine, supervisor, ring, inbox, estop, auto_start):
         self.inner, self.e, self.sup = inner, engine, supervisor
@@ -75,7 +78,7 @@ class _UiHook:
 
     def before(self, t, s, v):
         if self.estop.is_set() and not self.sup.latched:
-            self.sup.trip("external", _ESTOP)
+            self.sup.trip("external", ESTOP_REASON)
         self.k += 1
         if self.k % 5 == 0:
             for _ in range(8):
@@ -144,11 +147,11 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
         subj = dataclasses.replace(subj, name=spec.subject_name)
 
         def wrap(inner, engine, sup):
-            return _UiHook(inner, engine, sup, ring, inbox, estop, spec.auto_start)
+            return UiHook(inner, engine, sup, ring, inbox, estop, spec.auto_start)
 
         res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
                           realtime=spec.realtime, wrap_hook=wrap,
-                          abort_calibration=lambda: _ESTOP if estop.is_set() else None)
+                          abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
         result = dataclasses.asdict(res)
     except Exception as e:  # reported to the UI, never a traceback on its screen
         result["error"] = f"{type(e).__name__}: {e}"

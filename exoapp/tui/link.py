@@ -34,7 +34,12 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.session.codes import State
-from exoapp.session.process import _ESTOP, TELEMETRY_FIELDS, SessionProcess, _UiHook
+from exoapp.session.process import (
+    ESTOP_REASON,
+    TELEMETRY_FIELDS,
+    SessionProcess,
+    UiHook,
+)
 
 __all__ = ["ConsoleSpec", "ConsoleSession", "load_console_protocol"]
 
@@ -93,7 +98,7 @@ def _path_or_name(ref: str) -> str:
     return str(p.resolve()) if p.is_file() else ref
 
 
-class _OperatorHook(_UiHook):
+class _OperatorHook(UiHook):
     """The headless child's tick hook (e-stop flag, operator queue, telemetry row) with
     the console's behaviour (module doc)."""
 
@@ -106,7 +111,7 @@ class _OperatorHook(_UiHook):
 
     def before(self, t, s, v):
         if self.estop.is_set() and not self.sup.latched:
-            self.sup.trip("external", _ESTOP)
+            self.sup.trip("external", ESTOP_REASON)
         self.k += 1
         if self.k % 5 == 0:
             self._operator()
@@ -202,7 +207,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
         cap = _expected_duration(p) * 3 + 120.0 + spec.operator_slack_s
         res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
                           realtime=spec.realtime, wrap_hook=wrap, max_duration_s=cap,
-                          abort_calibration=lambda: _ESTOP if estop.is_set() else None)
+                          abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
         result = dataclasses.asdict(res)
     except Exception as e:  # reported to the console, never a traceback on its screen
         result["error"] = f"{type(e).__name__}: {e}"
