@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_table4.py [--subjects 3] [--perturb 0] [--out DIR]
       python benchmarks/bench_table4.py --subjects 1 --backend can --emulate   (over CAN)
+      python benchmarks/bench_table4.py --perturb 0.1 --with-nominal   (model error's cost)
 
 Prints the wall time of the batch (parallel processes, one per subject), the simulated time,
 and the report's headline numbers: per-set RMS error of the true target-muscle force and
@@ -24,6 +25,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--subjects", type=int, default=3)
     ap.add_argument("--perturb", type=float, default=0.0)
+    ap.add_argument("--with-nominal", action="store_true",
+                    help="with --perturb: also run each subject's nominal twin and print "
+                         "what the model error costs")
     ap.add_argument("--protocol", default="thesis_table4")
     ap.add_argument("--out", default=None)
     ap.add_argument("--backend", default=None, help="e.g. can (with --emulate)")
@@ -40,7 +44,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     results = run_batch(p.source, subjects=a.subjects, seed=0, out_dir=out,
                         perturb=a.perturb, backend=a.backend, emulate=a.emulate,
-                        show_progress=False)
+                        show_progress=False, with_nominal=a.with_nominal)
     t_batch = time.perf_counter() - t0
     t1 = time.perf_counter()
     summary = write_report(out, figures=False)
@@ -57,6 +61,7 @@ def main(argv=None) -> int:
                                         "abs_error_p90_pct")}
                  for s in comb.get("sets", [])],
         "direct_indirect": comb.get("direct_indirect", []),
+        "perturbation": summary.get("perturbation"),
         "out": str(out),
     }
     if a.json:
@@ -74,6 +79,19 @@ def main(argv=None) -> int:
     for d in res["direct_indirect"]:
         print(f"  direct/indirect spread of the target force: {d.get('force_spread_ratio'):.3f} "
               f"(EMG {d.get('emg_spread_ratio'):.3f})")
+    cmp = res["perturbation"]
+    if cmp and cmp["n_nominal"]:
+        print(f"  model perturbations: {cmp['n_perturbed']} perturbed subjects (f_max "
+              f"x{cmp['f_max_factors'][0]:.2f}-{cmp['f_max_factors'][1]:.2f}) vs their "
+              f"{cmp['n_nominal']} nominal twins:")
+        for r in cmp["sets"]:
+            print(f"    set {r['index']:>2} {r['mode']:<8s} RMS error "
+                  f"{r['rms_error_pct_nominal']:.1f} -> {r['rms_error_pct_perturbed']:.1f} %, "
+                  f"mean curve {r['curve_rms_error_pct_nominal']:.1f} -> "
+                  f"{r['curve_rms_error_pct_perturbed']:.1f} %")
+        for d in cmp["direct_indirect"]:
+            print(f"    direct/indirect spread {d['force_spread_ratio_nominal']:.3f} -> "
+                  f"{d['force_spread_ratio_perturbed']:.3f}")
     print(f"sessions in {out}")
     return 0
 

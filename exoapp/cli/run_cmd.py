@@ -27,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--perturb", type=float, default=0.0, metavar="SD",
                    help="perturb each subject's true f_max / moment arms (relative SD, "
                         "e.g. 0.15): the controller's model is then wrong")
+    p.add_argument("--with-nominal", action="store_true",
+                   help="with --perturb: also run each perturbed subject's nominal twin, so "
+                        "the report states what the model error costs")
     p.add_argument("--out", default=None, help="output directory (default sessions/RUN)")
     p.add_argument("--workers", type=positive_int, default=None, help="parallel processes")
     p.add_argument("--realtime", action="store_true", help="pace the loop in real time")
@@ -45,6 +48,9 @@ def run(args) -> int:
         raise InputError(f"--subjects {args.subjects}: must be 1..64")
     if not math.isfinite(args.perturb) or not 0 <= args.perturb <= 1:
         raise InputError(f"--perturb {args.perturb}: must be in [0, 1] (relative SD)")
+    if args.with_nominal and not args.perturb > 0:
+        raise InputError("--with-nominal needs --perturb SD > 0 (the nominal twins of "
+                         "perturbed subjects)")
     proto = load_protocol(args.protocol)          # one-line errors before anything runs
     out = Path(args.out) if args.out else Path(proto.recording.directory) / (
         _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{proto.name}")
@@ -56,7 +62,7 @@ def run(args) -> int:
         results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
                             out_dir=out, realtime=args.realtime, perturb=args.perturb,
                             workers=args.workers, backend=args.backend,
-                            emulate=args.emulate,
+                            emulate=args.emulate, with_nominal=args.with_nominal,
                             show_progress=not args.quiet and sys.stderr.isatty())
     except KeyboardInterrupt:
         where = f"; sessions recorded so far are in {out}" if _sessions_in(out) else \
@@ -104,3 +110,17 @@ def _print_summary(summary: dict) -> None:
         r = d.get("force_spread_ratio")
         if r is not None:
             print(f"  direct/indirect spread of the target force: {r:.3f}")
+    cmp = summary.get("perturbation")
+    if cmp and cmp.get("n_nominal"):
+        print(f"  model perturbations ({cmp['n_perturbed']} perturbed vs "
+              f"{cmp['n_nominal']} nominal subjects): see the report's section")
+        for r in cmp["sets"]:
+            a, b = r.get("rms_error_pct_nominal"), r.get("rms_error_pct_perturbed")
+            if a is not None and b is not None:
+                print(f"    set {r['index']}: RMS error {a:.1f} % nominal -> {b:.1f} % "
+                      "perturbed")
+        for d in cmp["direct_indirect"]:
+            a, b = d.get("force_spread_ratio_nominal"), d.get("force_spread_ratio_perturbed")
+            if a is not None and b is not None:
+                print(f"    direct/indirect spread ({d['profile']}): {a:.3f} nominal -> "
+                      f"{b:.3f} perturbed")

@@ -34,7 +34,9 @@ _Q = None
 
 
 def make_subjects(n: int, seed: int = 0, perturb: float = 0.0, body=None):
-    """``n`` virtual subjects named ``S01..`` (``P01..`` when perturbed)."""
+    """``n`` virtual subjects named ``S01..`` (``P01..`` when perturbed). Subject k
+    perturbed is subject k nominal with only its muscle model changed (the perturbation
+    draws take the same random numbers whatever their size)."""
     from exoapp.sim.subject import VirtualSubject, generate_subjects
 
     base = VirtualSubject(body=body)
@@ -43,6 +45,16 @@ def make_subjects(n: int, seed: int = 0, perturb: float = 0.0, body=None):
     if perturb > 0:
         subs = [dataclasses.replace(s, name="P" + s.name[1:]) for s in subs]
     return [dataclasses.replace(s, body=body) for s in subs]
+
+
+def _cohort(n: int, seed: int, perturb: float, body, with_nominal: bool) -> list:
+    """[(subject, k)]: k numbers the subject (its noise seed); with ``with_nominal``
+    each perturbed subject is followed by its nominal twin, with the same k."""
+    subs = list(enumerate(make_subjects(n, seed, perturb, body)))
+    if not (with_nominal and perturb > 0):
+        return [(s, k) for k, s in subs]
+    twins = make_subjects(n, seed, 0.0, body)
+    return [pair for k, s in subs for pair in ((s, k), (twins[k], k))]
 
 
 def _init(q) -> None:
@@ -91,15 +103,19 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
 def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
               out_dir: str | Path, realtime: bool = False, perturb: float = 0.0,
               workers: int | None = None, backend: str | None = None,
-              emulate: bool = False, show_progress: bool = True) -> list[dict[str, Any]]:
+              emulate: bool = False, show_progress: bool = True,
+              with_nominal: bool = False) -> list[dict[str, Any]]:
     """Run the protocol for ``subjects`` virtual subjects; returns each session's result
-    (dicts of :class:`~exoapp.session.run.SessionResult`) in subject order."""
+    (dicts of :class:`~exoapp.session.run.SessionResult`) in subject order. With
+    ``perturb`` > 0 and ``with_nominal``, each perturbed subject's nominal twin runs too
+    (2 x ``subjects`` sessions) so the report can say what the model error costs."""
     from exoapp.model.subject import load_subject
     from exoapp.session.protocol import load_protocol
 
     p = load_protocol(protocol_path)            # validates everything before any actuation
     body = load_subject(p.subject)
-    subs = make_subjects(subjects, seed, perturb, body)
+    cohort = _cohort(subjects, seed, perturb, body, with_nominal)
+    subs = [s for s, _ in cohort]
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -116,7 +132,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                              initargs=(q,)) as pool:
         futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out), realtime,
-                            backend, emulate) for k, s in enumerate(subs)]
+                            backend, emulate) for s, k in cohort]
         try:
             with bars:
                 while not all(f.done() for f in futs):

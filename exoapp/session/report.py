@@ -12,7 +12,10 @@ session per (virtual) subject, each with all the sets). Output directory (defaul
   "version": 1, "sessions": [{"name", "directory", "complete", "target_muscle", "sets",
   "ttests", "direct_indirect"}], "combined": {...same keys...}, "figures": [...]}``;
   ``combined`` equals the only session's numbers for a single session. Keys of a set,
-  t-test and direct/indirect entry: see :mod:`exoapp.session.analysis`.
+  t-test and direct/indirect entry: see :mod:`exoapp.session.analysis`. ``perturbation``
+  (None unless a virtual subject's true model was perturbed): nominal vs perturbed
+  sessions' errors and spread, :mod:`exoapp.session.perturbation`; report.md then has a
+  "Model perturbations" section.
 - PNG figures (matplotlib, Agg), per session (in ``<out>/<session>/`` for a batch) and
   pooled (``*_all.png``, batch only):
   ``force_by_set``: desired vs achieved target force over the knee angle, one panel a set;
@@ -32,8 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from exoapp.errors import InputError
-from exoapp.session.analysis import (SetData, analyze, extract_sets,
-                                     target_muscle)
+from exoapp.session import perturbation
+from exoapp.session.analysis import SetData, analyze, extract_sets, target_muscle
 from exoapp.session.manifest import jsonable
 from exoapp.session.samples import is_session_dir, read_session
 
@@ -65,9 +68,13 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
     batch = len(dirs) > 1 or Path(path).resolve() != dirs[0].resolve()
     sessions = [read_session(d) for d in dirs]
     per_session, all_sets = [], {}
+    groups: dict[str, list] = {"nominal": [], "perturbed": []}
     fig_files: list[str] = []
     for s in sessions:
         sets = extract_sets(s)
+        flag = perturbation.is_perturbed(s.manifest)
+        if flag is not None:
+            groups["perturbed" if flag else "nominal"].append((s.manifest, sets))
         for d in sets:
             all_sets.setdefault(d.index, []).append(d)
         res = analyze(sets, pairs, bins, equal_var)
@@ -82,8 +89,12 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
     combined["n_sessions"] = len(sessions)
     if figures and batch:
         fig_files += _figures(pooled, combined, out, "_all", out)
+    target = per_session[0]["target_muscle"] if per_session else None
+    cmp = perturbation.compare(groups, lambda sets: analyze(sets, pairs, bins, equal_var),
+                               target)
     summary = {"format": "exoapp-report", "version": 1, "input": str(path),
-               "sessions": per_session, "combined": combined, "figures": fig_files}
+               "sessions": per_session, "combined": combined, "figures": fig_files,
+               "perturbation": cmp}
     summary = jsonable(summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False)
                                       + "\n", encoding="utf-8")
@@ -283,6 +294,9 @@ def _markdown(summary: dict, batch: bool) -> str:
           "Tracking samples only (state TRACK, knee extending).", ""]
     if batch and len(summary["sessions"]) > 1:     # one session: its own section says it
         L += _section(summary["combined"], f"All sessions ({len(summary['sessions'])})")
+    if summary.get("perturbation"):
+        L += perturbation.markdown(summary["perturbation"],
+                                   summary["sessions"][0]["target_muscle"])
     for s in summary["sessions"]:
         L += _section(s, f"Session {s['name']}")
     if summary["figures"]:

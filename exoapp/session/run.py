@@ -326,6 +326,8 @@ def _subject_info(vs) -> dict | None:
     pert = vs.perturbations
     return {"name": vs.name, "seed": vs.seed, "true_model": vs.true_model,
             "perturbed": not pert.is_identity, "perturbations": repr(pert),
+            "f_max_scale": dict(pert.f_max_scale),
+            "moment_arm_scale": dict(pert.moment_arm_scale),
             "velocity_rad_s": vs.intent.velocity_rad_s}
 
 

@@ -32,12 +32,14 @@ class SetSpec:
 
 def write_session(directory, specs: list[SetSpec], *, true_forces: bool = True,
                   dt: float = 0.01, manifest_sets: bool = True,
-                  protocol: dict | None = None) -> dict:
+                  protocol: dict | None = None, subject: dict | None = None) -> dict:
     """Record the sets; returns {set index: dict of the arrays analysed}."""
     cols = session_columns(MUSCLES, ["rectus_femoris"])
     ci = {c: i for i, c in enumerate(cols)}
     man = {"target_muscle": "rectus_femoris", "protocol": protocol or {"name": "synthetic"},
            "posture": {"hip_rad": 0.1, "ankle_rad": -0.05}}
+    if subject is not None:
+        man["subject"] = subject
     if manifest_sets:
         man["sets"] = [{"index": s.index, "profile": s.profile, "mode": s.mode}
                        for s in specs]

@@ -197,6 +197,44 @@ def test_batch_pools_subjects(tmp_path):
     assert "All sessions (3)" in (tmp_path / "rep" / "report.md").read_text()
 
 
+def test_model_perturbations_section_compares_perturbed_with_nominal(tmp_path, capsys):
+    """Perturbed virtual subjects (manifest subject.perturbed) are pooled apart from the
+    nominal ones and the report states how the error and the spread degrade."""
+    rng = np.random.default_rng(5)
+    nominal, perturbed = thesis_like_sets(rng), thesis_like_sets(rng)
+    for spec in perturbed:
+        spec.force_alt *= 3.0                       # three times the error under model error
+    write_session(tmp_path / "P01", perturbed, subject={
+        "name": "P01", "perturbed": True, "f_max_scale": {"rectus_femoris": 0.9, "vasti": 1.2},
+        "moment_arm_scale": {"rectus_femoris": 1.02, "vasti.knee": 0.97}})
+    write_session(tmp_path / "S01", nominal, subject={"name": "S01", "perturbed": False})
+    summary = write_report(tmp_path, tmp_path / "rep")
+    cmp = summary["perturbation"]
+    assert cmp["n_perturbed"] == 1 and cmp["n_nominal"] == 1
+    assert cmp["f_max_factors"] == [0.9, 1.2] and cmp["target_f_max_factors"] == [0.9, 0.9]
+    assert cmp["moment_arm_factors"] == [0.97, 1.02]
+    by_name = {s["name"]: _by_index(s["sets"]) for s in summary["sessions"]}
+    for row in cmp["sets"]:
+        i = row["index"]
+        assert row["rms_error_pct_perturbed"] == pytest.approx(by_name["P01"][i]["rms_error_pct"])
+        assert row["rms_error_pct_nominal"] == pytest.approx(by_name["S01"][i]["rms_error_pct"])
+        if row["mode"] == "direct":
+            assert row["rms_error_pct_perturbed"] == pytest.approx(
+                3.0 * row["rms_error_pct_nominal"])
+    (di,) = cmp["direct_indirect"]
+    assert di["force_spread_ratio_perturbed"] > di["force_spread_ratio_nominal"]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Model perturbations" in md and "f_max x0.90-1.20" in md
+    # perturbed sessions alone: the numbers, and how to get the comparison
+    only = tmp_path / "only"
+    write_session(only / "P01", perturbed, subject={"name": "P01", "perturbed": True})
+    s2 = write_report(only, only / "rep")
+    assert s2["perturbation"]["n_nominal"] == 0
+    assert "--with-nominal" in (only / "rep" / "report.md").read_text()
+    # no virtual subject or none perturbed: no section
+    assert write_report(tmp_path / "S01", tmp_path / "rep1")["perturbation"] is None
+
+
 def test_report_errors(tmp_path, capsys):
     with pytest.raises(InputError, match="neither a session"):
         find_sessions(tmp_path)

@@ -233,3 +233,23 @@ def test_sigkill_mid_set_leaves_readable_data(tmp_path):
     t = s.column("t_s")
     assert np.all(np.diff(t) > 0)           # every row read back is whole and in order
     assert np.isfinite(s.column("force_N")).all()
+
+
+def test_nominal_twins_differ_from_the_perturbed_subjects_only_in_the_muscle_model():
+    import dataclasses
+
+    from exoapp.session.batch import _cohort
+
+    cohort = _cohort(2, 3, 0.15, None, with_nominal=True)
+    assert [(s.name, k) for s, k in cohort] == [("P01", 0), ("S01", 0), ("P02", 1), ("S02", 1)]
+    for (p, k), (n, k2) in zip(cohort[::2], cohort[1::2]):
+        assert k == k2                               # the same noise seeds
+        assert not p.perturbations.is_identity and n.perturbations.is_identity
+        assert dataclasses.replace(p, name=n.name, perturbations=n.perturbations) == n
+    assert [s.name for s, _ in _cohort(2, 3, 0.15, None, with_nominal=False)] == ["P01", "P02"]
+
+
+def test_with_nominal_needs_a_perturbation(tmp_path, capsys):
+    assert main(["run", "quick_demo", "--with-nominal", "--out", str(tmp_path / "o"),
+                 "--quiet"]) == 2
+    assert "--with-nominal needs --perturb" in capsys.readouterr().err
