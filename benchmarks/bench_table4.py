@@ -81,17 +81,18 @@ def main(argv=None) -> int:
               f"(EMG {d.get('emg_spread_ratio'):.3f})")
     cmp = res["perturbation"]
     if cmp and cmp["n_nominal"]:
-        print(f"  model perturbations: {cmp['n_perturbed']} perturbed subjects (f_max "
-              f"x{cmp['f_max_factors'][0]:.2f}-{cmp['f_max_factors'][1]:.2f}) vs their "
-              f"{cmp['n_nominal']} nominal twins:")
+        from exoapp.session.perturbation import fmt_factors, fmt_value
+        print(f"  (the lines above pool perturbed and nominal subjects) model perturbations: "
+              f"{cmp['n_perturbed']} perturbed subjects (f_max {fmt_factors(cmp['f_max_factors'])}) "
+              f"vs their {cmp['n_nominal']} nominal twins:")
         for r in cmp["sets"]:
             print(f"    set {r['index']:>2} {r['mode']:<8s} RMS error "
-                  f"{r['rms_error_pct_nominal']:.1f} -> {r['rms_error_pct_perturbed']:.1f} %, "
-                  f"mean curve {r['curve_rms_error_pct_nominal']:.1f} -> "
-                  f"{r['curve_rms_error_pct_perturbed']:.1f} %")
+                  f"{fmt_value(r['rms_error_pct_nominal'])} -> {fmt_value(r['rms_error_pct_perturbed'])}, "
+                  f"mean curve {fmt_value(r['curve_rms_error_pct_nominal'])} -> "
+                  f"{fmt_value(r['curve_rms_error_pct_perturbed'])}")
         for d in cmp["direct_indirect"]:
-            print(f"    direct/indirect spread {d['force_spread_ratio_nominal']:.3f} -> "
-                  f"{d['force_spread_ratio_perturbed']:.3f}")
+            print(f"    direct/indirect spread {fmt_value(d['force_spread_ratio_nominal'], 3, '')} -> "
+                  f"{fmt_value(d['force_spread_ratio_perturbed'], 3, '')}")
     print(f"sessions in {out}")
     return 0
 

@@ -34,9 +34,11 @@ changing this process's simulator (a diagnostic; nothing of it ships):
                       sensor, a 120 Hz tracker on the knee; the copy is validated);
 ``--rod-encoder``     the position sensor reads the rod at 1 kHz, 0.02 mm noise, no
                       latency (``sim_rig_pfc``, which thesis_table4 uses, already does);
-``--inertia-oracle K`` (with ``--ideal-actuator``) the force also carries K times the leg's
-                      true inertia torque ``(M + m_rod B^2) qdd`` at that instant: what a
-                      perfect acceleration measurement could compensate (K = 1 is unstable).
+``--inertia-oracle K`` the force also carries K times the leg's true inertia torque at
+                      that instant: what a perfect acceleration measurement could
+                      compensate (K = 1 is unstable). With ``--ideal-actuator`` the leg
+                      feels it at once; without, it is planned (``M qdd`` in the plan's
+                      passive torque) and the real cylinder must deliver it.
  Each part is turned
 into target force exactly through the static optimum at the tick's posture (the force
 the optimum gives for tau_req + part, minus the desired; 25-35 N per N m once the vasti
@@ -100,6 +102,20 @@ def _ideal_actuator(engine, oracle: float) -> None:
     mech.advance = force
 
 
+def _planned_inertia(engine, oracle: float) -> None:
+    """The real cylinder, asked to carry ``oracle`` x the leg's true inertia torque too:
+    the plan's passive torque gains ``K M qdd`` with the plant's true acceleration of the
+    moment (module doc)."""
+    leg, plant = engine.planner.leg, engine.plant
+    mkk = plant.mech.mkk
+    passive = leg.passive_tuple
+
+    def with_inertia(q, qd, pelvis_acc=(0.0, 0.0)):
+        p = passive(q, qd, pelvis_acc)
+        return (p[0], p[1] + oracle * mkk * plant.state().qdd_rad_s2[1], p[2])
+    leg.passive_tuple = with_inertia
+
+
 def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float = 0.0):
     from exoapp.model.leg import LegModel
     from exoapp.model.muscles import ModelWarning, load_model
@@ -123,6 +139,8 @@ def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float
         plant = engine.plant
         if ideal:
             _ideal_actuator(engine, oracle)
+        elif oracle:
+            _planned_inertia(engine, oracle)
 
         class Logged:
             def __getattr__(self, name):
@@ -208,8 +226,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rod-encoder", action="store_true",
                     help="the position sensor reads the rod at 1 kHz, 0.02 mm")
     ap.add_argument("--inertia-oracle", type=float, default=0.0, metavar="K",
-                    help="with --ideal-actuator: also compensate K (0 <= K < 1) x the leg's "
-                         "true inertia torque")
+                    help="also compensate K (0 <= K < 1) x the leg's true inertia torque "
+                         "(with --ideal-actuator: felt at once; else planned for the cylinder)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     import shutil
@@ -218,8 +236,6 @@ def main(argv=None) -> int:
     from exoapp.errors import ExoError
     from exoapp.session.protocol import load_protocol
 
-    if a.inertia_oracle and not a.ideal_actuator:
-        return _fail("--inertia-oracle needs --ideal-actuator")
     if not (math.isfinite(a.inertia_oracle) and 0.0 <= a.inertia_oracle < 1.0):
         return _fail(f"--inertia-oracle {a.inertia_oracle!r}: must be in [0, 1) (1 is unstable)")
     if a.reps < 1:

@@ -98,6 +98,9 @@ def _sessions_in(directory: Path) -> int:
 
 def _print_summary(summary: dict) -> None:
     comb = summary.get("combined") or {}
+    cmp = summary.get("perturbation")
+    if cmp and cmp.get("n_nominal"):      # a pool of perturbed and nominal means nothing
+        comb = {}
     for s in comb.get("sets", []):
         rms, crv = s.get("rms_error_pct"), s.get("curve_rms_error_pct")
         curve = f", mean curve {crv:.1f} %" if crv is not None else ""
@@ -110,7 +113,6 @@ def _print_summary(summary: dict) -> None:
         r = d.get("force_spread_ratio")
         if r is not None:
             print(f"  direct/indirect spread of the target force: {r:.3f}")
-    cmp = summary.get("perturbation")
     if cmp and cmp.get("n_nominal"):
         print(f"  model perturbations ({cmp['n_perturbed']} perturbed vs "
               f"{cmp['n_nominal']} nominal subjects): see the report's section")

@@ -125,9 +125,9 @@ class InverseSolver:
         Returns (actuator torque at the actuated joint, achieved target force). The target
         force is clamped to [0, f_max]; callers compare to detect ``unattainable``.
         """
-        if not self._single:
+        if not self._single:     # the muscles' share; the actuator also takes passive_act
             res = self.solve(self.model.names[j], f_d, q)
-            return res.actuator_torque_Nm, res.achieved_force_N
+            return -passive_act - float(res.muscle_torque_Nm[self.act]), res.achieved_force_N
         theta = q[self.act]
         h, fmax = self._h, self._fmax
         f_d = min(max(f_d, 0.0), fmax[j])
@@ -155,9 +155,9 @@ class InverseSolver:
         (actuator torque, list of predicted forces in model order).
         """
         n = len(self._fmax)
-        if not self._single:
+        if not self._single:     # the muscles' share; the actuator also takes passive_act
             res = self.solve(self.model.names[j], f_d, q)
-            return res.actuator_torque_Nm, res.forces_N.tolist()
+            return -passive_act - float(res.muscle_torque_Nm[self.act]), res.forces_N.tolist()
         theta = q[self.act]
         h, fmax = self._h, self._fmax
         f_d = min(max(f_d, 0.0), fmax[j])

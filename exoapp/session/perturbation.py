@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["is_perturbed", "compare", "markdown"]
+__all__ = ["compare", "fmt_factors", "fmt_value", "is_perturbed", "markdown"]
 
 _MEASURES = ("rms_error_pct", "curve_rms_error_pct", "abs_error_median_pct")
 
@@ -85,12 +85,14 @@ def compare(groups: dict, analyze, target: str | None) -> dict | None:
     return out
 
 
-def _f(v, nd=1, unit=" %"):
+def fmt_value(v, nd=1, unit=" %"):
+    """``v`` with ``nd`` decimals and ``unit``; n/a for None or NaN."""
     return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) \
         else f"{v:.{nd}f}{unit}"
 
 
-def _rng(r):
+def fmt_factors(r):
+    """A [low, high] factor range as ``x0.82-1.27`` (one value if they agree)."""
     if not r:
         return "n/a"
     return f"x{r[0]:.2f}" if abs(r[1] - r[0]) < 5e-3 else f"x{r[0]:.2f}-{r[1]:.2f}"
@@ -100,10 +102,10 @@ def markdown(cmp: dict, target: str | None) -> list[str]:
     """The report's section (lines)."""
     L = ["## Model perturbations: how accuracy and spread degrade", ""]
     L.append(f"{cmp['n_perturbed']} perturbed session(s) (true muscle model differs from "
-             f"the controller's: f_max {_rng(cmp['f_max_factors'])}, moment arms "
-             f"{_rng(cmp['moment_arm_factors'])} over all muscles; the target muscle"
-             f"{' ' + target if target else ''}: f_max {_rng(cmp['target_f_max_factors'])},"
-             f" moment arms {_rng(cmp['target_moment_arm_factors'])}), "
+             f"the controller's: f_max {fmt_factors(cmp['f_max_factors'])}, moment arms "
+             f"{fmt_factors(cmp['moment_arm_factors'])} over all muscles; the target muscle"
+             f"{' ' + target if target else ''}: f_max {fmt_factors(cmp['target_f_max_factors'])},"
+             f" moment arms {fmt_factors(cmp['target_moment_arm_factors'])}), "
              f"{cmp['n_nominal']} nominal (true model = the controller's).")
     if not cmp["n_nominal"]:
         L += ["", "No nominal session to compare with: run the same protocol with "
@@ -112,13 +114,13 @@ def markdown(cmp: dict, target: str | None) -> list[str]:
     L += ["", "| set | profile | mode | RMS error nominal / perturbed | mean curve | "
           "median abs. error |", "|---|---|---|---|---|---|"]
     for r in cmp["sets"]:
-        cells = [f"{_f(r[k + '_nominal'])} / {_f(r[k + '_perturbed'])}" for k in _MEASURES]
+        cells = [f"{fmt_value(r[k + '_nominal'])} / {fmt_value(r[k + '_perturbed'])}" for k in _MEASURES]
         L.append(f"| {r['index']} | {r['profile'] or ''} | {r['mode']} | "
                  + " | ".join(cells) + " |")
     for d in cmp["direct_indirect"]:
         L += ["", f"Direct/indirect force spread ratio ({d['profile']}): nominal "
-              f"{_f(d['force_spread_ratio_nominal'], 3, '')}, perturbed "
-              f"{_f(d['force_spread_ratio_perturbed'], 3, '')}."]
+              f"{fmt_value(d['force_spread_ratio_nominal'], 3, '')}, perturbed "
+              f"{fmt_value(d['force_spread_ratio_perturbed'], 3, '')}."]
     L += ["", "Errors are the subjects' true target-muscle force against the desired "
           "profile: under a perturbed model the controller's inverse is computed with the "
           "wrong muscles, so the error includes the model's.", ""]

@@ -293,7 +293,10 @@ def _markdown(summary: dict, batch: bool) -> str:
           "virtual subject's force, 'predicted' = the controller model's prediction). "
           "Tracking samples only (state TRACK, knee extending).", ""]
     if batch and len(summary["sessions"]) > 1:     # one session: its own section says it
-        L += _section(summary["combined"], f"All sessions ({len(summary['sessions'])})")
+        pert = summary.get("perturbation") or {}
+        mixed = ", perturbed and nominal subjects pooled: see Model perturbations" \
+            if pert.get("n_nominal") else ""
+        L += _section(summary["combined"], f"All sessions ({len(summary['sessions'])}{mixed})")
     if summary.get("perturbation"):
         L += perturbation.markdown(summary["perturbation"],
                                    summary["sessions"][0]["target_muscle"])

@@ -47,10 +47,15 @@ class SessionResult:
 
 def build_subject(protocol, base=None):
     """The virtual subject's intent from the protocol: its range and speed; the session
-    starts the repetitions (no autostart); brief pauses at the ends (0.3 s / 0.2 s)."""
+    starts the repetitions (no autostart); brief pauses at the ends (0.3 s / 0.2 s). A
+    subject without a body of its own gets the protocol's subject file (anthropometrics,
+    passive joint viscosity), the one the controller's leg model is built from."""
     from exoapp.sim.subject import VirtualSubject
 
     vs = base if base is not None else VirtualSubject()
+    if vs.body is None:          # the protocol's subject: the body the controller models
+        from exoapp.model.subject import load_subject
+        vs = dataclasses.replace(vs, body=load_subject(protocol.subject))
     lo, hi = protocol.range_rad
     intent = dataclasses.replace(vs.intent, start_rad=lo, end_rad=hi,
                                  velocity_rad_s=protocol.knee_velocity_rad_s,

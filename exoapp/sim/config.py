@@ -76,8 +76,9 @@ class PlantConfig:
     ``hip_rom_rad``/``ankle_rom_rad`` None = the muscle model's joint ranges (leg3 only).
     ``joint_damping_Nms_rad`` passive joint viscosity; None = the subject's
     (``joints.damping_Nms_rad`` of its anthropometrics file, which the controller's leg
-    model shares; the active muscles add their intrinsic damping). ``initial_pressure_*`` None = atmosphere. ``seed`` seeds every random stream
-    (sensor noise, EMG) together with the subject's own seed.
+    model shares; the active muscles add their intrinsic damping). ``initial_pressure_*``
+    None = atmosphere. ``seed`` seeds every random stream (sensor noise, EMG) together with
+    the subject's own seed.
     """
 
     mechanics: str = "knee"

@@ -104,7 +104,9 @@ def _rhs_factory(dev: Device, cfg: PlantConfig, leg: LegModel | None):
         return rhs
 
     m = cyl.moving_mass_kg
-    damp = cfg.joint_damping_Nms_rad
+    damp = cfg.joint_damping_Nms_rad        # None: the subject's, as the plant resolves it
+    if damp is None:
+        damp = leg.joint_damping_Nms_rad if leg is not None else 0.0
     lo, hi = cfg.knee_rom_rad or (dev.limits.knee_min_rad, dev.limits.knee_max_rad)
     k_rom, c_rom = cfg.rom_stiffness_Nm_rad, cfg.rom_damping_Nms_rad
 

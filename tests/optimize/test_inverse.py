@@ -87,6 +87,23 @@ def test_fast_path_equals_full_solve(model, leg):
         assert tau == pytest.approx(r.actuator_torque_Nm, abs=1e-9) and f == 300.0
 
 
+def test_per_tick_paths_honour_the_passive_torque_with_two_constrained_joints(model, leg):
+    """With hip and knee constrained the per-tick paths fall back to the full solve; the
+    actuated joint's passive torque the caller gives (velocity terms, joint viscosity) is
+    still the actuator's to supply, not the zero-velocity one of the fallback."""
+    inv = InverseSolver(model, leg, constrained_joints=("hip", "knee"))
+    j, q, qd = model.index("rectus_femoris"), [0.2, -1.2, 0.0], [0.0, 0.6, 0.0]
+    r = inv.solve("rectus_femoris", 300, q, qd)
+    p_act = float(r.passive_torque_Nm[1])
+    assert p_act != pytest.approx(float(inv.solve("rectus_femoris", 300, q)
+                                        .passive_torque_Nm[1]))   # qd matters here
+    tau, f = inv.actuator_torque(j, 300.0, q, p_act)
+    assert tau == pytest.approx(r.actuator_torque_Nm, abs=1e-6) and f == pytest.approx(300)
+    tau2, forces = inv.tick_forces(j, 300.0, q, p_act)
+    assert tau2 == pytest.approx(r.actuator_torque_Nm, abs=1e-6)
+    assert forces[j] == pytest.approx(300, abs=1e-6)
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(muscle="deltoid"), "unknown muscle 'deltoid'"),
     (dict(force_N=float("nan")), "finite"),

@@ -225,6 +225,7 @@ def test_model_perturbations_section_compares_perturbed_with_nominal(tmp_path, c
     assert di["force_spread_ratio_perturbed"] > di["force_spread_ratio_nominal"]
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## Model perturbations" in md and "f_max x0.90-1.20" in md
+    assert "perturbed and nominal subjects pooled" in md      # the mixed pool is labelled
     # perturbed sessions alone: the numbers, and how to get the comparison
     only = tmp_path / "only"
     write_session(only / "P01", perturbed, subject={"name": "P01", "perturbed": True})

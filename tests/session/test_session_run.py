@@ -253,3 +253,23 @@ def test_with_nominal_needs_a_perturbation(tmp_path, capsys):
     assert main(["run", "quick_demo", "--with-nominal", "--out", str(tmp_path / "o"),
                  "--quiet"]) == 2
     assert "--with-nominal needs --perturb" in capsys.readouterr().err
+
+
+def test_a_virtual_subject_without_a_body_gets_the_protocols_subject_file(tmp_path):
+    """The plant's leg (anthropometrics, passive viscosity) is the one the controller's leg
+    model is built from (the console and the SessionProcess child pass no body)."""
+    import dataclasses
+
+    from exoapp.model.subject import load_subject, save_subject
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import build_subject
+    from exoapp.sim.subject import VirtualSubject
+
+    own = dataclasses.replace(load_subject().scaled(height_m=1.65), name="short",
+                              joint_damping_Nms_rad=0.8)
+    save_subject(own, tmp_path / "short.toml")
+    p = dataclasses.replace(load_protocol("quick_demo"), subject=str(tmp_path / "short.toml"))
+    assert build_subject(p).body == own
+    assert build_subject(p, VirtualSubject()).body == own
+    body = load_subject()
+    assert build_subject(p, VirtualSubject(body=body)).body == body   # an own body is kept
