@@ -304,7 +304,9 @@ def _main(a, sets, tmp, load_protocol, ExoError) -> int:
     for n, r in results.items():
         vals = "  ".join(f"{r.get(c, math.nan):9.1f}" for c in cols)
         why = f" {', '.join(r['faults'])}" if r.get("faults") else ""
-        print(f"{n:<4d} {vals}   ({r['outcome']}{why}, {r['n']} samples)")
+        partial = "" if r["outcome"] == "completed" else \
+            ": PARTIAL, the numbers cover only the samples before it ended"
+        print(f"{n:<4d} {vals}   ({r['outcome']}{why}, {r['n']} samples{partial})")
     return 0 if all(r["outcome"] == "completed" for r in results.values()) else 1
 
 

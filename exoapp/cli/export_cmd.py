@@ -16,7 +16,8 @@ def register(sub) -> None:
     p.add_argument("session", metavar="SESSION", help="session directory")
     p.add_argument("--format", choices=("csv", "sto"), required=True)
     p.add_argument("--out", metavar="PATH", default=None,
-                   help="csv: the file (default SESSION/samples.csv); sto: a directory "
+                   help="csv: the file, or a directory for samples.csv in it (default "
+                        "SESSION/samples.csv); sto: a directory "
                         "(default SESSION) or, with --which forces|angles, a .sto file")
     p.add_argument("--which", choices=("forces", "angles", "both"), default="both",
                    help="sto: muscle forces, joint angles or both (default both)")

@@ -173,6 +173,8 @@ _SEGMENT_KEYS = ("length_m", "com_m", "mass_kg", "inertia_kgm2")
 _FOOT_KEYS = ("com_m", "com_angle_rad", "mass_kg", "inertia_kgm2")
 _BODY_KEYS = ("mass_kg", "height_m")
 _JOINT_KEYS = ("damping_Nms_rad",)
+#: a passive joint viscosity beyond this is a unit or typing error, not a leg
+MAX_JOINT_DAMPING_NMS_RAD = 20.0
 _TOP_KEYS = ("name", "notes", "body", "thigh", "shank", "foot", "joints")
 
 
@@ -280,8 +282,10 @@ def subject_from_dict(data: dict[str, Any], source: str = "<subject>") -> Subjec
     if "joints" in data:
         t = r.table(data, "joints", _JOINT_KEYS)
         damping = r.number(t, "joints", "damping_Nms_rad", positive=False)
-        if damping < 0:
-            raise r.fail("joints.damping_Nms_rad", f"must be >= 0, got {damping!r}", damping)
+        if not 0 <= damping <= MAX_JOINT_DAMPING_NMS_RAD:
+            raise r.fail("joints.damping_Nms_rad", f"must be in [0, "
+                         f"{MAX_JOINT_DAMPING_NMS_RAD:g}] N m s/rad (a relaxed knee: "
+                         f"~0.1-1), got {damping!r}", damping)
     return Subject(name=name, thigh=segs["thigh"], shank=segs["shank"], foot=foot,
                    body_mass_kg=body_mass, height_m=height, notes=notes,
                    joint_damping_Nms_rad=damping)

@@ -111,12 +111,16 @@ def markdown(cmp: dict, target: str | None) -> list[str]:
         L += ["", "No nominal session to compare with: run the same protocol with "
               "`--perturb SD --with-nominal` (each perturbed subject next to its nominal "
               "twin)."]
-    L += ["", "| set | profile | mode | RMS error nominal / perturbed | mean curve | "
-          "median abs. error |", "|---|---|---|---|---|---|"]
+    L += ["", "Nominal / perturbed, % of the mean desired force:", "",
+          "| set | profile | mode | RMS error (%) | curve RMS error (%) | "
+          "abs. error median (%) |", "|---|---|---|---|---|---|"]
     for r in cmp["sets"]:
         cells = [f"{fmt_value(r[k + '_nominal'])} / {fmt_value(r[k + '_perturbed'])}" for k in _MEASURES]
         L.append(f"| {r['index']} | {r['profile'] or ''} | {r['mode']} | "
                  + " | ".join(cells) + " |")
+    if not cmp["direct_indirect"]:
+        L += ["", "Spread: no profile was run in both direct and indirect mode, so there is "
+              "no direct/indirect spread ratio to compare (thesis_table4's set 10 gives one)."]
     for d in cmp["direct_indirect"]:
         L += ["", f"Direct/indirect force spread ratio ({d['profile']}): nominal "
               f"{fmt_value(d['force_spread_ratio_nominal'], 3, '')}, perturbed "

@@ -79,7 +79,7 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
             all_sets.setdefault(d.index, []).append(d)
         res = analyze(sets, pairs, bins, equal_var)
         res.update(name=s.name, directory=str(s.directory), complete=s.complete,
-                   target_muscle=target_muscle(s), n_rows=len(s))
+                   target_muscle=target_muscle(s), n_rows=len(s), perturbed=flag)
         per_session.append(res)
         if figures:
             fdir = out / s.name if batch else out
@@ -250,6 +250,9 @@ def _section(res: dict, title: str) -> list[str]:
           "desired force has the lower mean):", "",
           "| sets | measure | H1 | n | means | t | p | confidence |",
           "|---|---|---|---|---|---|---|---|"]
+    if not res["ttests"]:
+        L.append("| (none: no pair of the thesis' sets 1, 3, 5 ran; `--pairs` names others) "
+                 "|||||||")
     for t in res["ttests"]:
         if t.get("p") is None and "n_a" not in t:
             L.append(f"| {t['a']} vs {t['b']} | | | | | | n/a | {t.get('note', '')} |")
@@ -301,7 +304,9 @@ def _markdown(summary: dict, batch: bool) -> str:
         L += perturbation.markdown(summary["perturbation"],
                                    summary["sessions"][0]["target_muscle"])
     for s in summary["sessions"]:
-        L += _section(s, f"Session {s['name']}")
+        tag = {True: " (perturbed model)", False: " (nominal model)"}.get(
+            s.get("perturbed")) if summary.get("perturbation") else ""
+        L += _section(s, f"Session {s['name']}{tag or ''}")
     if summary["figures"]:
         L += ["## Figures", ""] + [f"![{f}]({f})" for f in summary["figures"]] + [""]
     return "\n".join(L)

@@ -89,6 +89,7 @@ BAD = [
     ("thigh.colour", "red", "'red'"),
     ("age", 40, "40"),
     ("joints.damping_Nms_rad", -0.3, "-0.3"),
+    ("joints.damping_Nms_rad", 1e9, "1000000000.0"),
     ("joints.damping_Nms_rad", "0.3", "'0.3'"),
     ("joints.stiffness", 1.0, "1.0"),
 ]

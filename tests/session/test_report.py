@@ -226,6 +226,7 @@ def test_model_perturbations_section_compares_perturbed_with_nominal(tmp_path, c
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## Model perturbations" in md and "f_max x0.90-1.20" in md
     assert "perturbed and nominal subjects pooled" in md      # the mixed pool is labelled
+    assert "Session P01 (perturbed model)" in md and "Session S01 (nominal model)" in md
     # perturbed sessions alone: the numbers, and how to get the comparison
     only = tmp_path / "only"
     write_session(only / "P01", perturbed, subject={"name": "P01", "perturbed": True})
@@ -234,6 +235,10 @@ def test_model_perturbations_section_compares_perturbed_with_nominal(tmp_path, c
     assert "--with-nominal" in (only / "rep" / "report.md").read_text()
     # no virtual subject or none perturbed: no section
     assert write_report(tmp_path / "S01", tmp_path / "rep1")["perturbation"] is None
+    # a lone set: no thesis pair to test, and the report says so instead of an empty table
+    write_session(tmp_path / "lone", [s for s in nominal if s.index == 3])
+    write_report(tmp_path / "lone", tmp_path / "rep2")
+    assert "(none: no pair of the thesis' sets" in (tmp_path / "rep2" / "report.md").read_text()
 
 
 def test_report_errors(tmp_path, capsys):
