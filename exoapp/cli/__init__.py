@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "exoapp.cli.solve",
     "exoapp.cli.model_cmd",
     "exoapp.cli.device_cmd",
+    "exoapp.cli.subject_cmd",
     "exoapp.cli.bank",
     "exoapp.cli.profile_cmd",
     "exoapp.cli.session_cmd",
