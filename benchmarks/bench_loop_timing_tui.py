@@ -112,8 +112,10 @@ async def _wait(pilot, cond, timeout: float, what: str) -> None:
     while not cond():
         if time.monotonic() - t0 > timeout:
             app = pilot.app
+            v = app.view
+            why = f", fault {v.fault_cause}: {v.fault_reason}" if v.fault_cause else ""
             raise RunFailed(f"console: timed out waiting for {what} (state "
-                             f"{app.view.state!r}, result {app.session_result})")
+                             f"{v.state!r}{why}, result {app.session_result})")
         await pilot.pause(0.05)
 
 
