@@ -71,6 +71,15 @@ class SetData:
     range_rad: tuple[float, float] = KNEE_RANGE_RAD
 
     @staticmethod
+    def pool_sessions(sessions) -> list["SetData"]:
+        """Each set index's data pooled over sessions (lists of SetData), in set order."""
+        by: dict[int, list] = {}
+        for sets in sessions:
+            for d in sets:
+                by.setdefault(d.index, []).append(d)
+        return [SetData.pool(v) for _, v in sorted(by.items())]
+
+    @staticmethod
     def pool(parts: list["SetData"]) -> "SetData":
         reps, offset = [], 0
         for p in parts:

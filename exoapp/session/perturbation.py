@@ -53,11 +53,8 @@ def compare(groups: dict, analyze, target: str | None) -> dict | None:
     nom = groups.get("nominal") or []
 
     def pooled(members):
-        by = {}
-        for _m, sets in members:
-            for d in sets:
-                by.setdefault(d.index, []).append(d)
-        return analyze([SetData.pool(v) for _, v in sorted(by.items())]) if by else None
+        return analyze(SetData.pool_sessions(sets for _m, sets in members)) if members \
+            else None
 
     res_p, res_n = pooled(pert), pooled(nom)
     pm = [m for m, _ in pert]

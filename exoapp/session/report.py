@@ -67,7 +67,7 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
     out.mkdir(parents=True, exist_ok=True)
     batch = len(dirs) > 1 or Path(path).resolve() != dirs[0].resolve()
     sessions = [read_session(d) for d in dirs]
-    per_session, all_sets = [], {}
+    per_session, all_sets = [], []
     groups: dict[str, list] = {"nominal": [], "perturbed": []}
     fig_files: list[str] = []
     for s in sessions:
@@ -75,8 +75,7 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
         flag = perturbation.is_perturbed(s.manifest)
         if flag is not None:
             groups["perturbed" if flag else "nominal"].append((s.manifest, sets))
-        for d in sets:
-            all_sets.setdefault(d.index, []).append(d)
+        all_sets.append(sets)
         res = analyze(sets, pairs, bins, equal_var)
         res.update(name=s.name, directory=str(s.directory), complete=s.complete,
                    target_muscle=target_muscle(s), n_rows=len(s), perturbed=flag)
@@ -84,7 +83,7 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
         if figures:
             fdir = out / s.name if batch else out
             fig_files += _figures(sets, res, fdir, "", out)
-    pooled = [SetData.pool(v) for _, v in sorted(all_sets.items())]
+    pooled = SetData.pool_sessions(all_sets)
     combined = analyze(pooled, pairs, bins, equal_var)
     combined["n_sessions"] = len(sessions)
     if figures and batch:
