@@ -26,7 +26,9 @@ SAFE in a state that must vent); ``hook.after(t, sample, command, output, timing
 what was written (timing = deadline, start, end, lateness in s; the fault if latched).
 The hook never bypasses the supervisor: its override goes through ``filter()`` too, and a
 hook that raises is a ``plugin_error`` fault with the safe command. ``hook.finished``
-(True) ends the run (``stopped_by = "session"``).
+(True) ends the run (``stopped_by = "session"``). Every tick's row goes to the in-memory
+:class:`~exoapp.control.record.TickLog` (``LoopResult.log``) unless the loop is made with
+``keep_log=False`` (a session, whose recorder keeps every tick on disk).
 
 The non-real-time path: :meth:`ControlLoop.post` (thread-safe) or an ``inbox`` queue polled
 non-blockingly every ``command_poll_ticks`` ticks carries ``{"op": ...}`` messages:
@@ -97,7 +99,7 @@ class LoopResult:
     skipped: int               # deadlines skipped after overruns
     stopped_by: str            # "duration", "ticks", "stop", "fault", "signal", "error"
     fault: Fault | None
-    log: TickLog
+    log: TickLog | None        # None: the loop was made with ``keep_log=False``
 
 
 class ControlLoop:
@@ -106,14 +108,16 @@ class ControlLoop:
                  supervisor: SafetySupervisor | None = None,
                  config: LoopConfig | None = None, log: TickLog | None = None,
                  telemetry: Any = None, inbox: Any = None, clock=time.perf_counter,
-                 hook: Any = None) -> None:
+                 hook: Any = None, keep_log: bool = True) -> None:
         self.backend = backend
         self.controller = controller
         self.reference = make_reference(reference)
         self.hook = hook
         self.supervisor = supervisor or SafetySupervisor()
         self.config = config or LoopConfig()
-        self.log = log if log is not None else TickLog()
+        # keep_log=False: the hook records every tick itself (a session's recorder), so a
+        # second in-memory copy would only cost time
+        self.log = (log if log is not None else TickLog()) if keep_log else None
         self.telemetry = telemetry
         self.inbox = inbox
         self._clock = clock
@@ -187,7 +191,10 @@ class ControlLoop:
                 gc.disable()
             if not self.backend.active:
                 self.backend.activate()
-            t0 = self._clock() + (0.0 if cfg.lockstep else period)
+            # lockstep time is virtual: counted from 0, not from the wall clock, so the
+            # ticks' times (base + k period) do not carry the clock's rounding and a seeded
+            # run repeats bit for bit
+            t0 = 0.0 if cfg.lockstep else self._clock() + period
             self._beat = self._clock()
             if not cfg.lockstep and cfg.watchdog_s is not None:
                 watchdog = self._start_watchdog()
@@ -297,7 +304,8 @@ class ControlLoop:
                cmd.valve_a_V if cmd is not None else nan,
                cmd.valve_b_V if cmd is not None else nan, out.valve_a_V, out.valve_b_V,
                cause_code(fault.cause) if fault is not None else 0, elapsed)
-        self.log.append(row)
+        if self.log is not None:
+            self.log.append(row)
         if self.telemetry is not None:
             self.telemetry.push(row)
         if hook is not None:

@@ -49,6 +49,24 @@ def test_lockstep_runs_virtual_time_fast_and_tracks():
     assert b.cmd.is_safe()                          # vented on the way out
 
 
+def test_lockstep_time_does_not_depend_on_the_wall_clock():
+    """A lockstep run's tick times are k periods exactly, whatever the clock reads when it
+    starts: with the clock's value in them, their rounding (and so the plant's dt) changed
+    from run to run and a seeded batch did not repeat bit for bit."""
+    runs = []
+    for offset in (0.0, 123456.789, 9.87e6):
+        b = FirstOrderBackend().configure({})
+        loop = ControlLoop(b, ScriptedController(), SineReference(50, 250, 1.0),
+                           supervisor=SafetySupervisor(LAX), config=LoopConfig(lockstep=True),
+                           clock=lambda o=offset: o + time.perf_counter())
+        runs.append(loop.run(duration_s=0.5).log.data)
+    t = runs[0][:, COL["deadline_s"]]
+    assert np.array_equal(t, np.arange(len(t)) * 1e-3)
+    for d in runs[1:]:
+        cols = [COL[k] for k in ("deadline_s", "t_sample_s", "force_N", "out_a_V", "out_b_V")]
+        assert np.array_equal(d[:, cols], runs[0][:, cols])
+
+
 def test_realtime_pacing_measured_dt_and_timing_record():
     b, ctrl, loop = _loop(rate_hz=500.0)
     res = loop.run(duration_s=0.5)
