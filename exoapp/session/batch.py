@@ -1,7 +1,10 @@
 """Headless batch runs: one protocol, several virtual subjects, in parallel processes.
 
-Each subject's session runs in a worker process of its own (``spawn``: no state shared with
-the parent, a crash or a kill -9 of one loses nothing of the others), writing its own
+Each subject's session runs in a worker process of its own (no state shared with the
+parent, a crash or a kill -9 of one loses nothing of the others: ``forkserver`` where the
+platform has it - a clean server process imports the session stack once and forks each
+worker from it, instead of every worker importing numpy, scipy and the simulator again,
+~2 s of CPU each here - else ``spawn``), writing its own
 session directory under ``out_dir``. Progress comes back over a queue the parent drains into
 a rich progress display (one bar per subject: set, repetition, state). Ctrl-C reaches every
 worker (same process group): each loop stops, vents, and its recorder closes with outcome
@@ -31,6 +34,12 @@ from exoapp.errors import InputError
 __all__ = ["make_subjects", "run_batch"]
 
 _Q = None
+
+#: what the forkserver imports once for all workers (module doc)
+_PRELOAD = ("exoapp.session.run", "exoapp.session.protocol", "exoapp.session.recorder",
+            "exoapp.sim.plant", "exoapp.control.loop", "exoapp.control.calibration",
+            "exoapp.optimize.inverse", "exoapp.profile.declarative", "scipy.interpolate",
+            "scipy.optimize")
 
 
 def make_subjects(n: int, seed: int = 0, perturb: float = 0.0, body=None):
@@ -125,7 +134,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     # one process per subject (up to twice the CPUs): 3 subjects on 2 cores finish in 1.5x
     # one subject's time instead of 2x with a pool of 2
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
-    ctx = mp.get_context("spawn")
+    ctx = _context()
     q = ctx.Queue(maxsize=1000)
     results: list[dict[str, Any] | None] = [None] * len(subs)
     bars = _Bars(subs, p, show_progress)
@@ -150,6 +159,15 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
         for i, f in enumerate(futs):
             results[i] = f.result()
     return [r for r in results if r is not None]
+
+
+def _context():
+    """The workers' start method (module doc)."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(_PRELOAD))
+    return ctx
 
 
 def _drain(q, bars) -> None:

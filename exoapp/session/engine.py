@@ -188,7 +188,7 @@ class SessionEngine:
         row += self.preds
         plant = self.plant
         if plant is not None:
-            row += list(plant.muscle_forces_total_N)
+            row += plant.muscle_forces_total_N
             row.append(plant.knee_angle_rad)
         else:
             row += [nan] * len(self.names)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from exoapp.sim.kernel import I_Q, I_W
+from exoapp.sim.single_joint import so_single_joint
 from exoapp.sim.state import PlantState
 
 __all__ = ["PlantTruth"]
@@ -15,7 +17,9 @@ __all__ = ["PlantTruth"]
 
 class PlantTruth:
     """Mixin: expects ``mech``, ``chambers``, ``ns``, ``leg``, ``config``, ``true_model``,
-    ``command``, ``t``, ``seq``, ``substeps``, ``_mass0`` and ``_sync()`` on the plant."""
+    ``command``, ``t``, ``seq``, ``substeps``, ``_mass0``, ``_sync()`` and the fused
+    kernel's ``_kernel``/``_dirty`` on the plant (the per-tick read-outs take the knee
+    state straight from a kernel not yet synced: a session reads them every tick)."""
 
     @property
     def intent(self):
@@ -36,15 +40,21 @@ class PlantTruth:
         self._sync()
         return tuple(self.mech.qd)
 
+    def _knee_state(self) -> tuple[float, float]:
+        """(knee angle, knee velocity) now, without syncing a fused kernel."""
+        if self._dirty:
+            S = self._kernel.S
+            return S[I_Q], S[I_W]
+        m = self.mech
+        return m.q[1], m.qd[1]
+
     @property
     def knee_angle_rad(self) -> float:
-        self._sync()
-        return self.mech.q[1]
+        return self._knee_state()[0]
 
     @property
     def knee_velocity_rad_s(self) -> float:
-        self._sync()
-        return self.mech.qd[1]
+        return self._knee_state()[1]
 
     @property
     def rod_position_m(self) -> float:
@@ -116,12 +126,10 @@ class PlantTruth:
         forces = list(ns.forces)
         if self.config.mechanics != "knee":
             return tuple(forces)
-        from exoapp.sim.single_joint import so_single_joint
-
-        self._sync()
         m = self.mech
-        tau = m.tau_muscle[1] + self.impedance_torque_Nm
-        knee = m.q[1]
+        knee, w = self._knee_state()
+        # + the impedance torque (impedance_torque_Nm, here without a kernel sync)
+        tau = m.tau_muscle[1] + (m.k_imp[1] * (knee - m.q_ref[1]) + m.b_imp[1] * w)
         f = so_single_joint([fn(knee) for fn in ns._k_fns], ns._k_h, ns._k_fmax, tau)
         for i, v in zip(ns._k_idx, f):
             forces[i] = v
