@@ -273,3 +273,26 @@ def test_a_virtual_subject_without_a_body_gets_the_protocols_subject_file(tmp_pa
     assert build_subject(p, VirtualSubject()).body == own
     body = load_subject()
     assert build_subject(p, VirtualSubject(body=body)).body == body   # an own body is kept
+
+
+def test_a_seeded_batch_repeats_bit_for_bit(tmp_path):
+    """The same protocol, subjects and seed give the same samples in every run, through
+    the batch's worker processes (the loop's wall-clock-free lockstep time has its own
+    test in tests/control/test_loop.py: this run is too short to show that bug)."""
+    proto = _protocol(tmp_path, """
+[[sets]]
+profile = "table4_set3"
+mode = "direct"
+repetitions = 2
+""")
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert main(["run", str(proto), "--subjects", "2", "--seed", "5", "--out", str(out),
+                     "--quiet", "--no-report"]) == 0
+        runs.append([read_session(d) for d in sorted(out.iterdir()) if d.is_dir()])
+    assert [len(r) for r in runs] == [2, 2]
+    for a, b in zip(*runs):
+        assert a.manifest["outcome"] == b.manifest["outcome"] == "completed"
+        assert a.data.shape == b.data.shape and len(a.data) > 1000
+        assert np.array_equal(a.data, b.data, equal_nan=True)
