@@ -63,7 +63,7 @@ def model(r: Reader, base: Path, ref: str | None):
             warnings.simplefilter("always", ModelWarning)
             m = load_model(path)
     except ExoError as e:
-        raise r.fail("model", str(e), ref) from e
+        raise r.nested("model", e, ref) from e
     notes = [f"model: {w.message}" for w in caught]
     return m, (ref if _as_path(base, ref) is None else str(path)), notes
 
@@ -77,7 +77,7 @@ def subject(r: Reader, base: Path, ref: str | None):
     try:
         return load_subject(path), str(path)
     except ExoError as e:
-        raise r.fail("subject", str(e), ref) from e
+        raise r.nested("subject", e, ref) from e
 
 
 def device(r: Reader, base: Path, ref: str | None):
@@ -89,7 +89,7 @@ def device(r: Reader, base: Path, ref: str | None):
     try:
         return load_device(path), str(path)
     except ExoError as e:
-        raise r.fail("device", str(e), ref) from e
+        raise r.nested("device", e, ref) from e
 
 
 def joints(r: Reader, data: dict) -> tuple[str, ...]:
@@ -207,7 +207,7 @@ def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
             cache = _DISCOVERY[(dirs, mdl.names)] = discover(dirs, muscle_names=mdl.names)
         return cache.get(ref)
     except ExoError as e:
-        raise r.fail(key, str(e), ref) from e
+        raise r.nested(key, e, ref) from e
 
 
 _DISCOVERY: dict = {}

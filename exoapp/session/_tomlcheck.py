@@ -55,6 +55,14 @@ class Reader:
         shown = "" if value is None else f" (value {value!r})"
         return ConfigError(f"{message}{shown}", file=self.source, key=key, value=value)
 
+    def nested(self, key: str, error: Exception, value: object) -> ConfigError:
+        """The file or plugin ``value`` named at ``key`` is itself bad: its own error,
+        which names its file, key and value, after this file's key (``value`` is shown
+        only if that error does not already name it)."""
+        text = str(error)
+        shown = "" if str(value) in text else f" ({value!r})"
+        return ConfigError(f"{text}{shown}", file=self.source, key=key, value=value)
+
     @staticmethod
     def join(prefix: str, key: str) -> str:
         return f"{prefix}.{key}" if prefix else key

@@ -210,6 +210,21 @@ def test_unknown_names_and_bad_plugin_values(tmp_path, demo_data, change, key, v
     _refused(tmp_path, _with(demo_data, **change), key, value, *words)
 
 
+def test_a_bad_subject_file_names_both_files_and_its_own_key(tmp_path, demo_data):
+    """An error inside a file the protocol names (here the subject's) reads as one chain:
+    protocol, its key, the subject file, the subject's key and value - the path is not
+    repeated as a trailing "(value ...)"."""
+    from exoapp.model.subject import DEFAULT_SUBJECT_FILE
+
+    text = Path(DEFAULT_SUBJECT_FILE).read_text(encoding="utf-8")
+    bad = tmp_path / "heavy_knee.toml"
+    bad.write_text(text.replace("damping_Nms_rad = 0.3", "damping_Nms_rad = 50.0"))
+    assert bad.read_text() != text
+    msg = _refused(tmp_path, _with(demo_data, subject="heavy_knee.toml"), "subject", None,
+                   f"key 'subject': {bad}: key 'joints.damping_Nms_rad'", "got 50.0")
+    assert msg.endswith("got 50.0"), msg
+
+
 @pytest.mark.parametrize("change,key,value,words", [
     ({"limits__max_force_N": 5000.0}, "limits.max_force_N", "5000", ("3000",)),
     ({"limits__max_pressure_Pa": 9.0e5}, "limits.max_pressure_Pa", "900000", ("801325",)),
