@@ -297,17 +297,19 @@ class ControlLoop:
         b.write(out)
         end = deadline if cfg.lockstep else self._clock() - self._t0
         fault = sup.fault
-        nan = math.nan
-        row = (index, deadline, start, end, lateness if timing else 0.0, dt, skipped, s.t_s,
-               s.seq, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa, s.rod_position_m,
-               self.rod_velocity_m_s, s.knee_angle_rad,
-               cmd.valve_a_V if cmd is not None else nan,
-               cmd.valve_b_V if cmd is not None else nan, out.valve_a_V, out.valve_b_V,
-               cause_code(fault.cause) if fault is not None else 0, elapsed)
-        if self.log is not None:
-            self.log.append(row)
-        if self.telemetry is not None:
-            self.telemetry.push(row)
+        log, telemetry = self.log, self.telemetry
+        if log is not None or telemetry is not None:
+            nan = math.nan
+            row = (index, deadline, start, end, lateness if timing else 0.0, dt, skipped,
+                   s.t_s, s.seq, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
+                   s.rod_position_m, self.rod_velocity_m_s, s.knee_angle_rad,
+                   cmd.valve_a_V if cmd is not None else nan,
+                   cmd.valve_b_V if cmd is not None else nan, out.valve_a_V, out.valve_b_V,
+                   cause_code(fault.cause) if fault is not None else 0, elapsed)
+            if log is not None:
+                log.append(row)
+            if telemetry is not None:
+                telemetry.push(row)
         if hook is not None:
             hook.after(t, s, cmd, out, (deadline, start, end, lateness), fault)
 
