@@ -121,6 +121,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     from exoapp.model.subject import load_subject
     from exoapp.session.protocol import load_protocol
 
+    ctx = _context()    # a forkserver starts importing now, while the protocol is checked
     p = load_protocol(protocol_path)            # validates everything before any actuation
     body = load_subject(p.subject)
     cohort = _cohort(subjects, seed, perturb, body, with_nominal)
@@ -134,7 +135,6 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     # one process per subject (up to twice the CPUs): 3 subjects on 2 cores finish in 1.5x
     # one subject's time instead of 2x with a pool of 2
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
-    ctx = _context()
     q = ctx.Queue(maxsize=1000)
     results: list[dict[str, Any] | None] = [None] * len(subs)
     bars = _Bars(subs, p, show_progress)
@@ -167,6 +167,9 @@ def _context():
         return mp.get_context("spawn")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(list(_PRELOAD))
+    from multiprocessing import forkserver
+
+    forkserver.ensure_running()     # the server process; it imports _PRELOAD on its own
     return ctx
 
 
