@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 import warnings
 from pathlib import Path
@@ -17,6 +18,7 @@ from types import MappingProxyType
 from typing import Any
 
 from exoapp.errors import ExoError
+from exoapp.profile.registry import ENV_VAR as PROFILE_PATH_VAR
 from exoapp.session._tomlcheck import REQUIRED, Reader
 
 _DATA = Path(__file__).resolve().parent.parent / "data"
@@ -202,9 +204,11 @@ def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
     try:
         if p is not None:
             return load_profile(p, muscle_names=mdl.names)
-        cache = _DISCOVERY.get((dirs, mdl.names))
+        # the search path is the protocol's folders and the environment's (registry.py)
+        at = (dirs, os.environ.get(PROFILE_PATH_VAR, ""), mdl.names)
+        cache = _DISCOVERY.get(at)
         if cache is None:
-            cache = _DISCOVERY[(dirs, mdl.names)] = discover(dirs, muscle_names=mdl.names)
+            cache = _DISCOVERY[at] = discover(dirs, muscle_names=mdl.names)
         return cache.get(ref)
     except ExoError as e:
         raise r.nested(key, e, ref) from e

@@ -60,7 +60,7 @@ class Reader:
         which names its file, key and value, after this file's key (``value`` is shown
         only if that error does not already name it)."""
         text = str(error)
-        shown = "" if str(value) in text else f" ({value!r})"
+        shown = "" if value is None or str(value) in text else f" ({value!r})"
         return ConfigError(f"{text}{shown}", file=self.source, key=key, value=value)
 
     @staticmethod

@@ -4,7 +4,8 @@ Each subject's session runs in a worker process of its own (no state shared with
 parent, a crash or a kill -9 of one loses nothing of the others: ``forkserver`` where the
 platform has it - a clean server process imports the session stack once and forks each
 worker from it, instead of every worker importing numpy, scipy and the simulator again,
-~2 s of CPU each here - else ``spawn``), writing its own
+~2 s of CPU each here - else ``spawn``; each worker takes the parent's environment of the
+moment, not the server's), writing its own
 session directory under ``out_dir``. Progress comes back over a queue the parent drains into
 a rich progress display (one bar per subject: set, repetition, state). Ctrl-C reaches every
 worker (same process group): each loop stops, vents, and its recorder closes with outcome
@@ -84,8 +85,13 @@ def _progress(engine) -> None:
 
 
 def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
-            backend: str | None, emulate: bool = False) -> dict[str, Any]:
+            backend: str | None, emulate: bool = False,
+            environ: dict[str, str] | None = None) -> dict[str, Any]:
     import warnings
+
+    if environ is not None:     # the parent's environment now, not the forkserver's
+        os.environ.clear()      # at its start (e.g. EXOAPP_PROFILE_PATH, CAN_CHANNEL)
+        os.environ.update(environ)
 
     from exoapp.session.protocol import load_protocol
     from exoapp.session.run import run_session
@@ -140,8 +146,9 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     bars = _Bars(subs, p, show_progress)
     with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                              initargs=(q,)) as pool:
+        env = dict(os.environ)
         futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out), realtime,
-                            backend, emulate) for s, k in cohort]
+                            backend, emulate, env) for s, k in cohort]
         try:
             with bars:
                 while not all(f.done() for f in futs):
@@ -169,7 +176,18 @@ def _context():
     ctx.set_forkserver_preload(list(_PRELOAD))
     from multiprocessing import forkserver
 
-    forkserver.ensure_running()     # the server process; it imports _PRELOAD on its own
+    # the server process imports _PRELOAD on its own, before it ignores SIGINT itself: it
+    # starts with SIGINT ignored, so a Ctrl-C then prints no traceback from inside an import
+    # (the workers restore the default handler in _init)
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:          # not the main thread: no handler to change
+        old = None
+    try:
+        forkserver.ensure_running()
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
     return ctx
 
 

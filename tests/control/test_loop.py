@@ -67,6 +67,27 @@ def test_lockstep_time_does_not_depend_on_the_wall_clock():
         assert np.array_equal(d[:, cols], runs[0][:, cols])
 
 
+def test_without_a_tick_log_the_telemetry_still_gets_every_row():
+    class Rows:
+        def __init__(self):
+            self.rows = []
+
+        def push(self, row):
+            self.rows.append(row)
+
+    b = FirstOrderBackend().configure({})
+    tele = Rows()
+    loop = ControlLoop(b, ScriptedController(), SineReference(50, 250, 1.0),
+                       supervisor=SafetySupervisor(LAX), config=LoopConfig(lockstep=True),
+                       telemetry=tele, keep_log=False)
+    res = loop.run(duration_s=0.2)
+    assert res.log is None and loop.log is None
+    assert len(tele.rows) == res.ticks == 200
+    assert all(len(r) == len(FIELDS) for r in tele.rows)
+    assert [r[COL["tick"]] for r in tele.rows] == list(range(200))
+    assert b.cmd.is_safe()
+
+
 def test_realtime_pacing_measured_dt_and_timing_record():
     b, ctrl, loop = _loop(rate_hz=500.0)
     res = loop.run(duration_s=0.5)

@@ -277,8 +277,9 @@ def test_a_virtual_subject_without_a_body_gets_the_protocols_subject_file(tmp_pa
 
 def test_a_seeded_batch_repeats_bit_for_bit(tmp_path):
     """The same protocol, subjects and seed give the same samples in every run, through
-    the batch's worker processes (the loop's wall-clock-free lockstep time has its own
-    test in tests/control/test_loop.py: this run is too short to show that bug)."""
+    the batch's worker processes, here and in another interpreter (the loop's
+    wall-clock-free lockstep time has its own test in tests/control/test_loop.py: this run
+    is too short to show that bug)."""
     proto = _protocol(tmp_path, """
 [[sets]]
 profile = "table4_set3"
@@ -288,11 +289,46 @@ repetitions = 2
     runs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        assert main(["run", str(proto), "--subjects", "2", "--seed", "5", "--out", str(out),
-                     "--quiet", "--no-report"]) == 0
+        args = ["run", str(proto), "--subjects", "2", "--seed", "5", "--out", str(out),
+                "--quiet", "--no-report"]
+        if k == 0:
+            assert main(args) == 0
+        else:       # a fresh interpreter (its own forkserver, hash seed, clock)
+            env = dict(os.environ, PYTHONHASHSEED="12345")
+            assert subprocess.run([sys.executable, "-m", "exoapp.cli", *args], env=env,
+                                  capture_output=True).returncode == 0
         runs.append([read_session(d) for d in sorted(out.iterdir()) if d.is_dir()])
     assert [len(r) for r in runs] == [2, 2]
     for a, b in zip(*runs):
         assert a.manifest["outcome"] == b.manifest["outcome"] == "completed"
         assert a.data.shape == b.data.shape and len(a.data) > 1000
         assert np.array_equal(a.data, b.data, equal_nan=True)
+
+
+def test_batch_workers_take_the_parents_environment_of_the_moment(tmp_path, monkeypatch):
+    """The workers fork from a server started once per process: they must still see the
+    parent's environment at the time of the batch (the profile search path here), as the
+    parent that validated the protocol did."""
+    for name, force in (("a", 150.0), ("b", 250.0)):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "mine.toml").write_text(f"""[profile]
+name = "mine"
+muscle = "rectus_femoris"
+rom_deg = [-90, -45]
+[force]
+formula = "{force}"
+""")
+    proto = _protocol(tmp_path, """
+[[sets]]
+profile = "mine"
+mode = "direct"
+repetitions = 1
+""")
+    for name, force in (("a", 150.0), ("b", 250.0)):
+        monkeypatch.setenv("EXOAPP_PROFILE_PATH", str(tmp_path / name))
+        out = tmp_path / f"out_{name}"
+        assert main(["run", str(proto), "--out", str(out), "--quiet", "--no-report"]) == 0
+        d = read_session(next(p for p in out.iterdir() if p.is_dir()))
+        f = d.column("desired_muscle_force_N")[d.column("state") == State.TRACK]
+        assert len(f) > 100 and np.allclose(f, force)
