@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import positive_float, print_json
+from exoapp.cli._common import nonneg_int, positive_float, print_json
 
 #: how each calibration drives the simulator (a free rod moves; the valve test holds it)
 _SIM_MECHANICS = {"stiction": "free_rod", "viscous": "free_rod", "valve": "clamped"}
@@ -36,7 +36,7 @@ def register(sub) -> None:
     c.add_argument("--out", metavar="FILE.toml", help="merge the result into this file")
     c.add_argument("--realtime", action="store_true", help="run in real time (default: "
                    "lockstep, as fast as the simulator allows)")
-    c.add_argument("--seed", type=int, default=None, help="simulator seed")
+    c.add_argument("--seed", type=nonneg_int, default=None, help="simulator seed")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=_calibrate)
 

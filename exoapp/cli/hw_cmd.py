@@ -24,6 +24,7 @@ import re
 import sys
 import time
 
+from exoapp.cli._common import nonneg_int
 from exoapp.errors import InputError
 
 _FAULT = re.compile(r"^(?P<kind>[a-z_]+)(?::(?P<p>[0-9.]+))?(?:@(?P<start>[0-9.]+))?"
@@ -65,7 +66,7 @@ def register(sub) -> None:
                    help="stop after S seconds (default: run until Ctrl-C)")
     b.add_argument("--fault", action="append", default=[],
                    metavar="KIND[:PROB][@START][+DUR]", help="inject a fault (repeatable)")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--seed", type=nonneg_int, default=0)
     b.set_defaults(func=_can_box)
 
 

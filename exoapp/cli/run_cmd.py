@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from exoapp.cli._common import positive_int
+from exoapp.cli._common import nonneg_int, positive_int
 from exoapp.errors import ExoError, InputError
 
 
@@ -23,7 +23,7 @@ def register(sub) -> None:
                    help="with --backend can: run against the in-process actuator-box "
                         "emulator on python-can's virtual bus (no hardware)")
     p.add_argument("--subjects", type=int, default=1, help="virtual subjects (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the subjects and noise")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the subjects and noise")
     p.add_argument("--perturb", type=float, default=0.0, metavar="SD",
                    help="perturb each subject's true f_max / moment arms (relative SD, "
                         "e.g. 0.15): the controller's model is then wrong")

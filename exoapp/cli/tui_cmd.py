@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+from exoapp.cli._common import nonneg_int
 from exoapp.errors import InputError
 
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
     p.add_argument("--subject", default="S01", help="subject ID (default S01)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="data folder (default: the protocol's recording directory)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulator")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the simulator")
     p.add_argument("--lockstep", action="store_true",
                    help="simulator only: run the loop faster than real time (no timing "
                         "checks), for demos")

@@ -25,6 +25,7 @@ import multiprocessing as mp
 import os
 import queue
 import signal
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -183,9 +184,21 @@ def _context():
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     except ValueError:          # not the main thread: no handler to change
         old = None
+    # and with this process's import path, not the current directory first: the server is
+    # a `python -c` (cwd first on its path) and Python < 3.12 ignores the path it is handed,
+    # so a folder named exoapp where the user stands would be what the workers import
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "PYTHONSAFEPATH")}
+    os.environ["PYTHONSAFEPATH"] = "1"
+    os.environ["PYTHONPATH"] = os.pathsep.join(os.path.abspath(d) if d == "" else d
+                                               for d in sys.path)
     try:
         forkserver.ensure_running()
     finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
         if old is not None:
             signal.signal(signal.SIGINT, old)
     return ctx

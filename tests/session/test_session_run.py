@@ -332,3 +332,21 @@ repetitions = 1
         d = read_session(next(p for p in out.iterdir() if p.is_dir()))
         f = d.column("desired_muscle_force_N")[d.column("state") == State.TRACK]
         assert len(f) > 100 and np.allclose(f, force)
+
+
+def test_a_folder_named_exoapp_where_the_user_stands_is_not_what_the_workers_import(tmp_path):
+    """The batch's forkserver is a `python -c` (the current directory first on its path):
+    it must import this installation, not ./exoapp."""
+    script = Path(sys.executable).with_name("exoapp")
+    if not script.exists():
+        pytest.skip("no exoapp console script beside this interpreter")
+    fake = tmp_path / "exoapp"
+    fake.mkdir()
+    (fake / "__init__.py").write_text('raise SystemExit("the fake exoapp was imported")\n')
+    out = tmp_path / "out"
+    proc = subprocess.run([str(script), "run", "quick_demo", "--out", str(out), "--quiet",
+                           "--no-report"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "fake" not in proc.stdout + proc.stderr
+    assert [read_session(d).manifest["outcome"] for d in out.iterdir()] == ["completed"]
