@@ -239,8 +239,9 @@ def _check(args) -> int:
     from exoapp.profile.check import check_profile
 
     prof = _load(args)
-    if args.angles < 2 or args.speeds < 1:
-        raise InputError("--angles must be >= 2 and --speeds >= 1")
+    if not (2 <= args.angles <= 2000 and 1 <= args.speeds <= 200):
+        raise InputError(f"--angles {args.angles} / --speeds {args.speeds}: must be in "
+                         f"2..2000 and 1..200 (the check solves angles x speeds x 2 cases)")
     rep = check_profile(prof, n_angles=args.angles, n_speeds=args.speeds, **_body(args))
     if args.json:
         print_json({"profile": rep.profile, "origin": rep.origin, "ok": rep.ok,

@@ -30,7 +30,8 @@ def register(sub) -> None:
     p.add_argument("--with-nominal", action="store_true",
                    help="with --perturb: also run each perturbed subject's nominal twin, so "
                         "the report states what the model error costs")
-    p.add_argument("--out", default=None, help="output directory (default sessions/RUN)")
+    p.add_argument("--out", default=None, help="output directory (default: the protocol's "
+                   "recording.directory, relative to here, / DATE-TIME_NAME)")
     p.add_argument("--workers", type=positive_int, default=None, help="parallel processes")
     p.add_argument("--realtime", action="store_true", help="pace the loop in real time")
     p.add_argument("--no-report", action="store_true", help="skip the report")
@@ -74,10 +75,12 @@ def run(args) -> int:
         flag = "" if r["outcome"] == "completed" else "  <--"
         bad += r["outcome"] != "completed"
         print(f"{r['subject']}: {r['outcome']:<12s} {r['sim_time_s']:7.1f} s simulated in "
-              f"{r['wall_s']:6.1f} s  {r['directory']}{flag}")
+              f"{r['wall_s']:6.1f} s  {r['directory'] or '(not recorded)'}{flag}")
         for f in r["faults"]:
             print(f"    fault: {f.get('reason') or f.get('cause')}")
-    if not args.no_report:
+    if not args.no_report and not proto.recording.enabled:
+        print("report: none (the protocol records nothing: recording.enabled = false)")
+    elif not args.no_report:
         from exoapp.session.report import write_report
 
         summary = write_report(out)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exoapp.errors import InputError
 from exoapp.io.channels import Command
 from exoapp.model.device import Device
 from exoapp.model.pneumatics import R_AIR_J_kgK
@@ -143,6 +144,9 @@ def sweep(device: Device, freq_Hz: float = 1.0, amplitude_V: float = 5.0, cycles
           rod_m: float | None = None, dt_s: float = 0.001, seed: int = 0) -> SweepResult:
     """Open-loop effort ``amplitude_V sin(2 pi f t)`` split onto the two valves
     (:meth:`Command.from_effort`) with the rod clamped; the first cycle is discarded."""
+    if not 0.0 < freq_Hz <= 0.1 / dt_s:     # at least 10 samples a cycle
+        raise InputError(f"sweep frequency {freq_Hz!r} Hz: must be in (0, {0.1 / dt_s:g}] Hz "
+                         f"(at least 10 samples a cycle at the {dt_s * 1e3:g} ms step)")
     plant = SimPlant(device, None, _clamped_config(device, rod_m, seed=seed,
                                                    initial_spool_V=CENTRE_VOLTAGE_V))
     n = int(round((cycles + 1) / freq_Hz / dt_s))

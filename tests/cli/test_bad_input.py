@@ -13,6 +13,10 @@ from exoapp.cli import main
     (["track", "--freq", "0"], 2, "--freq"),
     (["track", "--param", "kp=1", "--duration", "1"], 2, "unknown parameter 'kp'"),
     (["track", "--param", "kp_V_N=abc", "--duration", "1"], 2, "kp_V_N"),
+    (["sim", "sweep", "--freq", "5000", "--cycles", "1"], 2, "at least 10 samples a cycle"),
+    (["run", "quick_demo", "--seed", "-5"], 2, "--seed"),
+    (["profile", "check", "table4_set1", "--speeds", "100000000"], 2, "1..200"),
+    (["profile", "check", "table4_set1", "--angles", "1"], 2, "2..2000"),
 ])
 def test_usage_errors_are_one_line(argv, code, words, capsys):
     assert main(argv) == code
@@ -62,3 +66,17 @@ def test_run_refuses_an_out_directory_that_holds_sessions(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "already holds 1 recorded session(s)" in err and len(err.splitlines()) == 1
     assert sorted(p.name for p in (tmp_path / "old").iterdir()) == ["S01"]   # nothing ran
+
+
+def test_run_without_recording_says_there_is_no_report(tmp_path, capsys):
+    from pathlib import Path
+
+    from exoapp.session.protocol import load_protocol
+
+    text = Path(load_protocol("quick_demo").source).read_text(encoding="utf-8")
+    assert "enabled = true" in text
+    proto = tmp_path / "unrecorded.toml"
+    proto.write_text(text.replace("enabled = true", "enabled = false"))
+    assert main(["run", str(proto), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "(not recorded)" in out and "report: none" in out and "recording.enabled" in out
