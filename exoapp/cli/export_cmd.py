@@ -30,6 +30,8 @@ def register(sub) -> None:
                    help="only the tracking samples (state TRACK)")
     p.add_argument("--keep-nan", action="store_true",
                    help="sto: keep rows with NaN (OpenSim's legacy Storage misreads them)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite export files that exist already (else refused)")
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.set_defaults(func=_run)
 
@@ -67,6 +69,7 @@ def _write(args, s) -> list[dict]:
         elif out_suffix == ".sto":
             raise InputError(f"--out {args.out}: a CSV export to a .sto name; use "
                              "--format sto, or a .csv name")
+        _refuse_existing(args, [out])
         written.append({"path": str(out), "rows": export_csv(s, out,
                                                              track_only=args.track_only)})
     else:
@@ -80,12 +83,24 @@ def _write(args, s) -> list[dict]:
                 raise InputError(f"--out {args.out}: one .sto file holds one table; give "
                                  "--which forces or --which angles, or a directory")
             targets = {kinds[0]: Path(args.out)}
+            _refuse_existing(args, targets.values())
         else:
             d = Path(args.out) if args.out else s.directory
-            d.mkdir(parents=True, exist_ok=True)
             targets = {k: d / names[k] for k in kinds}
+            _refuse_existing(args, targets.values())
+            d.mkdir(parents=True, exist_ok=True)
         for k, path in targets.items():
             rows = export_sto(s, path, k, source=args.source, side=args.side,
                               track_only=args.track_only, drop_nan=not args.keep_nan)
             written.append({"path": str(path), "rows": rows, "table": k})
     return written
+
+
+def _refuse_existing(args, paths) -> None:
+    """An export never replaces a file silently: one that exists needs --force."""
+    if args.force:
+        return
+    for path in paths:
+        if Path(path).exists():
+            raise InputError(f"{path} exists already: give --force to overwrite it, or "
+                             f"another --out")

@@ -140,3 +140,14 @@ def test_cli_export(session, tmp_path, capsys):
     # a CSV export into an existing directory writes samples.csv there
     assert main(["export", str(session), "--format", "csv", "--out", str(tmp_path / "sto")]) == 0
     assert (tmp_path / "sto" / "samples.csv").is_file()
+    # an export never replaces a file silently: --force does
+    mine = tmp_path / "mine.csv"
+    mine.write_text("my own data\n")
+    for argv in (["--format", "csv", "--out", str(mine)],
+                 ["--format", "sto", "--which", "forces", "--out", str(tmp_path / "x.sto")],
+                 ["--format", "sto", "--out", str(tmp_path / "sto")]):
+        assert main(["export", str(session), *argv]) == 2
+        assert "exists already" in capsys.readouterr().err
+    assert mine.read_text() == "my own data\n"
+    assert main(["export", str(session), "--format", "csv", "--out", str(mine), "--force"]) == 0
+    assert mine.read_text() != "my own data\n"
