@@ -165,6 +165,15 @@ def _check(key: str, value: object, *, positive: bool = True,
     raise AssertionError  # unreachable
 
 
+#: plausible ranges of a cylinder's file values: (low, high, what a value outside suggests)
+_PLAUSIBLE = {
+    "bore_m": (0.002, 0.5, "a diameter in metres, not mm?"),
+    "rod_m": (0.001, 0.3, "a diameter in metres, not mm?"),
+    "stroke_m": (0.005, 2.0, "metres, not mm?"),
+    "temperature_K": (200.0, 400.0, "kelvin, not deg C?"),
+}
+
+
 @dataclass(frozen=True)
 class CylinderParams:
     """A double-acting cylinder (all SI).
@@ -208,6 +217,11 @@ class CylinderParams:
         if self.rod_m >= self.bore_m:
             _check_fail("rod_m", self.rod_m, f"must be smaller than the bore "
                         f"{self.bore_m!r} m")
+        # unit slips (mm for m, deg C for K) would otherwise pass as a huge or frozen cylinder
+        for key, (lo, hi, hint) in _PLAUSIBLE.items():
+            v = getattr(self, key)
+            if not lo <= v <= hi:
+                _check_fail(key, v, f"must be in [{lo:g}, {hi:g}] ({hint})")
         aa = 0.25 * math.pi * self.bore_m ** 2
         ar = 0.25 * math.pi * self.rod_m ** 2
         object.__setattr__(self, "area_a_m2", aa)

@@ -175,6 +175,10 @@ _BODY_KEYS = ("mass_kg", "height_m")
 _JOINT_KEYS = ("damping_Nms_rad",)
 #: a passive joint viscosity beyond this is a unit or typing error, not a leg
 MAX_JOINT_DAMPING_NMS_RAD = 20.0
+#: plausibility bounds of a person's file values (units slips: cm for m, g for kg)
+HEIGHT_RANGE_M = (0.5, 2.75)
+BODY_MASS_RANGE_KG = (10.0, 400.0)
+MAX_SEGMENT_LENGTH_M = 1.2
 _TOP_KEYS = ("name", "notes", "body", "thigh", "shank", "foot", "joints")
 
 
@@ -249,6 +253,9 @@ def subject_from_dict(data: dict[str, Any], source: str = "<subject>") -> Subjec
     for key in ("thigh", "shank"):
         t = r.table(data, key, _SEGMENT_KEYS)
         length, com, mass, inertia = (r.number(t, key, k) for k in _SEGMENT_KEYS)
+        if length > MAX_SEGMENT_LENGTH_M:
+            raise r.fail(f"{key}.length_m", f"must be <= {MAX_SEGMENT_LENGTH_M:g} m (metres, "
+                         f"not cm?), got {length!r}", length)
         if com >= length:
             raise r.fail(f"{key}.com_m", f"COM must lie inside the segment "
                          f"(0 < com_m < length_m = {length!r}), got {com!r}", com)
@@ -270,6 +277,14 @@ def subject_from_dict(data: dict[str, Any], source: str = "<subject>") -> Subjec
     t = r.table(data, "body", _BODY_KEYS)
     body_mass = r.number(t, "body", "mass_kg")
     height = r.number(t, "body", "height_m")
+    lo, hi = HEIGHT_RANGE_M
+    if not lo <= height <= hi:
+        raise r.fail("body.height_m", f"must be in [{lo:g}, {hi:g}] m (a person's height in "
+                     f"metres, not cm?), got {height!r}", height)
+    lo, hi = BODY_MASS_RANGE_KG
+    if not lo <= body_mass <= hi:
+        raise r.fail("body.mass_kg", f"must be in [{lo:g}, {hi:g}] kg (kilograms, not "
+                     f"grams or pounds?), got {body_mass!r}", body_mass)
     leg_mass = segs["thigh"].mass_kg + segs["shank"].mass_kg + foot.mass_kg
     if body_mass <= leg_mass:
         raise r.fail("body.mass_kg", f"must exceed the leg's mass {leg_mass!r} kg, "

@@ -166,6 +166,8 @@ def mutate(device, section, key, value):
 @pytest.mark.parametrize("section, key, value, dotted, fragment", [
     ("cylinder", "bore_m", -0.02, "cylinder.bore_m", "must be > 0"),
     ("cylinder", "rod_m", 0.5, "cylinder.rod_m", "smaller than the bore"),
+    ("cylinder", "bore_m", 80.0, "cylinder.bore_m", "not mm?"),      # unit slips
+    ("cylinder", "temperature_K", 20.0, "cylinder.temperature_K", "not deg C?"),
     ("cylinder", "bore_mm", 27.0, "cylinder.bore_mm", "unknown key"),
     ("cylinder", "stroke_m", "7 in", "cylinder.stroke_m", "must be a number"),
     ("cylinder", "stroke_m", None, "cylinder.stroke_m", "missing key"),

@@ -92,6 +92,9 @@ BAD = [
     ("joints.damping_Nms_rad", 1e9, "1000000000.0"),
     ("joints.damping_Nms_rad", "0.3", "'0.3'"),
     ("joints.stiffness", 1.0, "1.0"),
+    ("body.height_m", 180.0, "not cm?"),          # unit slips: cm, g, cm
+    ("body.mass_kg", 75000.0, "not grams"),
+    ("thigh.length_m", 50.0, "not cm?"),
 ]
 
 
