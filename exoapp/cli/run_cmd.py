@@ -59,6 +59,7 @@ def run(args) -> int:
     if old:
         raise InputError(f"--out {out} already holds {old} recorded session(s): give "
                          f"a new directory (its report would mix the two runs)")
+    made = not out.exists()
     try:
         results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
                             out_dir=out, realtime=args.realtime, perturb=args.perturb,
@@ -68,8 +69,12 @@ def run(args) -> int:
     except KeyboardInterrupt:
         where = f"; sessions recorded so far are in {out}" if _sessions_in(out) else \
             "; no session had started"
+        _drop_if_empty(out, made)
         print(f"exoapp: interrupted: valves vented{where}", file=sys.stderr)
         return 130
+    except BaseException:           # e.g. a backend that cannot open: nothing was recorded
+        _drop_if_empty(out, made)
+        raise
     bad = 0
     for r in results:
         flag = "" if r["outcome"] == "completed" else "  <--"
@@ -87,6 +92,15 @@ def run(args) -> int:
         print(f"report: {summary.get('report_md') or Path(out) / 'report' / 'report.md'}")
         _print_summary(summary)
     return 0 if not bad else 4
+
+
+def _drop_if_empty(directory: Path, made: bool) -> None:
+    """Remove the output directory this run made if it stayed empty."""
+    try:
+        if made and directory.is_dir() and not any(directory.iterdir()):
+            directory.rmdir()
+    except OSError:
+        pass
 
 
 def _sessions_in(directory: Path) -> int:

@@ -80,3 +80,15 @@ def test_run_without_recording_says_there_is_no_report(tmp_path, capsys):
     assert main(["run", str(proto), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "(not recorded)" in out and "report: none" in out and "recording.enabled" in out
+
+
+def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nidaq" in err
+    assert not out.exists()
+    keep = tmp_path / "mine"                     # a directory the user made stays
+    keep.mkdir()
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(keep), "--quiet"]) == 2
+    assert keep.is_dir()
