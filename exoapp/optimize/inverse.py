@@ -178,18 +178,16 @@ class InverseSolver:
 
     def forces_for_torque(self, q, tau_muscle_act: float) -> list[float]:
         """Predicted muscle forces for a muscle torque at the actuated joint (one
-        constrained joint): the forward static optimization, exact (dual) form."""
-        from exoapp.optimize.static_opt import _solve_1d
+        constrained joint): the forward static optimization, exact (dual) form, in plain
+        Python (per tick in indirect mode); a torque beyond the muscles' capacity saturates
+        every muscle that can produce its sign."""
+        from exoapp.optimize.static_opt import so_single_joint
 
         theta = q[self.act]
-        a = np.zeros(len(self._fmax))
+        arms = [0.0] * len(self._fmax)
         for i, fn in self._row_entries:
-            a[i] = fn(theta)
-        cap_lo = float(np.minimum(a * self.so.f_max, 0).sum())
-        cap_hi = float(np.maximum(a * self.so.f_max, 0).sum())
-        t = min(max(tau_muscle_act, cap_lo), cap_hi)
-        lam = _solve_1d(a, self.so.half_inv_w, self.so.f_max, t)
-        return np.clip(a * self.so.half_inv_w * lam, 0.0, self.so.f_max).tolist()
+            arms[i] = fn(theta)
+        return so_single_joint(arms, self._h, self._fmax, float(tau_muscle_act))
 
     # -- methods -------------------------------------------------------------------------
     def _exact(self, j, f_d, arms, p):

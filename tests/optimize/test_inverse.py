@@ -122,3 +122,26 @@ def test_bad_input(model, kwargs, match):
 def test_actuated_joint_must_be_constrained(model):
     with pytest.raises(InputError, match="constrained"):
         InverseSolver(model, constrained_joints=("hip",), actuated_joint="knee")
+
+
+def test_forces_for_torque_is_the_static_optimum_up_to_and_beyond_capacity(model, leg):
+    """Indirect mode's per-tick forward solve equals the QP of the static optimization,
+    within the muscles' capacity; beyond it every muscle of that sign saturates."""
+    inv = InverseSolver(model, leg)
+    so = StaticOptimizer(model)
+    f_max = np.array([m.f_max_N for m in model.muscles])
+    for knee in np.linspace(-2.0, -0.1, 7):
+        q = [0.0, knee, 0.0]
+        arms = model.moment_arms(q)[1]
+        cap_lo = float(np.minimum(arms * f_max, 0).sum())
+        cap_hi = float(np.maximum(arms * f_max, 0).sum())
+        for tau in np.linspace(0.98 * cap_lo, 0.98 * cap_hi, 9):
+            f = np.array(inv.forces_for_torque(q, tau))
+            ref = so.solve(q, [0.0, tau, 0.0], method="qp").forces_N
+            assert np.allclose(f, ref, atol=1e-3 * max(1.0, abs(tau)))
+            assert float(arms @ f) == pytest.approx(tau, abs=1e-6)
+        for tau, cap, sign in ((2 * cap_lo, cap_lo, -1), (2 * cap_hi, cap_hi, 1)):
+            f = np.array(inv.forces_for_torque(q, tau))
+            assert float(arms @ f) == pytest.approx(cap, rel=1e-9)
+            engaged = arms * sign > 0
+            assert np.allclose(f[engaged], f_max[engaged]) and np.all(f[~engaged] == 0)
