@@ -40,10 +40,9 @@ def _run(args) -> int:
     from exoapp.session.samples import read_session
 
     s = read_session(args.session)
-    if not s.complete:
-        print(f"exoapp: warning: session {s.directory} did not end cleanly or is missing "
-              f"data ({len(s)} rows read, {s.missing_rows} missing, "
-              f"{s.truncated_bytes} torn bytes ignored)", file=sys.stderr)
+    line = s.warning_line()
+    if line:
+        print(f"exoapp: warning: {line} ({len(s)} rows exported)", file=sys.stderr)
     try:
         written = _write(args, s)
     except OSError as e:

@@ -56,6 +56,10 @@ def _run(args) -> int:
                                figures=not args.no_figures)
     except OSError as e:
         raise InputError(f"cannot write the report: {e}") from e
+    for sess in summary["sessions"]:        # damage read past: said on stderr, not only
+        if sess.get("problems"):            # inside report.md
+            print(f"exoapp: warning: session {sess['directory']}: "
+                  + "; ".join(sess["problems"]), file=sys.stderr)
     if args.json:
         print_json(summary)
         return 0

@@ -9,8 +9,8 @@ session per (virtual) subject, each with all the sets). Output directory (defaul
   t-tests between sets and the direct-vs-indirect spread; per session and, for a batch,
   pooled over all sessions ("all subjects", Fig. 30).
 - ``summary.json``: the same numbers, machine-readable: ``{"format": "exoapp-report",
-  "version": 1, "sessions": [{"name", "directory", "complete", "target_muscle", "perturbed",
-  "sets", "ttests", "direct_indirect"}], "combined": {...same keys...}, "figures": [...]}``;
+  "version": 1, "sessions": [{"name", "directory", "complete", "problems", "target_muscle",
+  "perturbed", "sets", "ttests", "direct_indirect"}], "combined": {...same keys...}, "figures": [...]}``;
   ``combined`` equals the only session's numbers for a single session. Keys of a set,
   t-test and direct/indirect entry: see :mod:`exoapp.session.analysis`. ``perturbation``
   (None unless a virtual subject's true model was perturbed): nominal vs perturbed
@@ -63,10 +63,10 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
     """Write the report of the session(s) at ``path`` into ``out_dir``; returns the
     summary (also written as ``summary.json``)."""
     dirs = find_sessions(path)
+    sessions = [read_session(d) for d in dirs]   # a damaged one fails before any output
     out = Path(out_dir) if out_dir is not None else Path(path) / "report"
     out.mkdir(parents=True, exist_ok=True)
     batch = len(dirs) > 1 or Path(path).resolve() != dirs[0].resolve()
-    sessions = [read_session(d) for d in dirs]
     per_session, all_sets = [], []
     groups: dict[str, list] = {"nominal": [], "perturbed": []}
     fig_files: list[str] = []
@@ -78,7 +78,8 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
         all_sets.append(sets)
         res = analyze(sets, pairs, bins, equal_var)
         res.update(name=s.name, directory=str(s.directory), complete=s.complete,
-                   target_muscle=target_muscle(s), n_rows=len(s), perturbed=flag)
+                   target_muscle=target_muscle(s), n_rows=len(s), perturbed=flag,
+                   problems=list(s.problems))
         per_session.append(res)
         if figures:
             fdir = out / s.name if batch else out
@@ -288,6 +289,8 @@ def _markdown(summary: dict, batch: bool) -> str:
     L = ["# exoapp session report", "", f"Input: `{summary['input']}`", ""]
     for s in summary["sessions"]:
         flag = "" if s["complete"] else " (did not end cleanly or data missing)"
+        if s.get("problems"):
+            flag += ": " + "; ".join(s["problems"])
         L.append(f"- `{s['name']}`: target muscle {s['target_muscle']}, "
                  f"{s['n_rows']} samples{flag}")
     srcs = {e["achieved_source"] for s in summary["sessions"] for e in s["sets"]}

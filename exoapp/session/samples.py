@@ -24,7 +24,13 @@ A session directory holds three files:
     ``truncated_bytes``.
 ``events.jsonl``
     One JSON object per line: ``{"t_s": ..., "kind": ..., ...data}``. A torn last line is
-    ignored.
+    ignored; so are lines that are not a JSON object (counted in ``problems``).
+
+A manifest or samples file that cannot be read at all (a directory in its place, no
+permission, bad magic) is a :class:`~exoapp.errors.ConfigError` naming the file. What can
+be read past damage (a torn tail, dropped rows, garbage event lines, an unclean end) is
+returned, and each kind of damage is described in ``SessionData.problems``; the commands
+print :meth:`SessionData.warning_line` on stderr.
 """
 
 from __future__ import annotations
@@ -73,7 +79,9 @@ class SessionData:
     ``complete`` is true only if the recorder closed cleanly and nothing is missing
     (no torn frame, no dropped rows). ``truncated_bytes`` counts the bytes of a torn or
     corrupt tail of ``samples.bin`` that were ignored; ``missing_rows`` the rows the
-    recorder dropped (gaps between frames) or that were not read.
+    recorder dropped (gaps between frames) or that were not read. ``problems`` lists, one
+    short phrase each, what was wrong with the directory as read (an unclean end, a torn
+    tail, missing rows, skipped event lines); empty for an intact, cleanly closed session.
     """
 
     directory: Path
@@ -84,6 +92,13 @@ class SessionData:
     complete: bool = False
     truncated_bytes: int = 0
     missing_rows: int = 0
+    problems: list[str] = field(default_factory=list)
+
+    def warning_line(self) -> str | None:
+        """One line for stderr saying what was wrong with this session, or None."""
+        if not self.problems:
+            return None
+        return f"session {self.directory}: " + "; ".join(self.problems)
 
     @property
     def name(self) -> str:
@@ -113,8 +128,10 @@ class SessionData:
 
 
 def is_session_dir(path) -> bool:
+    """A directory holding a manifest.json or a samples.bin (even a damaged one: reading
+    it then says what is wrong, rather than the directory being skipped quietly)."""
     p = Path(path)
-    return (p / MANIFEST_FILE).is_file() or (p / SAMPLES_FILE).is_file()
+    return (p / MANIFEST_FILE).exists() or (p / SAMPLES_FILE).exists()
 
 
 def read_session(directory) -> SessionData:
@@ -126,28 +143,64 @@ def read_session(directory) -> SessionData:
     if not is_session_dir(d):
         raise InputError(f"'{d}' is not a session directory (no {MANIFEST_FILE} or "
                          f"{SAMPLES_FILE})")
-    manifest = _read_manifest(d / MANIFEST_FILE)
+    problems: list[str] = []
+    mp = d / MANIFEST_FILE
+    manifest = _read_manifest(mp)
+    if not mp.exists():
+        problems.append(f"no {MANIFEST_FILE}")
+    elif manifest.get("ended_cleanly") is not True:
+        outcome = manifest.get("outcome")
+        problems.append("did not end cleanly" + (f" (outcome '{outcome}': killed, or "
+                                                 "still recording)"
+                                                 if outcome == "running" else ""))
     columns: tuple[str, ...] = tuple(manifest.get("columns", ()))
     data = np.empty((0, len(columns)))
     truncated = missing = 0
     sp = d / SAMPLES_FILE
-    if sp.is_file():
+    if sp.exists():
         columns, data, truncated, missing = _read_samples(sp, columns)
+    else:
+        problems.append(f"no {SAMPLES_FILE}")
     appended = manifest.get("rows_appended")
     if isinstance(appended, int) and appended > data.shape[0] + missing:
         missing = appended - data.shape[0]
-    events = _read_events(d / EVENTS_FILE)
+    if truncated:
+        problems.append(f"{SAMPLES_FILE} torn or corrupt after row {data.shape[0]} "
+                        f"({truncated} bytes ignored; the rows before it are used)")
+    if missing:
+        problems.append(f"{missing} rows missing")
+    elif manifest.get("data_complete", True) is not True:
+        problems.append("the recorder lost data (manifest data_complete false)")
+    events, skipped, first_bad, torn_line = _read_events(d / EVENTS_FILE)
+    if skipped:
+        problems.append(f"{EVENTS_FILE}: {skipped} unreadable line"
+                        f"{'s' if skipped > 1 else ''} skipped (first: line {first_bad})")
+    if torn_line:
+        problems.append(f"{EVENTS_FILE}: torn last line ignored")
     complete = (manifest.get("ended_cleanly") is True and truncated == 0 and missing == 0
                 and manifest.get("data_complete", True) is True)
-    return SessionData(d, manifest, columns, data, events, complete, truncated, missing)
+    return SessionData(d, manifest, columns, data, events, complete, truncated, missing,
+                       problems)
+
+
+def _not_a_file(path: Path) -> None:
+    """A session file that exists but is not a regular file (a directory in its place)."""
+    if not path.is_file():
+        what = "a directory" if path.is_dir() else "not a regular file"
+        raise ConfigError(f"{what}, not a readable session file (damaged session "
+                          "directory?)", file=str(path))
 
 
 def _read_manifest(path: Path) -> dict:
-    if not path.is_file():
+    if not path.exists():
         return {}
+    _not_a_file(path)
     try:
         m = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
+    except OSError as e:
+        raise ConfigError(f"unreadable session manifest: {e.strerror or e}",
+                          file=str(path)) from e
+    except ValueError as e:
         raise ConfigError(f"unreadable session manifest: {e}", file=str(path)) from e
     if not isinstance(m, dict):
         raise ConfigError("session manifest is not a JSON object", file=str(path))
@@ -155,7 +208,12 @@ def _read_manifest(path: Path) -> dict:
 
 
 def _read_samples(path: Path, columns: tuple[str, ...]):
-    buf = path.read_bytes()
+    _not_a_file(path)
+    try:
+        buf = path.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"unreadable samples file: {e.strerror or e}",
+                          file=str(path)) from e
     n = len(buf)
     if n < len(FILE_MAGIC) + 4 or buf[:len(FILE_MAGIC)] != FILE_MAGIC:
         if n < len(FILE_MAGIC) + 4 and FILE_MAGIC.startswith(buf[:len(FILE_MAGIC)]):
@@ -197,18 +255,28 @@ def _read_samples(path: Path, columns: tuple[str, ...]):
     return columns, data, truncated, missing
 
 
-def _read_events(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    events = []
-    with open(path, "rb") as f:
-        for line in f:
-            if not line.endswith(b"\n"):
-                break           # torn last line
-            try:
-                ev = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(ev, dict):
-                events.append(ev)
-    return events
+def _read_events(path: Path):
+    """(events, lines skipped, number of the first skipped line, torn last line?)."""
+    if not path.exists():
+        return [], 0, None, False
+    _not_a_file(path)
+    events, skipped, first_bad, torn = [], 0, None, False
+    try:
+        with open(path, "rb") as f:
+            for lineno, line in enumerate(f, 1):
+                if not line.endswith(b"\n"):
+                    torn = True     # torn last line (a killed writer)
+                    break
+                try:
+                    ev = json.loads(line)
+                except ValueError:
+                    ev = None
+                if isinstance(ev, dict):
+                    events.append(ev)
+                elif line.strip():
+                    skipped += 1
+                    first_bad = first_bad or lineno
+    except OSError as e:
+        raise ConfigError(f"unreadable events file: {e.strerror or e}",
+                          file=str(path)) from e
+    return events, skipped, first_bad, torn

@@ -151,3 +151,46 @@ def test_cli_export(session, tmp_path, capsys):
     assert mine.read_text() == "my own data\n"
     assert main(["export", str(session), "--format", "csv", "--out", str(mine), "--force"]) == 0
     assert mine.read_text() != "my own data\n"
+
+
+def _damaged_copy(session, dest, what):
+    import shutil
+
+    shutil.copytree(session, dest)
+    if what in ("manifest.json", "samples.bin"):     # a directory in the file's place
+        (dest / what).unlink()
+        (dest / what).mkdir()
+    elif what == "events":
+        with open(dest / "events.jsonl", "ab") as f:
+            f.write(b'garbage\n{"t_s": 1, "kind": "ok"}\n[1, 2]\n')
+    elif what == "torn":
+        p = dest / "samples.bin"
+        p.write_bytes(p.read_bytes()[:-100])
+    return dest
+
+
+@pytest.mark.parametrize("what", ["manifest.json", "samples.bin"])
+def test_cli_export_unreadable_session_file_is_one_line_error(session, tmp_path, capsys,
+                                                              what):
+    d = _damaged_copy(session, tmp_path / "bad", what)
+    assert main(["export", str(d), "--format", "csv", "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(d / what) in err and "directory" in err
+    assert "Traceback" not in err and not (tmp_path / "o.csv").exists()
+
+
+def test_cli_export_warns_of_torn_tail_and_garbage_events(session, tmp_path, capsys):
+    d = _damaged_copy(session, tmp_path / "ev", "events")
+    assert main(["export", str(d), "--format", "csv", "--out", str(tmp_path / "e.csv")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("exoapp: warning:")
+    assert "events.jsonl: 2 unreadable lines skipped" in err
+    assert [e["kind"] for e in read_session(d).events][-1] == "ok"
+    d = _damaged_copy(session, tmp_path / "torn", "torn")
+    assert main(["export", str(d), "--format", "csv", "--out", str(tmp_path / "t.csv")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "samples.bin torn or corrupt after row" in err
+    # an intact, cleanly closed session: no warning
+    assert main(["export", str(session), "--format", "csv", "--out",
+                 str(tmp_path / "ok.csv")]) == 0
+    assert capsys.readouterr().err == ""

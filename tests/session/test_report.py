@@ -247,3 +247,39 @@ def test_report_errors(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "no such directory" in capsys.readouterr().err
     assert main(["report", str(tmp_path), "--pairs", "1:5"]) == 2
+
+
+def _one_set_session(directory):
+    write_session(directory, [SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3])])
+    return directory
+
+
+@pytest.mark.parametrize("what", ["manifest.json", "samples.bin"])
+def test_report_unreadable_session_file_is_one_line_error(tmp_path, capsys, what):
+    d = _one_set_session(tmp_path / "s")
+    (d / what).unlink()
+    (d / what).mkdir()                            # a directory in the file's place
+    for path in (d, tmp_path):                    # the session, and as part of a batch
+        assert main(["report", str(path), "--no-figures"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(d / what) in err and "directory" in err
+    assert not (d / "report").exists() and not (tmp_path / "report").exists()
+
+
+def test_report_warns_on_stderr_of_torn_tail_and_garbage_events(tmp_path, capsys):
+    d = _one_set_session(tmp_path / "s")
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    assert main(["report", str(d), "--out", str(rec), "--no-figures"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    p = d / "samples.bin"
+    p.write_bytes(p.read_bytes() + b"EXFR\x10\x00")           # a torn frame after the data
+    with open(d / "events.jsonl", "ab") as f:
+        f.write(b"garbage\n")
+    assert main(["report", str(d), "--out", str(rec), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    (line,) = [ln for ln in err.splitlines() if "warning" in ln]
+    assert "samples.bin torn or corrupt" in line and "events.jsonl: 1 unreadable line" in line
+    summary = json.loads((rec / "summary.json").read_text())
+    assert summary["combined"]["sets"]                          # the data before still used
+    assert "samples.bin torn" in (rec / "report.md").read_text()
