@@ -141,8 +141,9 @@ def register(sub) -> None:
 
 
 def _load(args):
-    from exoapp.profile.registry import load_profile
+    from exoapp.profile.registry import check_profile_dirs, load_profile
 
+    check_profile_dirs(args.profile_dir, env=False)   # given, even if NAME is a file
     return load_profile(args.name, args.profile_dir)
 
 

@@ -20,6 +20,9 @@ files (not starting with ``_``) are Python modules: every :class:`Profile` subcl
 in the module (or those listed in its ``PROFILES``) is a profile. A Python profile is code,
 trusted like any installed package; a declarative profile is data. A file that fails to
 load or import is reported as a :class:`LoadProblem` and skipped; discovery never fails.
+A ``--profile-dir`` or ``EXOAPP_PROFILE_PATH`` entry that is not a directory is a problem
+of :func:`discover` too (``exoapp profile list`` shows it), but looking a profile up by
+name (:func:`load_profile`, the protocol) refuses it: :func:`check_profile_dirs`.
 """
 
 from __future__ import annotations
@@ -36,11 +39,12 @@ from importlib import metadata
 from pathlib import Path
 from typing import Iterable
 
-from exoapp.errors import ExoError, ProfileError
+from exoapp.errors import ExoError, InputError, ProfileError
 from exoapp.profile.api import Profile
 
 __all__ = ["ENV_VAR", "ENTRY_POINT_GROUP", "ProfileEntry", "LoadProblem", "Discovery",
-           "shipped_profile_dir", "profile_dirs", "discover", "load_profile",
+           "shipped_profile_dir", "profile_dirs", "check_profile_dirs", "discover",
+           "load_profile",
            "load_profile_file", "default_muscle_names"]
 
 ENV_VAR = "EXOAPP_PROFILE_PATH"
@@ -134,6 +138,21 @@ def profile_dirs(extra: Iterable[str | Path] = ()) -> list[tuple[Path, str]]:
     if shipped is not None:
         add(shipped, "shipped")
     return out
+
+
+def check_profile_dirs(extra: Iterable[str | Path] = (), *, env: bool = True) -> None:
+    """Refuse (:class:`InputError`, one line naming the option or variable and the path) a
+    ``--profile-dir`` or, with ``env``, an ``EXOAPP_PROFILE_PATH`` entry that does not
+    exist or is not a directory: a typo there would otherwise only show as "unknown
+    profile" (or a shipped profile of the same name silently used instead)."""
+    for d, how in profile_dirs(extra):
+        if how == "shipped" or (how == ENV_VAR and not env) or d.is_dir():
+            continue
+        what = "not a directory" if d.exists() else "no such directory"
+        if how == ENV_VAR:
+            raise InputError(f"{ENV_VAR} entry '{d}': {what} ({ENV_VAR} lists profile "
+                             f"directories separated by '{os.pathsep}')")
+        raise InputError(f"--profile-dir {d}: {what}")
 
 
 def discover(extra_dirs: Iterable[str | Path] = (), *, entry_points: bool = True,
@@ -231,6 +250,7 @@ def load_profile(name_or_path: str | Path, extra_dirs: Iterable[str | Path] = ()
                                f"({', '.join(x.name for x in profiles)}): give FILE.py:NAME",
                                file=str(p))
         return profiles[0]
+    check_profile_dirs(extra_dirs)
     return discover(extra_dirs, muscle_names=muscle_names).get(text)
 
 

@@ -198,9 +198,11 @@ def _check_pi_gains(params) -> None:
 
 
 def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
-    from exoapp.profile.registry import discover, load_profile
+    from exoapp.profile.registry import check_profile_dirs, discover, load_profile
 
     p = _as_path(Path(r.source).parent, ref)
+    if p is None:   # looked up by name: a bad EXOAPP_PROFILE_PATH entry is the user's
+        check_profile_dirs(dirs)    # environment, not this key (protocol dirs: checked)
     try:
         if p is not None:
             return load_profile(p, muscle_names=mdl.names)

@@ -92,3 +92,12 @@ def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, caps
     keep.mkdir()
     assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(keep), "--quiet"]) == 2
     assert keep.is_dir()
+
+
+def test_run_refuses_a_bad_profile_path_entry(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("EXOAPP_PROFILE_PATH", str(tmp_path / "nowhere"))
+    out = tmp_path / "out"
+    assert main(["run", "quick_demo", "--out", str(out), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "EXOAPP_PROFILE_PATH entry" in err
+    assert str(tmp_path / "nowhere") in err and not out.exists()

@@ -124,3 +124,22 @@ def test_new_toml_and_python(capsys, tmp_path):
 def test_usage_error_is_one_line(capsys):
     rc, _, err = run(capsys, "check")
     assert rc == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_a_bad_profile_dir_or_path_entry_is_refused_naming_it(capsys, tmp_path, monkeypatch):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for action in ("check", "preview", "show"):
+        for bad, what in ((tmp_path / "nowhere", "no such directory"),
+                          (a_file, "not a directory")):
+            rc, _, err = run(capsys, action, "table4_set1", "--profile-dir", str(bad))
+            line = one_error_line(err)
+            assert rc == 2 and f"--profile-dir {bad}: {what}" in line, line
+    monkeypatch.setenv(ENV_VAR, f"{tmp_path}:{tmp_path / 'nowhere'}")
+    for action in ("check", "preview", "show"):
+        rc, _, err = run(capsys, action, "table4_set1")
+        line = one_error_line(err)
+        assert rc == 2 and f"{ENV_VAR} entry '{tmp_path / 'nowhere'}'" in line, line
+    # `profile list` is where the search path is diagnosed: a warning, not an error
+    rc, out, err = run(capsys, "list")
+    assert rc == 0 and "table4_set1" in out and "nowhere" in err

@@ -156,3 +156,16 @@ def test_entry_points(no_env, fake_distribution):
                for p in d.problems)
     assert any("ep_alpha" in str(p) and "taken" in str(p) for p in d.problems)
     assert load_profile("ep_beta").desired(ProfileState(-math.pi / 2)).force_N == 222.0
+
+
+def test_lookup_by_name_refuses_a_bad_search_path_entry(no_env, monkeypatch, tmp_path):
+    from exoapp.errors import InputError
+
+    t = put(tmp_path, "x.toml", TOML.format(name="x", force="42"))
+    with pytest.raises(InputError, match=r"--profile-dir .*nowhere: no such directory"):
+        load_profile("table4_set1", [tmp_path / "nowhere"])
+    monkeypatch.setenv(ENV_VAR, str(t))
+    with pytest.raises(InputError, match=rf"{ENV_VAR} entry '{t}': not a directory"):
+        load_profile("table4_set1")
+    assert load_profile(str(t)).name == "x"       # a file path does not search
+    assert any(str(t) in str(p) for p in discover(entry_points=False).problems)  # no raise

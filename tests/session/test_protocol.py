@@ -326,3 +326,13 @@ def test_profile_from_file_and_profile_dirs(tmp_path, demo_data):
              "vasti.toml", "rectus_femoris")
     _refused(tmp_path, _with(demo_data, profile_dirs=["nowhere"]), "profile_dirs[0]",
              "nowhere")
+
+
+def test_a_bad_profile_path_entry_is_refused_naming_the_variable(tmp_path, monkeypatch):
+    from exoapp.errors import InputError
+    from exoapp.profile.registry import ENV_VAR
+
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "nowhere"))
+    with pytest.raises(InputError, match=rf"{ENV_VAR} entry '{tmp_path / 'nowhere'}': no "
+                                         "such directory"):
+        load_protocol("quick_demo", check_feasibility=False)
