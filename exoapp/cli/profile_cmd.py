@@ -147,7 +147,12 @@ def _load(args):
     return load_profile(args.name, args.profile_dir)
 
 
-def _params(args) -> dict[str, float]:
+def _params(args, prof=None) -> dict[str, float]:
+    """--param NAME=VALUE overrides; with ``prof``, each checked against its declared
+    parameters (an unknown name or a value out of range is bad input, exit 2 - not a
+    failing check, exit 3)."""
+    from exoapp.errors import ProfileError
+
     out = {}
     for text in args.param:
         k, eq, v = (x.strip() for x in text.partition("="))
@@ -157,15 +162,20 @@ def _params(args) -> dict[str, float]:
             value = math.nan
         if not eq or not k or not math.isfinite(value):
             raise InputError(f"--param '{text}': expected NAME=NUMBER")
+        if prof is not None:
+            try:
+                prof.param_values({k: value})
+            except ProfileError as e:
+                raise InputError(f"--param '{text}': {e}") from e
         out[k] = value
     return out
 
 
-def _body(args) -> dict:
+def _body(args, prof=None) -> dict:
     return dict(model=args.model, subject=None if args.massless else (args.subject or
                                                                        "default"),
                 device=None if args.no_device else (args.device or "default"),
-                params=_params(args), hip_rad=args.hip, ankle_rad=args.ankle,
+                params=_params(args, prof), hip_rad=args.hip, ankle_rad=args.ankle,
                 constrained_joints=args.joints)
 
 
@@ -243,7 +253,8 @@ def _check(args) -> int:
     if not (2 <= args.angles <= 2000 and 1 <= args.speeds <= 200):
         raise InputError(f"--angles {args.angles} / --speeds {args.speeds}: must be in "
                          f"2..2000 and 1..200 (the check solves angles x speeds x 2 cases)")
-    rep = check_profile(prof, n_angles=args.angles, n_speeds=args.speeds, **_body(args))
+    rep = check_profile(prof, n_angles=args.angles, n_speeds=args.speeds,
+                        **_body(args, prof))
     if args.json:
         print_json({"profile": rep.profile, "origin": rep.origin, "ok": rep.ok,
                     "model": rep.model, "subject": rep.subject, "device": rep.device,
@@ -269,7 +280,7 @@ def _preview(args) -> int:
     if args.rep < 0 or args.set_index < 0:
         raise InputError("--rep and --set must be >= 0")
     data = preview_data(prof, velocities_rad_s=vels, repetition=args.rep,
-                        set_index=args.set_index, **_body(args))
+                        set_index=args.set_index, **_body(args, prof))
     if args.plot:
         from exoapp.profile.plot import plot_preview
 

@@ -75,8 +75,15 @@ def test_check(capsys):
     assert rc == 0 and data["ok"] and data["device"] is None and data["subject"] is None
     rc, _, err = run(capsys, "check", "example_two_muscle")
     assert rc == 3 and "one target muscle" in one_error_line(err)
+    # a --param the profile does not declare, or outside its declared range, is bad input
+    # naming the option (2), not a profile that fails its check (3)
     rc, _, err = run(capsys, "check", "example_eccentric", "--param", "base_N=9000")
-    assert rc == 3 and "outside its range" in one_error_line(err)
+    line = one_error_line(err)
+    assert rc == 2 and "--param 'base_N=9000'" in line and "outside its range" in line
+    for action in ("check", "preview"):
+        rc, _, err = run(capsys, action, "table4_set1", "--param", "unknown=1")
+        line = one_error_line(err)
+        assert rc == 2 and "--param 'unknown=1'" in line and "unknown parameter" in line
     rc, _, err = run(capsys, "check", "example_eccentric", "--param", "base_N")
     assert rc == 2 and "expected NAME=NUMBER" in one_error_line(err)
     rc, _, err = run(capsys, "check", "table4_set1", "--device", "nowhere.toml")
