@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from exoapp.cli._common import (add_body_args, add_device_arg, finite_float, load_body,
                                 load_device_arg, print_json)
@@ -21,7 +22,10 @@ def register(sub) -> None:
                    help="knee velocities (rad/s, comma separated)")
     b.add_argument("--knee-range", default=f"{-math.pi / 2},{-math.pi / 4}",
                    help="knee range low,high (rad)")
-    b.add_argument("--out", required=True, help="bank file to write (JSON)")
+    b.add_argument("--out", required=True,
+                   help="bank file to write (JSON); refused if it exists, unless --overwrite")
+    b.add_argument("--overwrite", action="store_true",
+                   help="replace --out if it exists already (--force is the bank's force)")
     b.add_argument("--json", action="store_true")
     add_body_args(b)
     add_device_arg(b)
@@ -65,12 +69,21 @@ def _build(args) -> int:
     kr = _floats(args.knee_range, "--knee-range")
     if len(kr) != 2:
         raise InputError(f"--knee-range '{args.knee_range}': expected low,high")
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError(f"--out {args.out}: a directory; give the bank file's name")
+    if out.exists() and not args.overwrite:   # checked before the (slow) build
+        raise InputError(f"{args.out} exists already: give --overwrite to replace it, or "
+                         "another --out")
     fn, pname, pdigest = _profile_source(args, model)
     solver = InverseSolver(model, leg, constrained_joints=args.joints)
     key = BankKey(model.digest, digest_of(leg.subject.to_dict()), device_hash(device), pdigest)
     bank = build_bank(solver, device.linkage, args.muscle, fn, key, tuple(kr), vels,
                       profile_name=pname)
-    save_bank(bank, args.out)
+    try:
+        save_bank(bank, args.out)
+    except OSError as e:
+        raise InputError(f"--out {args.out}: cannot write: {e.strerror or e}") from e
     if args.json:
         print_json(bank.to_json())
     else:

@@ -3,8 +3,9 @@
 Prints the transition table (trigger, source, dest, guards, actions) and the actuator
 action of every state. ``--out FILE`` writes the diagram, its format chosen by the suffix:
 ``.md`` (mermaid in a Markdown fence, renders on GitHub), ``.mmd`` (raw mermaid
-``stateDiagram-v2``) or ``.dot`` (Graphviz; ``dot -Tsvg FILE.dot``). Without ``--out`` the
-diagram follows the table on stdout (``--format``, default mermaid).
+``stateDiagram-v2``) or ``.dot`` (Graphviz; ``dot -Tsvg FILE.dot``); a FILE that exists
+already is refused unless ``--force``. Without ``--out`` the diagram follows the table on
+stdout (``--format``, default mermaid).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ def register(sub) -> None:
                    help="write the diagram here (format from the suffix)")
     d.add_argument("--format", choices=("mermaid", "markdown", "dot"), default=None,
                    help="diagram format (default: from --out's suffix, else mermaid)")
+    d.add_argument("--force", action="store_true",
+                   help="overwrite --out if it exists already (else refused)")
     d.set_defaults(func=_diagram)
 
 
@@ -37,6 +40,14 @@ def _diagram(args) -> int:
             raise InputError(f"--out {args.out}: unknown suffix {suffix or '(none)'!r}; "
                              f"use .md, .mmd or .dot (or give --format)")
         fmt = _SUFFIX_FORMAT[suffix]
+    if args.out is not None:
+        out = Path(args.out)
+        if out.is_dir():
+            raise InputError(f"--out {args.out}: a directory; give a file name "
+                             "(.md, .mmd or .dot)")
+        if out.exists() and not args.force:
+            raise InputError(f"{args.out} exists already: give --force to overwrite it, "
+                             "or another --out")
     text = render(fmt or "mermaid")
     print(table_text(), end="")
     if args.out is None:

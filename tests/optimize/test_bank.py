@@ -66,3 +66,13 @@ def test_bank_cli(tmp_path, capsys):
     assert main(["bank", "build", "--force", "375", "--out", str(out),
                  "--velocities", "a,b"]) == 2
     assert "--velocities" in capsys.readouterr().err
+    # an existing file is never replaced silently (checked before the build)
+    before = out.read_text()
+    assert main(["bank", "build", "--force", "300", "--out", str(out),
+                 "--velocities", "0,0.3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(out) in err and "--overwrite" in err
+    assert out.read_text() == before
+    assert main(["bank", "build", "--force", "300", "--out", str(out),
+                 "--velocities", "0,0.3", "--overwrite"]) == 0
+    assert out.read_text() != before

@@ -349,6 +349,19 @@ def test_cli_diagram_bad_suffix(tmp_path, capsys):
     assert err.count("\n") == 1 and ".txt" in err
 
 
+def test_cli_diagram_never_overwrites_a_file_silently(tmp_path, capsys):
+    mine = tmp_path / "notes.md"
+    mine.write_text("my own notes\n")
+    assert main(["session", "diagram", "--out", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(mine) in err and "--force" in err
+    assert mine.read_text() == "my own notes\n"
+    assert main(["session", "diagram", "--out", str(tmp_path), "--format", "dot"]) == 2
+    assert "a directory" in capsys.readouterr().err
+    assert main(["session", "diagram", "--out", str(mine), "--force"]) == 0
+    assert "```mermaid" in mine.read_text()
+
+
 # ------------------------------------------------------------------------------ property
 _NEEDS_CAL = (S.DITHER, S.WAIT_EMG, S.TRACK)
 
