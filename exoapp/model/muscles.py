@@ -248,8 +248,15 @@ def _build(data: dict, src: str, digest: str) -> MuscleModel:
         if not isinstance(r, list) or len(r) != 2:
             raise ModelError("must be [low, high]", file=src, key=key, value=r)
         lo, hi = (_num(x, src, key) for x in r)
+        if max(abs(lo), abs(hi)) > 2 * math.pi:
+            raise ModelError(f"[{lo:g}, {hi:g}]: a bound beyond +-2 pi rad (+-360 deg) is "
+                             f"not a plausible joint angle; it looks like degrees (in "
+                             f"radians that is "
+                             f"[{math.radians(lo):.4g}, {math.radians(hi):.4g}])",
+                             file=src, key=key, value=r)
         if not lo < hi:
-            raise ModelError("low must be below high", file=src, key=key, value=r)
+            raise ModelError(f"[{lo:g}, {hi:g}]: low must be below high", file=src,
+                             key=key, value=r)
         ranges[jn] = (lo, hi)
     mtab = data.get("muscles")
     if not isinstance(mtab, dict) or not mtab:

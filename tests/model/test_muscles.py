@@ -82,6 +82,20 @@ def test_malformed_model_names_file_and_key(tmp_path, edit, key):
     assert str(p) in msg and key in msg and "\n" not in msg
 
 
+@pytest.mark.parametrize("rng", ["[-150, 10]", "[-2.0, 7.0]", "[-120.0, 0.0]"])
+def test_a_joint_range_in_degrees_is_refused_with_a_hint(tmp_path, rng):
+    p = _write(tmp_path, BASE.replace("knee = { range_rad = [-2.0, 0.0] }",
+                                      f"knee = {{ range_rad = {rng} }}"))
+    with pytest.raises(ModelError) as e:
+        load_model(p)
+    msg = str(e.value)
+    assert str(p) in msg and "joints.knee.range_rad" in msg and "\n" not in msg
+    assert "looks like degrees" in msg and "2 pi" in msg
+    # a range at the edge of the plausible still loads
+    ok = _write(tmp_path, BASE.replace("[-2.0, 0.0]", "[-6.28, 0.0]"))
+    assert load_model(ok).joint_ranges_rad["knee"] == (-6.28, 0.0)
+
+
 def test_model_file_errors(tmp_path):
     with pytest.raises(ModelError, match="cannot read"):
         load_model(tmp_path / "missing.toml")
