@@ -9,7 +9,11 @@ moment, not the server's), writing its own
 session directory under ``out_dir``. Progress comes back over a queue the parent drains into
 a rich progress display (one bar per subject: set, repetition, state). Ctrl-C reaches every
 worker (same process group): each loop stops, vents, and its recorder closes with outcome
-``interrupted``; the parent waits for them and reports where the data is.
+``interrupted``; the parent sets the batch's stop event (a worker that missed the signal -
+still starting, or only the parent was signalled - stops its session at its next progress
+report the same way; one not started yet does not start), waits for them all and reports
+where the data is. The pool starts with SIGINT deferred, so an interrupt never leaves
+workers starting without the parent waiting for them.
 
 Subjects: :func:`exoapp.sim.subject.generate_subjects` with the protocol's body (the
 controller's subject file: "true model equals the controller's"), differing by seed, motor
@@ -31,11 +35,13 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from exoapp.errors import InputError
+from exoapp.errors import ExoError, InputError
 
 __all__ = ["make_subjects", "run_batch"]
 
 _Q = None
+_STOP = None            # the batch's stop event (a worker's copy)
+_SIGINT_SEEN = False    # a SIGINT reached this worker while it waited for its session
 
 #: what the forkserver imports once for all workers (module doc)
 _PRELOAD = ("exoapp.session.run", "exoapp.session.protocol", "exoapp.session.recorder",
@@ -68,13 +74,36 @@ def _cohort(n: int, seed: int, perturb: float, body, with_nominal: bool) -> list
     return [pair for k, s in subs for pair in ((s, k), (twins[k], k))]
 
 
-def _init(q) -> None:
-    global _Q
-    _Q = q
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+class _NotStarted(Exception):
+    """A worker's session did not start: the batch was interrupted first."""
+
+
+def _init(q, stop=None) -> None:
+    global _Q, _STOP
+    _Q, _STOP = q, stop
+    # between sessions a Ctrl-C is only noted: a KeyboardInterrupt while the worker waits
+    # for its task printed a traceback from multiprocessing's queue
+    signal.signal(signal.SIGINT, _note_sigint)
+    if hasattr(signal, "pthread_sigmask"):     # a spawned worker inherits the start's mask
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _note_sigint(signum, frame) -> None:
+    global _SIGINT_SEEN
+    _SIGINT_SEEN = True
+
+
+def _stop_requested() -> bool:
+    return _SIGINT_SEEN or (_STOP is not None and _STOP.is_set())
 
 
 def _progress(engine) -> None:
+    if _STOP is not None and _STOP.is_set() and not getattr(engine, "_stop_sent", False):
+        # the batch was interrupted (a Ctrl-C this worker missed while it started, or a
+        # SIGINT to the parent alone): stop as a Ctrl-C does - the loop vents, the
+        # recording closes as interrupted
+        engine._stop_sent = True
+        os.kill(os.getpid(), signal.SIGINT)
     if _Q is None:
         return
     ctx = engine.ctx
@@ -94,7 +123,7 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
         os.environ.clear()      # at its start (e.g. EXOAPP_PROFILE_PATH, CAN_CHANNEL)
         os.environ.update(environ)
 
-    from exoapp.session.protocol import load_protocol
+    from exoapp.session.protocol import backend_option_error, load_protocol
     from exoapp.session.run import run_session
 
     warnings.simplefilter("ignore")
@@ -111,8 +140,21 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
         engine.subject_name = subject.name
         _progress(engine)
 
-    res = run_session(p, subject=subject, seed=seed, out_dir=out_dir, realtime=realtime,
-                      progress=named)
+    # a Ctrl-C from here on stops the session (the loop vents, the recording is kept);
+    # one noted before it, or the batch's stop event, means it does not start
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        if _stop_requested():
+            raise _NotStarted(f"{subject.name}: interrupted before the session started")
+        res = run_session(p, subject=subject, seed=seed, out_dir=out_dir, realtime=realtime,
+                          progress=named)
+    except ExoError as e:   # a backend's option error names the protocol's key
+        err = backend_option_error(e, p)
+        if err is e:
+            raise
+        raise err from e
+    finally:
+        signal.signal(signal.SIGINT, _note_sigint)
     return dataclasses.asdict(res)
 
 
@@ -143,29 +185,41 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     # one subject's time instead of 2x with a pool of 2
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
     q = ctx.Queue(maxsize=1000)
+    stop = ctx.Event()
     results: list[dict[str, Any] | None] = [None] * len(subs)
     bars = _Bars(subs, p, show_progress)
-    with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
-                             initargs=(q,)) as pool:
-        env = dict(os.environ)
-        futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out), realtime,
-                            backend, emulate, env) for s, k in cohort]
-        try:
-            with bars:
-                while not all(f.done() for f in futs):
-                    _drain(q, bars)
-                    time.sleep(0.1)
+    pool, futs = None, []
+    try:
+        # no Ctrl-C inside the pool's start: interrupted there, this process dropped the
+        # queue the workers were still unpickling (a worker's FileNotFoundError traceback)
+        # and never waited for them; a Ctrl-C meanwhile is raised when the pool is up
+        with _sigint_deferred():
+            pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
+                                       initargs=(q, stop))
+            env = dict(os.environ)
+            futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out),
+                                realtime, backend, emulate, env) for s, k in cohort]
+        with bars:
+            while not all(f.done() for f in futs):
                 _drain(q, bars)
-        except KeyboardInterrupt:
-            # the workers got the same SIGINT: they vent, close their recordings and return
-            for f in futs:
-                try:
-                    f.result(timeout=30)
-                except Exception:
-                    pass
-            raise
-        for i, f in enumerate(futs):
-            results[i] = f.result()
+                time.sleep(0.1)
+            _drain(q, bars)
+    except KeyboardInterrupt:
+        # workers in a session got the same SIGINT (same process group): they vent, close
+        # their recordings and return; the stop event stops those that missed it (still
+        # starting, or only this process was signalled) and those not started yet
+        stop.set()
+        for f in futs:
+            try:
+                f.result(timeout=30)
+            except Exception:
+                pass
+        raise
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
+    for i, f in enumerate(futs):
+        results[i] = f.result()
     return [r for r in results if r is not None]
 
 
@@ -202,6 +256,29 @@ def _context():
         if old is not None:
             signal.signal(signal.SIGINT, old)
     return ctx
+
+
+class _sigint_deferred:
+    """A SIGINT during the block is only noted (the main thread's handler; elsewhere the
+    block changes nothing) and raised as KeyboardInterrupt at its end."""
+
+    def __enter__(self):
+        self._old, self.seen = None, False
+        try:
+            self._old = signal.signal(signal.SIGINT, self._note)
+        except ValueError:      # not the main thread
+            pass
+        return self
+
+    def _note(self, signum, frame) -> None:
+        self.seen = True
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            if self.seen and exc[0] is None:
+                raise KeyboardInterrupt
+        return False
 
 
 def _drain(q, bars) -> None:

@@ -139,6 +139,7 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
         apply_realtime_settings(n - 1 if n > 1 else None, spec.rt_priority)
     ring = SharedRing(capacity, len(TELEMETRY_FIELDS), name=ring_name)
     result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
+    p = None
     try:
         p = load_protocol(spec.protocol, check_feasibility=False)
         if spec.backend and spec.backend != p.backend:
@@ -154,6 +155,10 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
                           abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
         result = dataclasses.asdict(res)
     except Exception as e:  # reported to the UI, never a traceback on its screen
+        if p is not None:   # a backend's option error names the protocol's key
+            from exoapp.session.protocol import backend_option_error
+
+            e = backend_option_error(e, p)
         result["error"] = f"{type(e).__name__}: {e}"
     finally:
         try:

@@ -61,7 +61,8 @@ from exoapp.session.codes import Mode
 from exoapp.session.states import SessionContext
 
 __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec", "Protocol",
-           "load_protocol", "protocol_from_dict", "protocol_to_dict", "PROTOCOLS_DIR"]
+           "load_protocol", "protocol_from_dict", "protocol_to_dict", "PROTOCOLS_DIR",
+           "backend_option_error"]
 
 #: the shipped protocols (top of the checkout, like ``profiles/``)
 PROTOCOLS_DIR = Path(__file__).resolve().parent.parent.parent / "protocols"
@@ -193,6 +194,32 @@ def load_protocol(path: str | Path, *, check_feasibility: bool = True) -> Protoc
     return protocol_from_dict(data, source=str(p.resolve()),
                               digest=hashlib.sha256(raw).hexdigest()[:16],
                               check_feasibility=check_feasibility)
+
+
+def backend_option_error(e: BaseException, p: Protocol) -> BaseException:
+    """``e`` as the protocol's user should read it: a backend (or the simulator) checks the
+    options the protocol's ``[backend_options]`` passed it and names them by its own keys
+    (``backend.X``, and ``sim.X`` for a plant option) - keys that exist nowhere for the
+    user. One of those, about an option the protocol gave, becomes the same error naming
+    the protocol file and its key ``backend_options.X`` (``backend_options.plant.X``).
+    Anything else is returned unchanged."""
+    key = getattr(e, "key", None)
+    if not isinstance(e, ConfigError) or not isinstance(key, str) or e.file:
+        return e
+    opts = p.backend_options
+    plant = opts.get("plant") if isinstance(opts.get("plant"), Mapping) else {}
+    head, _, rest = key.partition(".")
+    if head == "backend" and rest.split(".")[0] in opts:
+        new = f"backend_options.{rest}"
+    elif head == "sim" and rest == "mechanics" and "mechanics" in opts:
+        new = "backend_options.mechanics"
+    elif head == "sim" and rest in plant:
+        new = f"backend_options.plant.{rest}"
+    else:
+        return e
+    msg = str(e).removeprefix(f"key '{key}': ")
+    shown = "" if e.value is None or repr(e.value) in msg else f" (value {e.value!r})"
+    return ConfigError(f"{msg}{shown}", file=p.source, key=new, value=e.value)
 
 
 def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest: str = "",

@@ -193,6 +193,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
         apply_realtime_settings(n - 1 if n > 1 else None, spec.rt_priority)
     ring = SharedRing(capacity, len(TELEMETRY_FIELDS), name=ring_name)
     result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
+    p = None
     try:
         p = load_console_protocol(spec.protocol, backend=spec.backend, device=spec.device,
                                   controller=spec.controller, calibration=spec.calibration,
@@ -210,6 +211,10 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                           abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
         result = dataclasses.asdict(res)
     except Exception as e:  # reported to the console, never a traceback on its screen
+        if p is not None:   # a backend's option error names the protocol's key
+            from exoapp.session.protocol import backend_option_error
+
+            e = backend_option_error(e, p)
         result["error"] = f"{type(e).__name__}: {e}"
     finally:
         try:

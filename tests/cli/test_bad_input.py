@@ -101,3 +101,20 @@ def test_run_refuses_a_bad_profile_path_entry(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "EXOAPP_PROFILE_PATH entry" in err
     assert str(tmp_path / "nowhere") in err and not out.exists()
+
+
+def test_a_bad_backend_option_names_the_protocol_key(tmp_path, capsys):
+    from pathlib import Path
+
+    from exoapp.session.protocol import load_protocol
+
+    text = Path(load_protocol("quick_demo").source).read_text(encoding="utf-8")
+    proto = tmp_path / "warp.toml"
+    proto.write_text(text + "\n[backend_options]\nwarp = 2.0\n")
+    out = tmp_path / "o"
+    assert main(["run", str(proto), "--out", str(out), "--quiet", "--no-report"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(proto) in err
+    assert "key 'backend_options.warp'" in err and "backend.warp" not in err
+    assert not out.exists()
+

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from exoapp.errors import ConfigError
+from exoapp.errors import ConfigError, InputError
 from exoapp.session.codes import Mode
 from exoapp.session.protocol import PROTOCOLS_DIR, load_protocol, protocol_to_dict
 from exoapp.session.states import SessionMachine, State
@@ -329,10 +329,28 @@ def test_profile_from_file_and_profile_dirs(tmp_path, demo_data):
 
 
 def test_a_bad_profile_path_entry_is_refused_naming_the_variable(tmp_path, monkeypatch):
-    from exoapp.errors import InputError
     from exoapp.profile.registry import ENV_VAR
 
     monkeypatch.setenv(ENV_VAR, str(tmp_path / "nowhere"))
     with pytest.raises(InputError, match=rf"{ENV_VAR} entry '{tmp_path / 'nowhere'}': no "
                                          "such directory"):
         load_protocol("quick_demo", check_feasibility=False)
+
+
+def test_backend_option_errors_name_the_protocol_key():
+    from exoapp.session.protocol import backend_option_error
+
+    p = load_protocol("quick_demo", check_feasibility=False)
+    p = dataclasses.replace(p, backend_options={"warp": 2.0, "mechanics": "x",
+                                                "plant": {"clamp_rod_m": -1.0}})
+    cases = [("backend.warp", "backend_options.warp"),
+             ("sim.mechanics", "backend_options.mechanics"),
+             ("sim.clamp_rod_m", "backend_options.plant.clamp_rod_m")]
+    for key, want in cases:
+        e = backend_option_error(ConfigError("bad", key=key, value=1.5), p)
+        assert isinstance(e, ConfigError) and e.key == want and e.file == p.source
+        assert str(e) == f"{p.source}: key '{want}': bad (value 1.5)"
+    # keys the protocol did not give (set by the session itself) or with a file: unchanged
+    for e in (ConfigError("bad", key="backend.subject"), ConfigError("bad", key="sim.seed"),
+              ConfigError("bad", file="hw.toml", key="backend.warp"), InputError("x")):
+        assert backend_option_error(e, p) is e
