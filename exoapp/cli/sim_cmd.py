@@ -94,6 +94,15 @@ def _save(fig, path: str) -> None:
         raise InputError(f"cannot write plot {path}: {e.strerror or e}") from e
 
 
+def _check_rod_position(args, dev) -> None:
+    """--rod-position within the device's cylinder stroke (the simulator would name its
+    own key, sim.clamp_rod_m, for what the user gave as this option)."""
+    x, stroke = args.rod_position, dev.cylinder.stroke_m
+    if x is not None and not 0.0 <= x <= stroke:
+        raise InputError(f"--rod-position {x:g}: must be within the cylinder stroke "
+                         f"[0, {stroke:g}] m of device '{dev.name}' (metres, not mm?)")
+
+
 # ---------------------------------------------------------------------------- step-response
 def _step(args) -> int:
     from exoapp.sim.experiments import step_response
@@ -105,6 +114,7 @@ def _step(args) -> int:
             raise InputError(f"--voltage {v:g}: a step that charges the chamber is above "
                              "the 5 V closed centre and at most 10 V (MPYE range 0-10 V)")
     dev = load_device_arg(args)
+    _check_rod_position(args, dev)
     res = [step_response(dev, v, args.chamber, args.rod_position, args.duration,
                          seed=args.seed) for v in args.voltage]
     if args.json:
@@ -141,6 +151,7 @@ def _sweep(args) -> int:
     from exoapp.sim.experiments import sweep
 
     dev = load_device_arg(args)
+    _check_rod_position(args, dev)
     res = [sweep(dev, f, args.amplitude, args.cycles, args.rod_position, seed=args.seed)
            for f in args.freq]
     if args.json:

@@ -118,3 +118,11 @@ def test_a_bad_backend_option_names_the_protocol_key(tmp_path, capsys):
     assert "key 'backend_options.warp'" in err and "backend.warp" not in err
     assert not out.exists()
 
+
+@pytest.mark.parametrize("action", ["step-response", "sweep"])
+@pytest.mark.parametrize("x", ["5", "-0.01"])
+def test_rod_position_outside_the_stroke_names_the_option(action, x, capsys):
+    assert main(["sim", action, "--rod-position", x]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--rod-position {float(x):g}" in err
+    assert "stroke" in err and "clamp_rod_m" not in err
