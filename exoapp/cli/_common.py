@@ -58,6 +58,20 @@ def positive_float(text: str) -> float:
     return v
 
 
+def bounded_float(lo: float, hi: float, unit: str = "", hint: str = ""):
+    """argparse type factory: a finite float in [lo, hi] (a plausible range: 1e30 N is a
+    typo, not an experiment); ``hint`` follows the message."""
+    def parse(text: str) -> float:
+        v = finite_float(text)
+        if not lo <= v <= hi:
+            u = f" {unit}" if unit else ""
+            raise argparse.ArgumentTypeError(f"'{text}' must be in [{lo:g}, {hi:g}]{u}"
+                                             + (f" ({hint})" if hint else ""))
+        return v
+    parse.__name__ = "number"       # argparse names the type in some messages
+    return parse
+
+
 def add_body_args(p: argparse.ArgumentParser) -> None:
     """--model, --subject, --joints: what the static optimization runs on."""
     g = p.add_argument_group("model")

@@ -6,7 +6,8 @@ import math
 import sys
 from pathlib import Path
 
-from exoapp.cli._common import add_body_args, add_device_arg, finite_float, print_json
+from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float, finite_float,
+                                print_json)
 from exoapp.errors import InputError
 
 _TOML_TEMPLATE = '''\
@@ -126,9 +127,11 @@ def register(sub) -> None:
     chk.add_argument("--json", action="store_true")
     pre = s.choices["preview"]
     pre.add_argument("--plot", metavar="FILE.png", help="write the figure to this file")
-    pre.add_argument("--velocity", action="append", type=finite_float, metavar="DEG_S",
-                     help="knee velocity to draw, deg/s (> 0 extending; repeatable; "
-                          "default 0 and +/- the profile's maximum)")
+    pre.add_argument("--velocity", action="append", metavar="DEG_S",
+                     type=bounded_float(-360.0, 360.0, "deg/s", "a profile's knee speed is "
+                                        "at most 2 pi rad/s = 360 deg/s"),
+                     help="knee velocity to draw, deg/s (> 0 extending; |v| <= 360; "
+                          "repeatable; default 0 and +/- the profile's maximum)")
     pre.add_argument("--rep", type=int, default=0, help="repetition index (from 0)")
     pre.add_argument("--set", type=int, default=0, dest="set_index", help="set index")
     new = parser("new", "write a commented template profile to start from")

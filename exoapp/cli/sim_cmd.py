@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import (add_device_arg, finite_float, load_device_arg, nonneg_int,
-                                positive_float, positive_int, print_json)
+from exoapp.cli._common import (add_device_arg, bounded_float, finite_float, load_device_arg,
+                                nonneg_int, positive_float, positive_int, print_json)
 from exoapp.errors import InputError
 
 
@@ -30,6 +30,12 @@ def _effort_amplitude(text: str) -> float:
         raise argparse.ArgumentTypeError(f"'{text}' must be in (0, 5] V (the valves span "
                                          f"0-10 V about the 5 V centre)")
     return v
+
+
+#: plausible bounds of sim subject's constant resistance: a cylinder force (the device's
+#: own max_force_N is checked too) and a knee torque (a strong knee extends with ~300 N m)
+_MAX_RESIST_N = 10_000.0
+_MAX_RESIST_NM = 500.0
 
 
 def register(sub) -> None:
@@ -57,9 +63,13 @@ def register(sub) -> None:
 
     su = s.add_parser("subject", help="a virtual subject exercising against a resistance")
     g = su.add_mutually_exclusive_group()
-    g.add_argument("--force", type=finite_float, nargs="+", metavar="N",
-                   help="constant pulling cylinder force(s) resisting extension (N)")
-    g.add_argument("--torque", type=finite_float, nargs="+", metavar="NM",
+    g.add_argument("--force", type=bounded_float(-_MAX_RESIST_N, _MAX_RESIST_N, "N"),
+                   nargs="+", metavar="N",
+                   help="constant pulling cylinder force(s) resisting extension (N; at most "
+                        "the device's force limit)")
+    g.add_argument("--torque", type=bounded_float(-_MAX_RESIST_NM, _MAX_RESIST_NM, "N m",
+                                                  "a knee's strongest is about 300 N m"),
+                   nargs="+", metavar="NM",
                    help="constant flexing knee torque(s) resisting extension (N m)")
     g.add_argument("--profile", metavar="NAME|FILE",
                    help="muscle profile (exoapp.profile) for the target muscle's force")
@@ -237,6 +247,11 @@ def _subject(args) -> int:
     from exoapp.sim.subject import VirtualSubject, generate_subjects
 
     dev = load_device_arg(args)
+    lim = dev.limits.max_force_N
+    for f in args.force or ():
+        if abs(f) > lim:
+            raise InputError(f"--force {f:g}: beyond device '{dev.name}' force limit "
+                             f"{lim:g} N (|force| <= limits.max_force_N)")
     subjects = generate_subjects(args.subjects, args.seed) if args.subjects > 0 else \
         [VirtualSubject(seed=args.seed)]
     runs = []

@@ -17,6 +17,10 @@ from exoapp.cli import main
     (["run", "quick_demo", "--seed", "-5"], 2, "--seed"),
     (["profile", "check", "table4_set1", "--speeds", "100000000"], 2, "1..200"),
     (["profile", "check", "table4_set1", "--angles", "1"], 2, "2..2000"),
+    (["sim", "subject", "--force", "1e30"], 2, "[-10000, 10000] N"),
+    (["sim", "subject", "--force", "5000"], 2, "device 'sim_rig' force limit 3000 N"),
+    (["sim", "subject", "--torque", "1e30"], 2, "[-500, 500] N m"),
+    (["profile", "preview", "table4_set1", "--velocity", "1e30"], 2, "[-360, 360] deg/s"),
 ])
 def test_usage_errors_are_one_line(argv, code, words, capsys):
     assert main(argv) == code
