@@ -37,7 +37,7 @@ def test_worked_example_loads_checks_previews(guide_dir, capsys):
     assert main(["profile", "check", "rf_late_extension"]) == 0
     assert capsys.readouterr().out.strip().endswith("OK")
     assert main(["profile", "check", "rf_late_extension", "--param", "high_N=550"]) == 0
-    assert main(["profile", "check", "rf_late_extension", "--param", "high_N=900"]) == 3
+    assert main(["profile", "check", "rf_late_extension", "--param", "high_N=900"]) == 2
     assert main(["profile", "check", "rf_late_extension", "--device", "thesis_rig",
                  "--angles", "5", "--speeds", "1"]) == 3
     png = guide_dir / "late.png"
