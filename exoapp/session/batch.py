@@ -117,6 +117,21 @@ def _progress(engine) -> None:
 def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
             backend: str | None, emulate: bool = False,
             environ: dict[str, str] | None = None) -> dict[str, Any]:
+    # a Ctrl-C from here on stops the session (the loop vents, the recording is kept);
+    # one noted before, or the batch's stop event, means it does not start
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        if _stop_requested():
+            raise _NotStarted(f"{getattr(subject, 'name', 'subject')}: interrupted before "
+                              f"the session started")
+        return _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
+                        environ)
+    finally:
+        signal.signal(signal.SIGINT, _note_sigint)
+
+
+def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
+             environ) -> dict[str, Any]:
     import warnings
 
     if environ is not None:     # the parent's environment now, not the forkserver's
@@ -140,21 +155,14 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
         engine.subject_name = subject.name
         _progress(engine)
 
-    # a Ctrl-C from here on stops the session (the loop vents, the recording is kept);
-    # one noted before it, or the batch's stop event, means it does not start
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        if _stop_requested():
-            raise _NotStarted(f"{subject.name}: interrupted before the session started")
-        res = run_session(p, subject=subject, seed=seed, out_dir=out_dir, realtime=realtime,
-                          progress=named)
+        res = run_session(p, subject=subject, seed=seed, out_dir=out_dir,
+                          realtime=realtime, progress=named)
     except ExoError as e:   # a backend's option error names the protocol's key
         err = backend_option_error(e, p)
         if err is e:
             raise
         raise err from e
-    finally:
-        signal.signal(signal.SIGINT, _note_sigint)
     return dataclasses.asdict(res)
 
 
