@@ -179,25 +179,23 @@ class SessionEngine:
         if rec is None:
             return
         st = self.machine.state
-        nan = math.nan
         cs = self.current_set()
-        row = [t, float(int(st)), float(cs.index + 1), float(self.ctx.rep), float(self.direction),
-               float(int(cs.mode)), s.pressure_a_Pa, s.pressure_b_Pa, s.force_N,
-               s.rod_position_m, self.knee, self.knee_v, out.valve_a_V, out.valve_b_V,
-               self.F_des, self.tau_des, self.f_des, self.f_pred]
-        row += self.preds
         plant = self.plant
         if plant is not None:
-            row += plant.muscle_forces_total_N
-            row.append(plant.knee_angle_rad)
+            truth, knee_true = plant.muscle_forces_total_N, plant.knee_angle_rad
         else:
-            row += [nan] * len(self.names)
-            row.append(nan)
-        row += list(s.emg_V) if len(s.emg_V) == len(self.emg_names) else [nan] * len(self.emg_names)
-        row += self.env
-        row += [timing[0], timing[1], timing[2],
-                float(cause_code(fault.cause) if fault is not None else 0)]
-        rec.append(row)
+            truth, knee_true = (math.nan,) * len(self.names), math.nan
+        emg = s.emg_V
+        if len(emg) != len(self.emg_names):
+            emg = (math.nan,) * len(self.emg_names)
+        # one tuple in column order (session_columns)
+        rec.append((t, float(int(st)), float(cs.index + 1), float(self.ctx.rep),
+                    float(self.direction), float(int(cs.mode)), s.pressure_a_Pa,
+                    s.pressure_b_Pa, s.force_N, s.rod_position_m, self.knee, self.knee_v,
+                    out.valve_a_V, out.valve_b_V, self.F_des, self.tau_des, self.f_des,
+                    self.f_pred, *self.preds, *truth, knee_true, *emg, *self.env,
+                    timing[0], timing[1], timing[2],
+                    float(cause_code(fault.cause) if fault is not None else 0)))
         if rec.alarm and self.machine.state is not State.FAULT:
             self.ctx.fault_cause = "recorder"
             self.machine.fire("fault", reason=f"recording alarm: {rec.alarm}",
