@@ -14,7 +14,8 @@ period per tick (``backend.sync(k / rate)``), no sleeping, no timing checks.
 
 Safety: every command goes through ``supervisor.filter(sample, command, ...)`` before
 ``backend.write()``; a plugin exception becomes a latched fault and the safe command in the
-same tick. SIGINT/SIGTERM (when run in the main thread) and any exception leave through a
+same tick. SIGINT/SIGTERM/SIGHUP (when run in the main thread; SIGHUP: the terminal or
+ssh session closed) and any exception leave through a
 ``finally`` that writes the safe command and deactivates the backend. A watchdog thread
 (real time only) vents and latches ``watchdog`` if no tick completes for ``watchdog_s``
 (e.g. a plugin stuck in an endless loop). Garbage collection is frozen during the run.
@@ -58,7 +59,8 @@ __all__ = ["LoopConfig", "LoopResult", "ControlLoop", "LoopTerminated"]
 
 
 class LoopTerminated(BaseException):
-    """Raised inside the loop by the SIGTERM handler (like KeyboardInterrupt for SIGINT)."""
+    """Raised inside the loop by the SIGTERM/SIGHUP handler (like KeyboardInterrupt for
+    SIGINT)."""
 
 
 @dataclass(frozen=True)
@@ -242,7 +244,8 @@ class ControlLoop:
                     break
         except (KeyboardInterrupt, LoopTerminated):
             stopped_by = "signal"
-            self.supervisor.trip("signal", "SIGINT/SIGTERM: loop stopped, valves vented")
+            self.supervisor.trip("signal", "SIGINT/SIGTERM/SIGHUP: loop stopped, valves "
+                                           "vented")
         except ExoError as e:
             self.supervisor.trip("backend_io", str(e))
             raise
@@ -318,8 +321,11 @@ class ControlLoop:
         def on_term(signum, frame):
             raise LoopTerminated(signum)
         try:
-            return {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
-                    signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
+            old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
+                   signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
+            if hasattr(signal, "SIGHUP"):      # the terminal went away: not a kill -9
+                old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_term)
+            return old
         except ValueError:  # pragma: no cover - not in the main thread after all
             return None
 

@@ -24,7 +24,7 @@ range_of_motion rod or knee outside the allowed range
 velocity_limit |rod velocity| or |knee velocity| above its limit
 watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
 external       :meth:`trip` called by the operator/session (e.g. a stop button)
-signal         SIGINT/SIGTERM reached the loop (set by the loop on its way out)
+signal         SIGINT/SIGTERM/SIGHUP reached the loop (set by the loop on its way out)
 backend_io     the backend failed to read/write (set by the loop on its way out)
 ============== ================================================================
 

@@ -154,8 +154,9 @@ def test_shared_ring_never_blocks_and_reports_losses():
         ring.close()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_real_signal_to_a_running_loop_leaves_valves_vented(tmp_path, sig):
+    """SIGHUP too: a closed terminal or ssh session killed the loop unvented."""
     dump = tmp_path / "last.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "tests.control._signal_child", str(dump)],
