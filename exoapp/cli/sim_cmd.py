@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from exoapp.cli._common import (add_device_arg, bounded_float, finite_float, load_device_arg,
-                                nonneg_int, positive_float, positive_int, print_json)
+                                nonneg_int, positive_int, print_json)
 from exoapp.errors import InputError
 
 
@@ -37,6 +37,36 @@ def _effort_amplitude(text: str) -> float:
 _MAX_RESIST_N = 10_000.0
 _MAX_RESIST_NM = 500.0
 
+#: plausible bounds of the Fig. 4/5 experiments (the simulator steps at 1 ms and keeps every
+#: sample, so 1e9 s is a typo that would ask for gigabytes): a step response of at most a
+#: minute, sweeps from 0.01 Hz to 100 Hz (at least 10 samples a cycle at the 1 ms step), at
+#: most 1000 cycles and 3600 s of simulated time in all
+_MAX_STEP_S = 60.0
+_MIN_SWEEP_HZ, _MAX_SWEEP_HZ = 0.01, 100.0
+_MAX_CYCLES = 1000
+_MAX_SWEEP_S = 3600.0
+
+
+def _sweep_freq(text: str) -> float:
+    """argparse type: a sweep frequency, > 0 and within the plausible range."""
+    import argparse
+
+    v = finite_float(text)
+    if v <= 0.0:
+        raise argparse.ArgumentTypeError(f"'{text}' must be > 0")
+    return bounded_float(_MIN_SWEEP_HZ, _MAX_SWEEP_HZ, "Hz",
+                         "at least 10 samples a cycle at the 1 ms step")(text)
+
+
+def _cycles(text: str) -> int:
+    """argparse type: a cycle count in 1..1000."""
+    import argparse
+
+    v = positive_int(text)
+    if v > _MAX_CYCLES:
+        raise argparse.ArgumentTypeError(f"'{text}' must be in 1..{_MAX_CYCLES}")
+    return v
+
 
 def register(sub) -> None:
     p = sub.add_parser("sim", help="run the simulated plant (step response, sweep, subject)")
@@ -48,15 +78,20 @@ def register(sub) -> None:
     st.add_argument("--chamber", choices=("a", "b"), default="a")
     st.add_argument("--rod-position", type=finite_float, default=None, metavar="M",
                     help="clamped rod extension (m, default mid-stroke)")
-    st.add_argument("--duration", type=positive_float, default=1.0, metavar="S")
+    st.add_argument("--duration", type=bounded_float(0.001, _MAX_STEP_S, "s"), default=1.0,
+                    metavar="S", help=f"simulated time after the step (s, default 1, at "
+                                      f"most {_MAX_STEP_S:g})")
     _common(st)
     st.set_defaults(func=_step)
 
     sw = s.add_parser("sweep", help="open-loop sinusoidal valve command (thesis Fig. 5)")
-    sw.add_argument("--freq", type=positive_float, nargs="+", default=[1.0], metavar="HZ")
+    sw.add_argument("--freq", type=_sweep_freq, nargs="+", default=[1.0], metavar="HZ",
+                    help=f"frequency(ies) of the command (Hz, default 1; "
+                         f"{_MIN_SWEEP_HZ:g}..{_MAX_SWEEP_HZ:g})")
     sw.add_argument("--amplitude", type=_effort_amplitude, default=5.0, metavar="V",
                     help="effort amplitude around the 5 V centre (V, default 5)")
-    sw.add_argument("--cycles", type=positive_int, default=4)
+    sw.add_argument("--cycles", type=_cycles, default=4,
+                    help=f"cycles analysed after the first (default 4, at most {_MAX_CYCLES})")
     sw.add_argument("--rod-position", type=finite_float, default=None, metavar="M")
     _common(sw)
     sw.set_defaults(func=_sweep)
@@ -160,6 +195,12 @@ def _step(args) -> int:
 def _sweep(args) -> int:
     from exoapp.sim.experiments import sweep
 
+    for f in args.freq:
+        if (args.cycles + 1) / f > _MAX_SWEEP_S:
+            raise InputError(f"--cycles {args.cycles} at --freq {f:g} Hz: {args.cycles + 1} "
+                             f"cycles (the first is discarded) take {(args.cycles + 1) / f:g} s "
+                             f"of simulated time, more than {_MAX_SWEEP_S:g} s; use fewer "
+                             f"cycles or a higher frequency")
     dev = load_device_arg(args)
     _check_rod_position(args, dev)
     res = [sweep(dev, f, args.amplitude, args.cycles, args.rod_position, seed=args.seed)

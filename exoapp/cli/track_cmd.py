@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import json
 
-from exoapp.cli._common import finite_float, positive_float, print_json
+from exoapp.cli._common import bounded_float, finite_float, positive_float, print_json
 from exoapp.errors import InputError
+
+
+#: the lowest frequency worth tracking (4 periods = 400 s at 0.01 Hz) and the fewest loop
+#: ticks a reference period must span (as ``sim sweep``: at least 10 samples a cycle; a
+#: faster sine aliases into a meaningless result)
+_MIN_FREQ_HZ = 0.01
+_TICKS_PER_CYCLE = 10
 
 
 def register(sub) -> None:
@@ -14,7 +21,9 @@ def register(sub) -> None:
     p.add_argument("--device", default=None, metavar="FILE|NAME",
                    help="device file or shipped name (default: sim_rig)")
     p.add_argument("--reference", default="sine", choices=("sine",))
-    p.add_argument("--freq", type=positive_float, default=1.0, help="frequency (Hz)")
+    p.add_argument("--freq", type=positive_float, default=1.0,
+                   help=f"frequency (Hz, default 1; from {_MIN_FREQ_HZ:g} Hz to --rate / "
+                        f"{_TICKS_PER_CYCLE}, at least {_TICKS_PER_CYCLE} ticks a cycle)")
     p.add_argument("--low", type=finite_float, default=0.2,
                    help="low end, fraction of the supply force (default 0.2)")
     p.add_argument("--high", type=finite_float, default=0.8,
@@ -22,9 +31,10 @@ def register(sub) -> None:
     p.add_argument("--controller", default="pi", help="controller plugin (default: pi)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter override (repeatable; JSON values)")
-    p.add_argument("--duration", type=positive_float, default=None,
-                   help="run length (s; default: 2 s settling + 4 periods)")
-    p.add_argument("--rate", type=positive_float, default=1000.0, help="loop rate (Hz)")
+    p.add_argument("--duration", type=bounded_float(0.01, 3600.0, "s"), default=None,
+                   help="run length (s, at most 3600; default: 2 s settling + 4 periods)")
+    p.add_argument("--rate", type=bounded_float(10.0, 20000.0, "Hz"), default=1000.0,
+                   help="loop rate (Hz, default 1000)")
     p.add_argument("--realtime", action="store_true",
                    help="real-time pacing (default: lockstep, as fast as possible)")
     p.add_argument("--json", action="store_true")
@@ -46,6 +56,12 @@ def _params(items: list[str]) -> dict:
 
 def _track(args) -> int:
     from exoapp.control.tracking import run_tracking
+
+    f_max = args.rate / _TICKS_PER_CYCLE
+    if not _MIN_FREQ_HZ <= args.freq <= f_max:
+        raise InputError(f"--freq {args.freq:g}: must be in [{_MIN_FREQ_HZ:g}, {f_max:g}] Hz "
+                         f"(at least {_TICKS_PER_CYCLE} samples a cycle at the --rate "
+                         f"{args.rate:g} Hz loop)")
     res = run_tracking(args.freq, args.low, args.high, controller=args.controller,
                        controller_params=_params(args.param), backend=args.backend,
                        device=args.device, duration_s=args.duration,

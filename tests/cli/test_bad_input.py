@@ -21,6 +21,17 @@ from exoapp.cli import main
     (["sim", "subject", "--force", "5000"], 2, "device 'sim_rig' force limit 3000 N"),
     (["sim", "subject", "--torque", "1e30"], 2, "[-500, 500] N m"),
     (["profile", "preview", "table4_set1", "--velocity", "1e30"], 2, "[-360, 360] deg/s"),
+    # 1e9 s / 1e-6 Hz / 1e9 cycles asked the simulator for gigabytes (MemoryError, exit 1)
+    (["sim", "step-response", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
+    (["sim", "sweep", "--freq", "1e-6"], 2, "argument --freq: '1e-6' must be in [0.01, 100]"),
+    (["sim", "sweep", "--cycles", "1000000000"], 2, "argument --cycles: '1000000000' must"),
+    (["sim", "sweep", "--freq", "0.01", "--cycles", "100"], 2, "more than 3600 s"),
+    # a sine above a tenth of the loop rate aliased into a meaningless result (exit 0)
+    (["track", "--freq", "1e9"], 2, "--freq 1e+09: must be in [0.01, 100] Hz"),
+    (["track", "--freq", "300", "--rate", "2000"], 2, "[0.01, 200] Hz"),
+    (["track", "--freq", "1e-6"], 2, "--freq 1e-06"),
+    (["track", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
+    (["track", "--rate", "0.001"], 2, "argument --rate: '0.001' must be"),
 ])
 def test_usage_errors_are_one_line(argv, code, words, capsys):
     assert main(argv) == code
