@@ -5,9 +5,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from exoapp.cli._common import (add_body_args, add_device_arg, finite_float, load_body,
-                                load_device_arg, print_json)
+from exoapp.cli._common import (add_body_args, add_device_arg, load_body, load_device_arg,
+                                nonneg_float, print_json)
 from exoapp.errors import InputError
+
+#: the fastest plausible knee velocity of a bank's grid (rad/s): 2 pi, the bound the muscle
+#: profiles use for their own max_velocity_rad_s (1e9 rad/s is a typo)
+_MAX_VELOCITY_RAD_S = 2 * math.pi
 
 
 def register(sub) -> None:
@@ -16,10 +20,12 @@ def register(sub) -> None:
     b = s.add_parser("build", help="fit cylinder force vs knee angle per knee velocity")
     b.add_argument("--muscle", default="rectus_femoris")
     src = b.add_mutually_exclusive_group(required=True)
-    src.add_argument("--force", type=finite_float, help="constant desired muscle force (N)")
+    src.add_argument("--force", type=nonneg_float,
+                     help="constant desired muscle force (N, >= 0 and at most the muscle's "
+                          "f_max, as `exoapp solve` accepts)")
     src.add_argument("--profile", help="muscle-profile name or file")
     b.add_argument("--velocities", default="-0.6,-0.3,0,0.3,0.6",
-                   help="knee velocities (rad/s, comma separated)")
+                   help="knee velocities (rad/s, comma separated, |v| <= 2 pi)")
     b.add_argument("--knee-range", default=f"{-math.pi / 2},{-math.pi / 4}",
                    help="knee range low,high (rad)")
     b.add_argument("--out", required=True,
@@ -66,6 +72,11 @@ def _build(args) -> int:
     model, leg = load_body(args)
     device = load_device_arg(args)
     vels = _floats(args.velocities, "--velocities")
+    fast = [v for v in vels if abs(v) > _MAX_VELOCITY_RAD_S]
+    if fast:
+        raise InputError(f"--velocities {fast[0]:g}: a knee velocity is within "
+                         f"+-{_MAX_VELOCITY_RAD_S:.4g} rad/s (2 pi, 360 deg/s; rad/s, not "
+                         "deg/s?)")
     kr = _floats(args.knee_range, "--knee-range")
     if len(kr) != 2:
         raise InputError(f"--knee-range '{args.knee_range}': expected low,high")
@@ -75,6 +86,15 @@ def _build(args) -> int:
     if out.exists() and not args.overwrite:   # checked before the (slow) build
         raise InputError(f"{args.out} exists already: give --overwrite to replace it, or "
                          "another --out")
+    j = model.index(args.muscle)
+    if args.force is not None and args.force > model.f_max[j]:
+        # as `exoapp solve`: a force the muscle cannot reach is unattainable (exit 3); a
+        # bank of it would fit the saturated force under the requested force's name
+        import sys
+
+        print(f"exoapp: error: --force {args.force:g}: unattainable, {args.muscle} pulls at "
+              f"most its f_max {model.f_max[j]:g} N; no bank built", file=sys.stderr)
+        return 3
     fn, pname, pdigest = _profile_source(args, model)
     solver = InverseSolver(model, leg, constrained_joints=args.joints)
     key = BankKey(model.digest, digest_of(leg.subject.to_dict()), device_hash(device), pdigest)

@@ -76,3 +76,28 @@ def test_bank_cli(tmp_path, capsys):
     assert main(["bank", "build", "--force", "300", "--out", str(out),
                  "--velocities", "0,0.3", "--overwrite"]) == 0
     assert out.read_text() != before
+
+
+@pytest.mark.parametrize("argv, code, words", [
+    # -5 N and 1e9 N were built (exit 0); 1e9 was labelled "constant 1e+09 N" though the
+    # fit is of the saturated force (rectus_femoris' f_max is 1000 N); as `exoapp solve`:
+    # a negative force is bad input (2), a force beyond f_max unattainable (3)
+    (["--force", "-5"], 2, "argument --force: '-5' must be >= 0"),
+    (["--force", "1e9"], 3, "--force 1e+09: unattainable, rectus_femoris pulls at most its "
+                            "f_max 1000 N"),
+    (["--force", "375", "--velocities", "0,1e9"], 2, "--velocities 1e+09"),
+    (["--force", "375", "--velocities", "-7"], 2, "--velocities -7"),
+])
+def test_bank_build_refuses_implausible_values(argv, code, words, tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bank", "build", *argv, "--out", str(out)]) == code
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_bank_build_accepts_f_max_itself(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bank", "build", "--force", "1000", "--out", str(out),
+                 "--velocities=-6.28,0"]) == 0
+    assert "constant 1000 N" in capsys.readouterr().out and out.exists()
