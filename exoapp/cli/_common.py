@@ -72,6 +72,27 @@ def bounded_float(lo: float, hi: float, unit: str = "", hint: str = ""):
     return parse
 
 
+def check_output_file(path: str | None, option: str, *, overwrite: bool = False,
+                      flag: str | None = "--force") -> None:
+    """Before any long work: ``path`` (an output file given as ``option``) is not a
+    directory, its directory exists, and it does not exist already unless ``overwrite``
+    (given as ``flag``; ``flag=None`` for a file that is merged into, never replaced)."""
+    from pathlib import Path
+
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{option} {path}: a directory; give the file's name")
+    parent = p.parent
+    if not parent.is_dir():
+        what = "not a directory" if parent.exists() else "no such directory"
+        raise InputError(f"{option} {path}: {what}: {parent}")
+    if flag is not None and p.exists() and not overwrite:
+        raise InputError(f"{option} {path} exists already: give {flag} to overwrite it, "
+                         f"or another {option}")
+
+
 def add_body_args(p: argparse.ArgumentParser) -> None:
     """--model, --subject, --joints: what the static optimization runs on."""
     g = p.add_argument_group("model")

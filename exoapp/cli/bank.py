@@ -83,6 +83,8 @@ def _build(args) -> int:
     out = Path(args.out)
     if out.is_dir():
         raise InputError(f"--out {args.out}: a directory; give the bank file's name")
+    if not out.parent.is_dir():               # checked before the (slow) build
+        raise InputError(f"--out {args.out}: no such directory: {out.parent}")
     if out.exists() and not args.overwrite:   # checked before the (slow) build
         raise InputError(f"{args.out} exists already: give --overwrite to replace it, or "
                          "another --out")

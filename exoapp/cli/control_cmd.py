@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import nonneg_int, positive_float, print_json
+from exoapp.cli._common import check_output_file, nonneg_int, positive_float, print_json
 
 #: how each calibration drives the simulator (a free rod moves; the valve test holds it)
 _SIM_MECHANICS = {"stiction": "free_rod", "viscous": "free_rod", "valve": "clamped"}
@@ -24,7 +24,10 @@ def register(sub) -> None:
                          "(default: estimated from --device, else 1000)")
     st.add_argument("--device", default=None, metavar="FILE|NAME",
                     help="estimate k (and tau if not given) from this device")
-    st.add_argument("--plot", metavar="FILE.png", help="draw the root locus (PNG)")
+    st.add_argument("--plot", metavar="FILE.png",
+                    help="draw the root locus (PNG; refused if it exists, unless --force)")
+    st.add_argument("--force", action="store_true",
+                    help="overwrite --plot if it exists already")
     st.add_argument("--json", action="store_true")
     st.set_defaults(func=_stability)
 
@@ -44,6 +47,7 @@ def register(sub) -> None:
 def _stability(args) -> int:
     from exoapp.control.stability import (DEFAULT_PLANT_GAIN_N_Vs, DEFAULT_TAU_S, analyze,
                                           plot_root_locus)
+    check_output_file(args.plot, "--plot", overwrite=args.force)
     tau, k = args.tau, args.k
     if args.device is not None and (tau is None or k is None):
         from exoapp.control.plant import plant_estimate
@@ -86,6 +90,7 @@ def _calibrate(args) -> int:
 
     from exoapp.control import calibration as cal
     from exoapp.io.registry import open_backend
+    check_output_file(args.out, "--out", flag=None)    # merged into: only its directory
     cfg: dict = {}
     if args.backend == "sim":
         cfg = {"device": args.device, "mechanics": _SIM_MECHANICS[args.what]}

@@ -6,8 +6,8 @@ import math
 import sys
 from pathlib import Path
 
-from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float, finite_float,
-                                print_json)
+from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float,
+                                check_output_file, finite_float, print_json)
 from exoapp.errors import InputError
 
 _TOML_TEMPLATE = '''\
@@ -126,7 +126,11 @@ def register(sub) -> None:
                      help="speeds per direction up to the profile's maximum (default 4)")
     chk.add_argument("--json", action="store_true")
     pre = s.choices["preview"]
-    pre.add_argument("--plot", metavar="FILE.png", help="write the figure to this file")
+    pre.add_argument("--plot", metavar="FILE.png",
+                     help="write the figure to this file (refused if it exists, unless "
+                          "--force)")
+    pre.add_argument("--force", action="store_true",
+                     help="overwrite --plot if it exists already")
     pre.add_argument("--velocity", action="append", metavar="DEG_S",
                      type=bounded_float(-360.0, 360.0, "deg/s", "a profile's knee speed is "
                                         "at most 2 pi rad/s = 360 deg/s"),
@@ -282,6 +286,7 @@ def _preview(args) -> int:
     vels = None if not args.velocity else [math.radians(v) for v in args.velocity]
     if args.rep < 0 or args.set_index < 0:
         raise InputError("--rep and --set must be >= 0")
+    check_output_file(args.plot, "--plot", overwrite=args.force)
     data = preview_data(prof, velocities_rad_s=vels, repetition=args.rep,
                         set_index=args.set_index, **_body(args, prof))
     if args.plot:

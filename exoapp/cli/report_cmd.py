@@ -26,7 +26,42 @@ def register(sub) -> None:
                    help="Welch's t-test instead of Student's")
     p.add_argument("--no-figures", action="store_true", help="only report.md/summary.json")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--force", action="store_true",
+                   help="write into --out even if it holds a report.md or summary.json "
+                        "that is not an exoapp report's (a previous report is rewritten "
+                        "without it)")
     p.set_defaults(func=_run)
+
+
+def _is_exoapp_summary(path) -> bool:
+    import json
+
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(d, dict) and d.get("format") == "exoapp-report"
+
+
+def check_report_dir(out_text: str, option: str, force: bool) -> None:
+    """Refuse (unless ``force``) a report directory whose report.md or summary.json is
+    not a previous exoapp report (one with exoapp's summary.json beside it): a user's own
+    file of that name would be replaced."""
+    from pathlib import Path
+
+    out = Path(out_text)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option} {out_text}: not a directory")
+    if force or not out.is_dir():
+        return
+    summary, md = out / "summary.json", out / "report.md"
+    if summary.exists() and _is_exoapp_summary(summary):
+        return                                  # a previous exoapp report: rewritten
+    mine = [f.name for f in (md, summary) if f.exists()]
+    if mine:
+        raise InputError(f"{option} {out_text}: holds {' and '.join(mine)} that is not an "
+                         f"exoapp report (no exoapp summary.json beside it); give --force "
+                         f"to overwrite, or another {option}")
 
 
 def parse_pairs(text: str) -> list[tuple[int, int]]:
@@ -49,6 +84,10 @@ def _run(args) -> int:
 
     if args.bins < 1:
         raise InputError(f"--bins {args.bins}: expected >= 1")
+    from pathlib import Path
+
+    check_report_dir(args.out if args.out is not None else str(Path(args.path) / "report"),
+                     "--out", args.force)
     try:
         pairs = None if args.pairs is None else parse_pairs(args.pairs)
         summary = write_report(args.path, args.out, pairs=pairs,

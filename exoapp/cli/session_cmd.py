@@ -45,6 +45,8 @@ def _diagram(args) -> int:
         if out.is_dir():
             raise InputError(f"--out {args.out}: a directory; give a file name "
                              "(.md, .mmd or .dot)")
+        if not out.parent.is_dir():          # before the table is printed
+            raise InputError(f"--out {args.out}: no such directory: {out.parent}")
         if out.exists() and not args.force:
             raise InputError(f"{args.out} exists already: give --force to overwrite it, "
                              "or another --out")

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import (add_device_arg, bounded_float, finite_float, load_device_arg,
-                                nonneg_int, positive_int, print_json)
+from exoapp.cli._common import (add_device_arg, bounded_float, check_output_file, finite_float,
+                                load_device_arg, nonneg_int, positive_int, print_json)
 from exoapp.errors import InputError
 
 
@@ -119,8 +119,16 @@ def register(sub) -> None:
 def _common(p) -> None:
     add_device_arg(p)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--plot", metavar="FILE.png", default=None, help="draw the figure")
+    p.add_argument("--plot", metavar="FILE.png", default=None,
+                   help="draw the figure (refused if FILE exists, unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --plot if it exists already (sim subject's --force is a "
+                        "force)")
     p.add_argument("--json", action="store_true")
+
+
+def _check_plot(args) -> None:
+    check_output_file(args.plot, "--plot", overwrite=args.overwrite, flag="--overwrite")
 
 
 def _pyplot():
@@ -154,6 +162,7 @@ def _step(args) -> int:
 
     from exoapp.errors import InputError
 
+    _check_plot(args)
     for v in args.voltage:
         if not 5.0 < v <= 10.0:
             raise InputError(f"--voltage {v:g}: a step that charges the chamber is above "
@@ -195,6 +204,7 @@ def _step(args) -> int:
 def _sweep(args) -> int:
     from exoapp.sim.experiments import sweep
 
+    _check_plot(args)
     for f in args.freq:
         if (args.cycles + 1) / f > _MAX_SWEEP_S:
             raise InputError(f"--cycles {args.cycles} at --freq {f:g} Hz: {args.cycles + 1} "
@@ -287,6 +297,7 @@ def _subject(args) -> int:
     from exoapp.sim.experiments import subject_run
     from exoapp.sim.subject import VirtualSubject, generate_subjects
 
+    _check_plot(args)
     dev = load_device_arg(args)
     lim = dev.limits.max_force_N
     for f in args.force or ():

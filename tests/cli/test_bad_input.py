@@ -32,6 +32,9 @@ from exoapp.cli import main
     (["track", "--freq", "1e-6"], 2, "--freq 1e-06"),
     (["track", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
     (["track", "--rate", "0.001"], 2, "argument --rate: '0.001' must be"),
+    # a calibration file's directory is checked before the calibration runs
+    (["calibrate", "stiction", "--out", "/nonexistent_dir/c.toml"], 2,
+     "--out /nonexistent_dir/c.toml: no such directory"),
 ])
 def test_usage_errors_are_one_line(argv, code, words, capsys):
     assert main(argv) == code

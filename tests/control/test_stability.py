@@ -80,3 +80,16 @@ def test_cli_refuses_non_positive_gains_in_one_line(args, capsys):
     assert main(["control", "stability", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "must be > 0" in err and "Traceback" not in err
+
+
+def test_cli_plot_never_replaces_a_file_silently(tmp_path, capsys):
+    mine = tmp_path / "rl.png"
+    mine.write_bytes(b"my own picture")
+    argv = ["control", "stability", "--kp", "0.04", "--ki", "0.3", "--plot", str(mine)]
+    assert main(argv) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and f"--plot {mine} exists already" in err
+    assert "--force" in err and mine.read_bytes() == b"my own picture"
+    assert main(argv[:-1] + [str(tmp_path / "no" / "rl.png")]) == 2
+    assert "no such directory" in capsys.readouterr().err
+    assert main(argv + ["--force"]) == 0 and mine.read_bytes()[:4] == b"\x89PNG"

@@ -101,3 +101,14 @@ def test_bank_build_accepts_f_max_itself(tmp_path, capsys):
     assert main(["bank", "build", "--force", "1000", "--out", str(out),
                  "--velocities=-6.28,0"]) == 0
     assert "constant 1000 N" in capsys.readouterr().out and out.exists()
+
+
+def test_bank_build_refuses_a_missing_directory_before_the_build(tmp_path, capsys, monkeypatch):
+    """--out /nonexist/b.json failed only after the (slow) build."""
+    import exoapp.optimize.bank as bank_mod
+
+    monkeypatch.setattr(bank_mod, "build_bank", lambda *a, **k: pytest.fail("built"))
+    out = tmp_path / "nonexist" / "b.json"
+    assert main(["bank", "build", "--force", "300", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--out {out}: no such directory" in err

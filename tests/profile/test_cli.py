@@ -103,6 +103,18 @@ def test_preview(capsys, tmp_path):
     assert rc == 2 and ".png" in one_error_line(err)
 
 
+def test_preview_plot_never_replaces_a_file_silently(capsys, tmp_path):
+    mine = tmp_path / "p.png"
+    mine.write_bytes(b"my own picture")
+    rc, out, err = run(capsys, "preview", "table4_set7", "--plot", str(mine))
+    assert rc == 2 and out == "" and "--force" in one_error_line(err)
+    assert f"--plot {mine} exists already" in err and mine.read_bytes() == b"my own picture"
+    rc, out, err = run(capsys, "preview", "table4_set7", "--plot", str(tmp_path / "no" / "p.png"))
+    assert rc == 2 and "no such directory" in one_error_line(err)
+    rc, out, _ = run(capsys, "preview", "table4_set7", "--plot", str(mine), "--force")
+    assert rc == 0 and mine.read_bytes()[:4] == b"\x89PNG"
+
+
 def test_new_toml_and_python(capsys, tmp_path):
     rc, out, _ = run(capsys, "new", "my_first", "--dir", str(tmp_path))
     path = tmp_path / "my_first.toml"

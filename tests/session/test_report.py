@@ -283,3 +283,28 @@ def test_report_warns_on_stderr_of_torn_tail_and_garbage_events(tmp_path, capsys
     summary = json.loads((rec / "summary.json").read_text())
     assert summary["combined"]["sets"]                          # the data before still used
     assert "samples.bin torn" in (rec / "report.md").read_text()
+
+
+def test_report_never_replaces_a_users_own_report_md(tmp_path, capsys):
+    """--out DIR with a report.md that is not exoapp's (no exoapp summary.json beside it)
+    was silently replaced; refused unless --force. A previous exoapp report is rewritten."""
+    d = _one_set_session(tmp_path / "s")
+    mine = tmp_path / "notes"
+    mine.mkdir()
+    (mine / "report.md").write_text("my own report\n")
+    assert main(["report", str(d), "--out", str(mine), "--no-figures"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and f"--out {mine}" in err
+    assert "report.md" in err and "--force" in err
+    assert sorted(p.name for p in mine.iterdir()) == ["report.md"]
+    assert (mine / "report.md").read_text() == "my own report\n"
+    (mine / "summary.json").write_text('{"mine": true}')       # not an exoapp summary
+    assert main(["report", str(d), "--out", str(mine), "--no-figures"]) == 2
+    capsys.readouterr()
+    assert main(["report", str(d), "--out", str(mine), "--no-figures", "--force"]) == 0
+    assert (mine / "report.md").read_text() != "my own report\n"
+    assert json.loads((mine / "summary.json").read_text())["format"] == "exoapp-report"
+    # re-running a report over a previous exoapp report is normal: no --force needed
+    assert main(["report", str(d), "--out", str(mine), "--no-figures"]) == 0
+    assert main(["report", str(d), "--no-figures"]) == 0
+    assert main(["report", str(d), "--no-figures"]) == 0

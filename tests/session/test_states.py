@@ -362,6 +362,14 @@ def test_cli_diagram_never_overwrites_a_file_silently(tmp_path, capsys):
     assert "```mermaid" in mine.read_text()
 
 
+def test_cli_diagram_refuses_a_missing_directory_before_printing(tmp_path, capsys):
+    """--out in a directory that does not exist printed the whole table, then failed."""
+    out = tmp_path / "nonexist" / "d.md"
+    assert main(["session", "diagram", "--out", str(out)]) == 2
+    o, err = capsys.readouterr()
+    assert o == "" and err.count("\n") == 1 and f"--out {out}: no such directory" in err
+
+
 # ------------------------------------------------------------------------------ property
 _NEEDS_CAL = (S.DITHER, S.WAIT_EMG, S.TRACK)
 

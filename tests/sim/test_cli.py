@@ -62,3 +62,22 @@ def test_errors_are_one_line(capsys):
     assert main(["sim", "sweep", "--freq", "0"]) == 2
     err = capsys.readouterr().err
     assert "error: argument --freq: '0' must be > 0" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("action", [["step-response"], ["sweep", "--cycles", "1"],
+                                    ["subject", "--reps", "1"]])
+def test_plot_never_replaces_a_file_silently(action, tmp_path, capsys):
+    """--plot over an existing file was replaced; refused unless --overwrite (sim
+    subject's --force is a force), and a missing directory is said before the run."""
+    mine = tmp_path / "mine.png"
+    mine.write_bytes(b"my own picture")
+    assert main(["sim", *action, "--plot", str(mine)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and f"--plot {mine} exists already" in err
+    assert "--overwrite" in err and mine.read_bytes() == b"my own picture"
+    nowhere = tmp_path / "no" / "f.png"
+    assert main(["sim", *action, "--plot", str(nowhere)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"--plot {nowhere}: no such directory" in err
+    assert main(["sim", *action, "--plot", str(mine), "--overwrite"]) == 0
+    assert mine.read_bytes()[:4] == b"\x89PNG"
