@@ -293,11 +293,26 @@ def _profile_reference(name: str, muscle: str, device):
     return prof.name, reference
 
 
+def _check_muscle(muscle: str) -> None:
+    """--muscle among the simulated leg's muscles (the simulator would name its own key,
+    sim.emg_muscles, for what the user gave as this option)."""
+    import warnings
+
+    from exoapp.model.muscles import ModelWarning, load_model
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        names = load_model().names
+    if muscle not in names:
+        raise InputError(f"--muscle {muscle}: unknown muscle (known: {', '.join(names)})")
+
+
 def _subject(args) -> int:
     from exoapp.sim.experiments import subject_run
     from exoapp.sim.subject import VirtualSubject, generate_subjects
 
     _check_plot(args)
+    _check_muscle(args.muscle)
     dev = load_device_arg(args)
     lim = dev.limits.max_force_N
     for f in args.force or ():

@@ -57,6 +57,9 @@ def _params(items: list[str]) -> dict:
 def _track(args) -> int:
     from exoapp.control.tracking import run_tracking
 
+    if not 0.0 <= args.low < args.high <= 1.0:
+        raise InputError(f"--low {args.low:g} --high {args.high:g}: need 0 <= --low < --high "
+                         f"<= 1 (fractions of the supply force, not percent)")
     f_max = args.rate / _TICKS_PER_CYCLE
     if not _MIN_FREQ_HZ <= args.freq <= f_max:
         raise InputError(f"--freq {args.freq:g}: must be in [{_MIN_FREQ_HZ:g}, {f_max:g}] Hz "

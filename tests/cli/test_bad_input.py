@@ -32,6 +32,11 @@ from exoapp.cli import main
     (["track", "--freq", "1e-6"], 2, "--freq 1e-06"),
     (["track", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
     (["track", "--rate", "0.001"], 2, "argument --rate: '0.001' must be"),
+    # the option is named, not the simulator's or the tracker's internal key
+    (["sim", "subject", "--muscle", "rectus_femoru"], 2,
+     "--muscle rectus_femoru: unknown muscle (known: iliopsoas, gluteus"),
+    (["track", "--low", "20", "--high", "80"], 2, "--low 20 --high 80: need 0 <= --low"),
+    (["track", "--low", "0.5", "--high", "0.5"], 2, "--low 0.5 --high 0.5"),
     # a calibration file's directory is checked before the calibration runs
     (["calibrate", "stiction", "--out", "/nonexistent_dir/c.toml"], 2,
      "--out /nonexistent_dir/c.toml: no such directory"),
