@@ -92,7 +92,7 @@ def _run(args) -> int:
         pairs = None if args.pairs is None else parse_pairs(args.pairs)
         summary = write_report(args.path, args.out, pairs=pairs,
                                bins=args.bins, equal_var=not args.welch,
-                               figures=not args.no_figures)
+                               figures=not args.no_figures, pairs_label="--pairs")
     except OSError as e:
         raise InputError(f"cannot write the report: {e}") from e
     for sess in summary["sessions"]:        # damage read past: said on stderr, not only

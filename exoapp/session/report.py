@@ -59,19 +59,24 @@ def find_sessions(path) -> list[Path]:
 
 
 def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
-                 equal_var: bool = True, figures: bool = True) -> dict:
+                 equal_var: bool = True, figures: bool = True,
+                 pairs_label: str = "pairs") -> dict:
     """Write the report of the session(s) at ``path`` into ``out_dir``; returns the
-    summary (also written as ``summary.json``)."""
+    summary (also written as ``summary.json``). Explicit ``pairs`` must name two different
+    sets that ran in at least one session (:class:`InputError` naming ``pairs_label``
+    otherwise, before any output)."""
     dirs = find_sessions(path)
     sessions = [read_session(d) for d in dirs]   # a damaged one fails before any output
+    extracted = [extract_sets(s) for s in sessions]
+    if pairs is not None:
+        _check_pairs(pairs, {d.index for sets in extracted for d in sets}, path, pairs_label)
     out = Path(out_dir) if out_dir is not None else Path(path) / "report"
     out.mkdir(parents=True, exist_ok=True)
     batch = len(dirs) > 1 or Path(path).resolve() != dirs[0].resolve()
     per_session, all_sets = [], []
     groups: dict[str, list] = {"nominal": [], "perturbed": []}
     fig_files: list[str] = []
-    for s in sessions:
-        sets = extract_sets(s)
+    for s, sets in zip(sessions, extracted):
         flag = perturbation.is_perturbed(s.manifest)
         if flag is not None:
             groups["perturbed" if flag else "nominal"].append((s.manifest, sets))
@@ -100,6 +105,18 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
                                       + "\n", encoding="utf-8")
     (out / "report.md").write_text(_markdown(summary, batch), encoding="utf-8")
     return summary
+
+
+def _check_pairs(pairs, ran: set[int], path, label: str) -> None:
+    for a, b in pairs:
+        if a == b:
+            raise InputError(f"{label} {a}-{b}: a set compared with itself; give two "
+                             f"different sets")
+        missing = [i for i in (a, b) if i not in ran]
+        if missing:
+            have = ", ".join(str(i) for i in sorted(ran)) or "none with tracking samples"
+            raise InputError(f"{label} {a}-{b}: set {missing[0]} did not run in {path} "
+                             f"(its sets: {have})")
 
 
 # ---------------------------------------------------------------------------- figures

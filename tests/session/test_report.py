@@ -308,3 +308,19 @@ def test_report_never_replaces_a_users_own_report_md(tmp_path, capsys):
     assert main(["report", str(d), "--out", str(mine), "--no-figures"]) == 0
     assert main(["report", str(d), "--no-figures"]) == 0
     assert main(["report", str(d), "--no-figures"]) == 0
+
+
+@pytest.mark.parametrize("pairs, words", [
+    ("1-9", "--pairs 1-9: set 9 did not run in"),    # was silently ignored
+    ("1-1", "--pairs 1-1: a set compared with itself"),   # was tested against itself
+    ("2-1,3-3", "--pairs 3-3"),
+])
+def test_report_refuses_pairs_of_sets_that_did_not_run(pairs, words, tmp_path, capsys):
+    d = tmp_path / "s"
+    write_session(d, [SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3]),
+                      SetSpec(2, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3])])
+    assert main(["report", str(d), "--pairs", pairs, "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and not (d / "report").exists()
+    assert main(["report", str(d), "--pairs", "2-1", "--no-figures"]) == 0
+    assert "sets 2 vs 1" in capsys.readouterr().out
