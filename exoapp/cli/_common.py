@@ -42,6 +42,18 @@ def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0)
 
 
+def bounded_int(lo: int, hi: int, hint: str = ""):
+    """argparse type factory: an integer in lo..hi; ``hint`` follows the message."""
+    def parse(text: str) -> int:
+        v = _int_at_least(text, lo)
+        if v > hi:
+            raise argparse.ArgumentTypeError(f"'{text}' must be in {lo}..{hi}"
+                                             + (f" ({hint})" if hint else ""))
+        return v
+    parse.__name__ = "integer"
+    return parse
+
+
 def nonneg_float(text: str) -> float:
     """argparse type: a finite float >= 0 (a muscle force: muscles only pull)."""
     v = finite_float(text)

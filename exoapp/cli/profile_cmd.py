@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float,
+from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float, bounded_int,
                                 check_output_file, finite_float, print_json)
 from exoapp.errors import InputError
 
@@ -136,8 +136,13 @@ def register(sub) -> None:
                                         "at most 2 pi rad/s = 360 deg/s"),
                      help="knee velocity to draw, deg/s (> 0 extending; |v| <= 360; "
                           "repeatable; default 0 and +/- the profile's maximum)")
-    pre.add_argument("--rep", type=int, default=0, help="repetition index (from 0)")
-    pre.add_argument("--set", type=int, default=0, dest="set_index", help="set index")
+    # a protocol runs a profile for up to 1000 repetitions per set and as any of its up to
+    # 100 sets (the profile's own repetitions/sets are only defaults), so those bound these
+    pre.add_argument("--rep", type=bounded_int(0, 999, "a protocol set has at most 1000 "
+                                                      "repetitions"),
+                     default=0, help="repetition index (from 0, at most 999)")
+    pre.add_argument("--set", type=bounded_int(0, 99, "a protocol has at most 100 sets"),
+                     default=0, dest="set_index", help="set index (from 0, at most 99)")
     new = parser("new", "write a commented template profile to start from")
     new.add_argument("name", help="profile name (letters, digits, _)")
     new.add_argument("--muscle", default="rectus_femoris", help="target muscle")

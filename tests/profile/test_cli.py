@@ -115,6 +115,21 @@ def test_preview_plot_never_replaces_a_file_silently(capsys, tmp_path):
     assert rc == 0 and mine.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.parametrize("args, words", [
+    (["--rep", "1000"], "argument --rep: '1000' must be in 0..999"),
+    (["--rep", "-1"], "argument --rep: '-1' must be >= 0"),
+    (["--set", "100"], "argument --set: '100' must be in 0..99"),
+    (["--set", "1000000000"], "argument --set: '1000000000' must be in 0..99"),
+])
+def test_preview_rep_and_set_within_what_a_protocol_can_run(args, words, capsys):
+    """A protocol runs a profile for at most 1000 repetitions a set, as one of at most 100
+    sets; --rep/--set 1e9 were accepted and evaluated."""
+    rc, out, err = run(capsys, "preview", "table4_set7", *args)
+    assert rc == 2 and out == "" and words in err and len(err.strip().splitlines()) == 1
+    rc, _, _ = run(capsys, "preview", "table4_set7", "--rep", "999", "--set", "99")
+    assert rc == 0
+
+
 def test_new_toml_and_python(capsys, tmp_path):
     rc, out, _ = run(capsys, "new", "my_first", "--dir", str(tmp_path))
     path = tmp_path / "my_first.toml"
