@@ -18,7 +18,7 @@ _SUFFIX_FORMAT = {".md": "markdown", ".mmd": "mermaid", ".dot": "dot", ".gv": "d
 
 
 def register(sub) -> None:
-    p = sub.add_parser("session", help="session state machine and protocols")
+    p = sub.add_parser("session", help="the session state machine: its state table and diagram")
     s = p.add_subparsers(dest="session_command", metavar="ACTION", required=True)
     d = s.add_parser("diagram", help="print the state table and write its diagram")
     d.add_argument("--out", metavar="FILE.md|.mmd|.dot", default=None,

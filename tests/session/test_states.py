@@ -362,6 +362,14 @@ def test_cli_diagram_never_overwrites_a_file_silently(tmp_path, capsys):
     assert "```mermaid" in mine.read_text()
 
 
+def test_cli_session_help_says_what_it_has(capsys):
+    """`exoapp --help` said "state machine and protocols"; session has only `diagram`."""
+    assert main(["--help"]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines()
+               if ln.strip().startswith("session ")]
+    assert "state table and diagram" in line and "protocol" not in line
+
+
 def test_cli_diagram_refuses_a_missing_directory_before_printing(tmp_path, capsys):
     """--out in a directory that does not exist printed the whole table, then failed."""
     out = tmp_path / "nonexist" / "d.md"
