@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import signal
 import sys
 from pathlib import Path
 
@@ -66,12 +67,17 @@ def run(args) -> int:
                             workers=args.workers, backend=args.backend,
                             emulate=args.emulate, with_nominal=args.with_nominal,
                             show_progress=not args.quiet and sys.stderr.isatty())
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:      # Ctrl-C, or SIGTERM/SIGHUP (BatchTerminated)
         where = f"; sessions recorded so far are in {out}" if _sessions_in(out) else \
             "; no session had started"
         _drop_if_empty(out, made)
-        print(f"exoapp: interrupted: valves vented{where}", file=sys.stderr)
-        return 130
+        signum = getattr(e, "signum", None)
+        what = "interrupted" if signum is None else f"stopped by {signal.Signals(signum).name}"
+        try:
+            print(f"exoapp: {what}: valves vented{where}", file=sys.stderr)
+        except OSError:                 # SIGHUP: the terminal may be gone
+            pass
+        return 130 if signum is None else 128 + signum
     except BaseException:           # e.g. a backend that cannot open: nothing was recorded
         _drop_if_empty(out, made)
         raise

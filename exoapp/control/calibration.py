@@ -55,6 +55,10 @@ class CalibrationError(ExoError):
     """A calibration run that did not produce a usable result."""
 
 
+class CalibrationInterrupted(CalibrationError):
+    """SIGINT/SIGTERM/SIGHUP stopped a calibration run (its loop vented on the way out)."""
+
+
 @dataclass(frozen=True)
 class StictionResult:
     stiction_N: float
@@ -137,6 +141,8 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
         controller.loop = loop
     res = loop.run(duration_s=duration_s)
     if res.fault is not None:
+        if res.stopped_by == "signal":
+            raise CalibrationInterrupted(f"calibration interrupted: {res.fault}")
         raise CalibrationError(f"calibration stopped by a safety fault: {res.fault}")
     return res.log.data
 

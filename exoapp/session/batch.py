@@ -12,8 +12,12 @@ worker (same process group): each loop stops, vents, and its recorder closes wit
 ``interrupted``; the parent sets the batch's stop event (a worker that missed the signal -
 still starting, or only the parent was signalled - stops its session at its next progress
 report the same way; one not started yet does not start), waits for them all and reports
-where the data is. The pool starts with SIGINT deferred, so an interrupt never leaves
-workers starting without the parent waiting for them.
+where the data is. SIGTERM and SIGHUP (a service manager, a closed terminal) stop the batch
+the same way, whether they reach this process alone or its whole group (the forkserver and
+the resource tracker start with them ignored and end with this process). A worker whose
+batch process is killed stops its session at its next progress report and exits once
+idle. The pool starts with these signals deferred, so an interrupt never leaves workers
+starting without the parent waiting for them.
 
 Subjects: :func:`exoapp.sim.subject.generate_subjects` with the protocol's body (the
 controller's subject file: "true model equals the controller's"), differing by seed, motor
@@ -30,6 +34,7 @@ import os
 import queue
 import signal
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -41,7 +46,8 @@ __all__ = ["make_subjects", "run_batch"]
 
 _Q = None
 _STOP = None            # the batch's stop event (a worker's copy)
-_SIGINT_SEEN = False    # a SIGINT reached this worker while it waited for its session
+_SIGNAL_SEEN = False    # a stop signal reached this worker while it waited for a session
+_IN_SESSION = False     # this worker is running a session
 
 #: what the forkserver imports once for all workers (module doc)
 _PRELOAD = ("exoapp.session.run", "exoapp.session.protocol", "exoapp.session.recorder",
@@ -78,32 +84,74 @@ class _NotStarted(Exception):
     """A worker's session did not start: the batch was interrupted first."""
 
 
+class BatchTerminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP reached the batch process: handled as a Ctrl-C (``signum``)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+#: signals the batch process stops on as on Ctrl-C (the sessions stop, vent, keep data)
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
 def _init(q, stop=None) -> None:
     global _Q, _STOP
     _Q, _STOP = q, stop
-    # between sessions a Ctrl-C is only noted: a KeyboardInterrupt while the worker waits
-    # for its task printed a traceback from multiprocessing's queue
-    signal.signal(signal.SIGINT, _note_sigint)
+    # between sessions a Ctrl-C (SIGTERM, SIGHUP) is only noted: a KeyboardInterrupt while
+    # the worker waits for its task printed a traceback from multiprocessing's queue
+    _handle_stop_signals(_note_signal)
     if hasattr(signal, "pthread_sigmask"):     # a spawned worker inherits the start's mask
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    threading.Thread(target=_orphan_watch, name="exoapp-batch-orphan", daemon=True).start()
 
 
-def _note_sigint(signum, frame) -> None:
-    global _SIGINT_SEEN
-    _SIGINT_SEEN = True
+def _orphan_watch() -> None:
+    """A worker whose batch process is gone (killed) exits once idle: nobody will send it
+    work or the pool's shutdown (a running session stops by :func:`_stop_if_asked`)."""
+    while True:
+        time.sleep(0.5)
+        if not _IN_SESSION and _parent_gone():
+            os._exit(0)
+
+
+def _note_signal(signum, frame) -> None:
+    global _SIGNAL_SEEN
+    _SIGNAL_SEEN = True
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _handle_stop_signals(handler) -> None:
+    for sig in (signal.SIGINT, *_STOP_SIGNALS):
+        signal.signal(sig, handler)
 
 
 def _stop_requested() -> bool:
-    return _SIGINT_SEEN or (_STOP is not None and _STOP.is_set())
+    return _SIGNAL_SEEN or (_STOP is not None and _STOP.is_set())
+
+
+def _parent_gone() -> bool:
+    parent = mp.parent_process()
+    return parent is not None and not parent.is_alive()
+
+
+def _stop_if_asked(holder) -> None:
+    """The batch was interrupted (a Ctrl-C this worker missed while it started, a signal
+    to the parent alone) or its parent is gone (killed): stop as a Ctrl-C does - the loop
+    vents, the recording closes as interrupted. Once per ``holder``."""
+    if getattr(holder, "_stop_sent", False):
+        return
+    if (_STOP is not None and _STOP.is_set()) or _parent_gone():
+        holder._stop_sent = True
+        os.kill(os.getpid(), signal.SIGINT)
 
 
 def _progress(engine) -> None:
-    if _STOP is not None and _STOP.is_set() and not getattr(engine, "_stop_sent", False):
-        # the batch was interrupted (a Ctrl-C this worker missed while it started, or a
-        # SIGINT to the parent alone): stop as a Ctrl-C does - the loop vents, the
-        # recording closes as interrupted
-        engine._stop_sent = True
-        os.kill(os.getpid(), signal.SIGINT)
+    _stop_if_asked(engine)
     if _Q is None:
         return
     ctx = engine.ctx
@@ -117,17 +165,23 @@ def _progress(engine) -> None:
 def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
             backend: str | None, emulate: bool = False,
             environ: dict[str, str] | None = None) -> dict[str, Any]:
-    # a Ctrl-C from here on stops the session (the loop vents, the recording is kept);
-    # one noted before, or the batch's stop event, means it does not start
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # a Ctrl-C (SIGTERM, SIGHUP) from here on stops the session: in a loop the loop vents,
+    # elsewhere it is a KeyboardInterrupt; the recording is kept either way (SIGTERM and
+    # SIGHUP killed a worker setting up or between loops, its manifest left 'running').
+    # One noted before, or the batch's stop event, means it does not start
+    global _IN_SESSION
+    _IN_SESSION = True
     try:
+        _handle_stop_signals(_interrupt)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         if _stop_requested():
             raise _NotStarted(f"{getattr(subject, 'name', 'subject')}: interrupted before "
                               f"the session started")
         return _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
                         environ)
     finally:
-        signal.signal(signal.SIGINT, _note_sigint)
+        _handle_stop_signals(_note_signal)
+        _IN_SESSION = False
 
 
 def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
@@ -155,9 +209,14 @@ def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
         engine.subject_name = subject.name
         _progress(engine)
 
+    class _Calibration:         # the stiction test asks every tick (no progress there)
+        def __call__(self):
+            _stop_if_asked(self)
+            return None
+
     try:
         res = run_session(p, subject=subject, seed=seed, out_dir=out_dir,
-                          realtime=realtime, progress=named)
+                          realtime=realtime, progress=named, abort_calibration=_Calibration())
     except ExoError as e:   # a backend's option error names the protocol's key
         err = backend_option_error(e, p)
         if err is e:
@@ -174,7 +233,16 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     """Run the protocol for ``subjects`` virtual subjects; returns each session's result
     (dicts of :class:`~exoapp.session.run.SessionResult`) in subject order. With
     ``perturb`` > 0 and ``with_nominal``, each perturbed subject's nominal twin runs too
-    (2 x ``subjects`` sessions) so the report can say what the model error costs."""
+    (2 x ``subjects`` sessions) so the report can say what the model error costs.
+    Ctrl-C raises KeyboardInterrupt, SIGTERM/SIGHUP :class:`BatchTerminated` (a subclass),
+    once every session has stopped (module doc)."""
+    with _stop_signals_as_interrupt():
+        return _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb,
+                          workers, backend, emulate, show_progress, with_nominal)
+
+
+def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, workers, backend,
+               emulate, show_progress, with_nominal) -> list[dict[str, Any]]:
     from exoapp.model.subject import load_subject
     from exoapp.session.protocol import load_protocol
 
@@ -201,7 +269,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
         # no Ctrl-C inside the pool's start: interrupted there, this process dropped the
         # queue the workers were still unpickling (a worker's FileNotFoundError traceback)
         # and never waited for them; a Ctrl-C meanwhile is raised when the pool is up
-        with _sigint_deferred():
+        with _signals_deferred():
             pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                                        initargs=(q, stop))
             env = dict(os.environ)
@@ -220,7 +288,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
         for f in futs:
             try:
                 f.result(timeout=30)
-            except Exception:
+            except (Exception, KeyboardInterrupt):  # e.g. interrupted while it set up
                 pass
         raise
     finally:
@@ -240,12 +308,16 @@ def _context():
     from multiprocessing import forkserver
 
     # the server process imports _PRELOAD on its own, before it ignores SIGINT itself: it
-    # starts with SIGINT ignored, so a Ctrl-C then prints no traceback from inside an import
-    # (the workers restore the default handler in _init)
+    # starts with SIGINT ignored, so a Ctrl-C then prints no traceback from inside an import;
+    # SIGTERM and SIGHUP too (it and the resource tracker it starts), so a signal to the
+    # process group (a closed terminal, a service manager) does not kill them under the
+    # sessions - they end with this process (the workers set their handlers in _init)
+    old = {}
     try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for sig in (signal.SIGINT, *_STOP_SIGNALS):
+            old[sig] = signal.signal(sig, signal.SIG_IGN)
     except ValueError:          # not the main thread: no handler to change
-        old = None
+        pass
     # and with this process's import path, not the current directory first: the server is
     # a `python -c` (cwd first on its path) and Python < 3.12 ignores the path it is handed,
     # so a folder named exoapp where the user stands would be what the workers import
@@ -261,31 +333,63 @@ def _context():
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
     return ctx
 
 
-class _sigint_deferred:
-    """A SIGINT during the block is only noted (the main thread's handler; elsewhere the
-    block changes nothing) and raised as KeyboardInterrupt at its end."""
+class _signals_deferred:
+    """SIGINT, SIGTERM and SIGHUP during the block are only noted (the main thread's
+    handlers; elsewhere the block changes nothing) and raised at its end: a SIGINT as
+    KeyboardInterrupt, the others as :class:`BatchTerminated`."""
+
+    def __init__(self) -> None:
+        self._old: dict = {}
+        self.seen: int | None = None
 
     def __enter__(self):
-        self._old, self.seen = None, False
         try:
-            self._old = signal.signal(signal.SIGINT, self._note)
+            for sig in (signal.SIGINT, *_STOP_SIGNALS):
+                self._old[sig] = signal.signal(sig, self._note)
         except ValueError:      # not the main thread
             pass
         return self
 
     def _note(self, signum, frame) -> None:
-        self.seen = True
+        if self.seen is None:
+            self.seen = signum
 
     def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-            if self.seen and exc[0] is None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        if self._old and self.seen is not None and exc[0] is None:
+            if self.seen == signal.SIGINT:
                 raise KeyboardInterrupt
+            raise BatchTerminated(self.seen)
+        return False
+
+
+class _stop_signals_as_interrupt:
+    """For the batch: SIGTERM/SIGHUP to this process raise :class:`BatchTerminated`, so
+    they stop the sessions as a Ctrl-C does (they killed the parent and left the workers
+    running unsupervised; main thread only)."""
+
+    def __enter__(self):
+        self._old = {}
+        try:
+            for sig in _STOP_SIGNALS:
+                self._old[sig] = signal.signal(sig, self._raise)
+        except ValueError:
+            pass
+        return self
+
+    @staticmethod
+    def _raise(signum, frame) -> None:
+        raise BatchTerminated(signum)
+
+    def __exit__(self, *exc):
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
         return False
 
 

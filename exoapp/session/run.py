@@ -83,7 +83,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     reason to stop it (the console's emergency stop)."""
     import time
 
-    from exoapp.control.calibration import CalibrationError, calibrate_stiction
+    from exoapp.control.calibration import (CalibrationError, CalibrationInterrupted,
+                                            calibrate_stiction)
     from exoapp.control.controller import load_controller
     from exoapp.control.loop import ControlLoop, LoopConfig
     from exoapp.control.safety import SafetyLimits, SafetySupervisor
@@ -218,7 +219,11 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 machine.fire("calibrated", reason=f"stiction {res.stiction_N:.1f} N")
             except CalibrationError as e:
                 why = abort_calibration() if abort_calibration is not None else None
-                if why:             # the operator's e-stop: a fault, on record as such
+                if isinstance(e, CalibrationInterrupted):   # Ctrl-C etc.: vented, kept
+                    machine.fire("abort", reason=f"interrupted during the stiction test "
+                                 f"({e})")
+                    outcome = "interrupted"
+                elif why:           # the operator's e-stop: a fault, on record as such
                     engine.ctx.fault_cause = "external"
                     machine.fire("fault", reason=f"external: {why} (during the stiction "
                                  f"test)", cause="external")
@@ -266,6 +271,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
         return SessionResult(str(directory) if directory else None, outcome, faults, sim_t,
                              time.perf_counter() - wall0, name)
+    except KeyboardInterrupt:   # outside a loop: vented (each loop's exit, close())
+        outcome = "interrupted"
+        raise
     finally:
         try:
             if recorder is not None:

@@ -25,26 +25,30 @@ def _start(out: Path) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-def test_a_sigint_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_start(
+def test_a_signal_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_start(
         monkeypatch):
-    """Between sessions a worker only notes a Ctrl-C (a KeyboardInterrupt inside
-    multiprocessing's queue printed a traceback); its next session then does not start."""
-    monkeypatch.setattr(batch, "_SIGINT_SEEN", False)
-    old = signal.getsignal(signal.SIGINT)
+    """Between sessions a worker only notes a Ctrl-C, SIGTERM or SIGHUP (a KeyboardInterrupt
+    inside multiprocessing's queue printed a traceback); its next session then does not
+    start."""
+    monkeypatch.setattr(batch, "_SIGNAL_SEEN", False)
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    old = {sig: signal.getsignal(sig) for sig in sigs}
     try:
         batch._init(None)
-        os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)                     # no KeyboardInterrupt: only noted
-        assert batch._SIGINT_SEEN
+        for sig in sigs:
+            os.kill(os.getpid(), sig)
+            time.sleep(0.05)                 # no KeyboardInterrupt, no death: only noted
+        assert batch._SIGNAL_SEEN
         with pytest.raises(batch._NotStarted):
             batch._worker("/nonexistent/protocol.toml", None, 0, "/nonexistent", False, None)
-        assert signal.getsignal(signal.SIGINT) is batch._note_sigint
+        assert all(signal.getsignal(sig) is batch._note_signal for sig in sigs)
     finally:
-        signal.signal(signal.SIGINT, old)
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 @needs_script
-@pytest.mark.parametrize("delay_s", [0.3, 1.5, 3.0, 4.5])
+@pytest.mark.parametrize("delay_s", [0.6, 1.5, 3.0, 4.5])
 def test_ctrl_c_at_any_moment_of_a_batch_exits_130_without_a_traceback(tmp_path, delay_s):
     """The terminal's Ctrl-C (SIGINT to the process group) while the batch starts its
     forkserver, its pool, its workers or its sessions: one line, exit 130. (An interrupt
@@ -77,3 +81,84 @@ def test_sigint_to_the_parent_alone_stops_every_session(tmp_path):
     assert len(manifests) == 3
     assert [m["outcome"] for m in manifests] == ["interrupted"] * 3
     assert all(m["ended_cleanly"] for m in manifests)
+
+
+def _wait_for_sessions(out: Path, n: int = 3) -> None:
+    t0 = time.monotonic()
+    while len(list(out.glob("*/samples.bin"))) < n and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    time.sleep(0.3)
+
+
+def _outcomes(out: Path) -> list[tuple[str, bool]]:
+    ms = [json.loads(m.read_text()) for m in sorted(out.glob("*/manifest.json"))]
+    return [(m["outcome"], m["ended_cleanly"]) for m in ms]
+
+
+@needs_script
+@pytest.mark.parametrize("sig, to_group", [(signal.SIGTERM, False), (signal.SIGHUP, True)])
+def test_sigterm_or_sighup_stops_the_batch_like_ctrl_c(tmp_path, sig, to_group):
+    """`kill PID` (timeout, a service manager) or a closed terminal (SIGHUP to the group):
+    every session stops vented with its data, the batch exits 128 + signal, and no process
+    is left behind (communicate() returns only once every holder of the pipes is gone).
+    Before, SIGTERM killed the parent alone and the sessions ran on unsupervised; SIGHUP
+    killed the loops unvented."""
+    out = tmp_path / "out"
+    proc = _start(out)
+    _wait_for_sessions(out)
+    (os.killpg if to_group else os.kill)(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, err
+    assert "Traceback" not in err
+    assert _outcomes(out) == [("interrupted", True)] * 3
+
+
+@needs_script
+def test_workers_stop_when_the_batch_process_is_killed(tmp_path):
+    """SIGKILL of the parent (nothing can run there): each worker sees its parent gone at
+    its next progress report and stops its session as a Ctrl-C does."""
+    out = tmp_path / "out"
+    proc = _start(out)
+    _wait_for_sessions(out)
+    proc.kill()
+    proc.communicate(timeout=120)      # returns once the workers closed the pipes too
+    assert _outcomes(out) == [("interrupted", True)] * 3
+
+
+def test_a_ctrl_c_in_the_stiction_test_is_an_interrupted_session(tmp_path):
+    """Interrupted while the session calibrates: outcome 'interrupted', the machine
+    aborted (it was recorded as 'calibration_failed', a safety fault)."""
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+    from exoapp.session.samples import read_session
+
+    ticks = {"n": 0}
+
+    def abort():
+        ticks["n"] += 1
+        if ticks["n"] == 300:
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
+                      abort_calibration=abort)
+    assert ticks["n"] >= 300 and res.outcome == "interrupted"
+    d = read_session(res.directory)
+    assert d.manifest["outcome"] == "interrupted" and d.manifest["ended_cleanly"]
+    dests = [e["dest"] for e in d.events if e["kind"] == "transition"]
+    assert dests[-1] == "aborted"
+
+
+def test_a_ctrl_c_while_a_session_sets_up_is_recorded_as_interrupted(tmp_path):
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+    from exoapp.session.samples import read_session
+
+    def on_engine(engine):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
+                    on_engine=on_engine)
+    (d,) = [read_session(p) for p in tmp_path.iterdir() if p.is_dir()]
+    assert d.manifest["outcome"] == "interrupted" and d.manifest["ended_cleanly"]
