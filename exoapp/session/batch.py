@@ -41,8 +41,14 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.errors import ExoError, InputError
+from exoapp.session.batch_signals import (
+    STOP_SIGNALS,
+    BatchTerminated,
+    signals_deferred,
+    stop_signals_as_interrupt,
+)
 
-__all__ = ["make_subjects", "run_batch"]
+__all__ = ["BatchTerminated", "make_subjects", "run_batch"]
 
 _Q = None
 _STOP = None            # the batch's stop event (a worker's copy)
@@ -84,18 +90,6 @@ class _NotStarted(Exception):
     """A worker's session did not start: the batch was interrupted first."""
 
 
-class BatchTerminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP reached the batch process: handled as a Ctrl-C (``signum``)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(f"signal {signum}")
-        self.signum = signum
-
-
-#: signals the batch process stops on as on Ctrl-C (the sessions stop, vent, keep data)
-_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
-
-
 def _init(q, stop=None) -> None:
     global _Q, _STOP
     _Q, _STOP = q, stop
@@ -126,7 +120,7 @@ def _interrupt(signum, frame) -> None:
 
 
 def _handle_stop_signals(handler) -> None:
-    for sig in (signal.SIGINT, *_STOP_SIGNALS):
+    for sig in (signal.SIGINT, *STOP_SIGNALS):
         signal.signal(sig, handler)
 
 
@@ -236,7 +230,7 @@ def run_batch(protocol_path: str | Path, *, subjects: int = 1, seed: int = 0,
     (2 x ``subjects`` sessions) so the report can say what the model error costs.
     Ctrl-C raises KeyboardInterrupt, SIGTERM/SIGHUP :class:`BatchTerminated` (a subclass),
     once every session has stopped (module doc)."""
-    with _stop_signals_as_interrupt():
+    with stop_signals_as_interrupt():
         return _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb,
                           workers, backend, emulate, show_progress, with_nominal)
 
@@ -269,7 +263,7 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
         # no Ctrl-C inside the pool's start: interrupted there, this process dropped the
         # queue the workers were still unpickling (a worker's FileNotFoundError traceback)
         # and never waited for them; a Ctrl-C meanwhile is raised when the pool is up
-        with _signals_deferred():
+        with signals_deferred():
             pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                                        initargs=(q, stop))
             env = dict(os.environ)
@@ -314,7 +308,7 @@ def _context():
     # sessions - they end with this process (the workers set their handlers in _init)
     old = {}
     try:
-        for sig in (signal.SIGINT, *_STOP_SIGNALS):
+        for sig in (signal.SIGINT, *STOP_SIGNALS):
             old[sig] = signal.signal(sig, signal.SIG_IGN)
     except ValueError:          # not the main thread: no handler to change
         pass
@@ -336,61 +330,6 @@ def _context():
         for sig, h in old.items():
             signal.signal(sig, h)
     return ctx
-
-
-class _signals_deferred:
-    """SIGINT, SIGTERM and SIGHUP during the block are only noted (the main thread's
-    handlers; elsewhere the block changes nothing) and raised at its end: a SIGINT as
-    KeyboardInterrupt, the others as :class:`BatchTerminated`."""
-
-    def __init__(self) -> None:
-        self._old: dict = {}
-        self.seen: int | None = None
-
-    def __enter__(self):
-        try:
-            for sig in (signal.SIGINT, *_STOP_SIGNALS):
-                self._old[sig] = signal.signal(sig, self._note)
-        except ValueError:      # not the main thread
-            pass
-        return self
-
-    def _note(self, signum, frame) -> None:
-        if self.seen is None:
-            self.seen = signum
-
-    def __exit__(self, *exc):
-        for sig, h in self._old.items():
-            signal.signal(sig, h)
-        if self._old and self.seen is not None and exc[0] is None:
-            if self.seen == signal.SIGINT:
-                raise KeyboardInterrupt
-            raise BatchTerminated(self.seen)
-        return False
-
-
-class _stop_signals_as_interrupt:
-    """For the batch: SIGTERM/SIGHUP to this process raise :class:`BatchTerminated`, so
-    they stop the sessions as a Ctrl-C does (they killed the parent and left the workers
-    running unsupervised; main thread only)."""
-
-    def __enter__(self):
-        self._old = {}
-        try:
-            for sig in _STOP_SIGNALS:
-                self._old[sig] = signal.signal(sig, self._raise)
-        except ValueError:
-            pass
-        return self
-
-    @staticmethod
-    def _raise(signum, frame) -> None:
-        raise BatchTerminated(signum)
-
-    def __exit__(self, *exc):
-        for sig, h in self._old.items():
-            signal.signal(sig, h)
-        return False
 
 
 def _drain(q, bars) -> None:
