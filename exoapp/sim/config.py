@@ -135,6 +135,12 @@ class PlantConfig:
         for k in ("clamp_rod_m", "initial_pressure_a_Pa", "initial_pressure_b_Pa"):
             _num(self, k, lo=0.0, allow_none=True)
         _num(self, "initial_spool_V", lo=0.0)
+        if self.clamp_rod_m is not None and self.has_leg:
+            raise _fail("clamp_rod_m", self.clamp_rod_m, "applies only to mechanics "
+                        "'clamped' or 'free_rod' (a leg moves the rod); it would be ignored")
+        for k in ("attach_actuator", "sensor_noise"):
+            if not isinstance(getattr(self, k), bool):
+                raise _fail(k, getattr(self, k), "must be true or false")
         for k in ("knee_rom_rad", "hip_rom_rad", "ankle_rom_rad"):
             r = getattr(self, k)
             if r is None:

@@ -133,6 +133,19 @@ def test_config_validation():
         PlantConfig(control_period_s=0.0)
 
 
+def test_config_refuses_what_it_would_ignore_or_misread():
+    """A protocol's `plant = { sensor_noise = "false" }` (a string: noise stayed on) and a
+    clamp position with a leg (silently ignored) were accepted (review pass)."""
+    with pytest.raises(ConfigError, match="sensor_noise.*true or false"):
+        PlantConfig(sensor_noise="false")
+    with pytest.raises(ConfigError, match="attach_actuator"):
+        PlantConfig(attach_actuator=1)
+    for mech in ("knee", "leg3"):
+        with pytest.raises(ConfigError, match="clamp_rod_m.*only to mechanics"):
+            PlantConfig(mechanics=mech, clamp_rod_m=0.1)
+    assert PlantConfig(mechanics="clamped", clamp_rod_m=0.1).clamp_rod_m == 0.1
+
+
 def test_lugre_friction_and_adiabatic_chambers_take_the_component_path(sim_rig):
     import dataclasses
 
