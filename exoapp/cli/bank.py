@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
-
-from exoapp.cli._common import (add_body_args, add_device_arg, load_body, load_device_arg,
-                                nonneg_float, print_json)
+from exoapp.cli._common import (add_body_args, add_device_arg, check_output_file, load_body,
+                                load_device_arg, nonneg_float, print_json)
 from exoapp.errors import InputError
 
 #: the fastest plausible knee velocity of a bank's grid (rad/s): 2 pi, the bound the muscle
@@ -80,14 +78,11 @@ def _build(args) -> int:
     kr = _floats(args.knee_range, "--knee-range")
     if len(kr) != 2:
         raise InputError(f"--knee-range '{args.knee_range}': expected low,high")
-    out = Path(args.out)
-    if out.is_dir():
-        raise InputError(f"--out {args.out}: a directory; give the bank file's name")
-    if not out.parent.is_dir():               # checked before the (slow) build
-        raise InputError(f"--out {args.out}: no such directory: {out.parent}")
-    if out.exists() and not args.overwrite:   # checked before the (slow) build
-        raise InputError(f"{args.out} exists already: give --overwrite to replace it, or "
-                         "another --out")
+    # checked before the (slow) build
+    check_output_file(args.out, "--out", overwrite=args.overwrite, flag="--overwrite")
+    if args.muscle not in model.names:
+        raise InputError(f"--muscle {args.muscle}: unknown muscle (the model has: "
+                         f"{', '.join(model.names)})")
     j = model.index(args.muscle)
     if args.force is not None and args.force > model.f_max[j]:
         # as `exoapp solve`: a force the muscle cannot reach is unattainable (exit 3); a

@@ -112,3 +112,13 @@ def test_bank_build_refuses_a_missing_directory_before_the_build(tmp_path, capsy
     assert main(["bank", "build", "--force", "300", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"--out {out}: no such directory" in err
+
+
+def test_bank_build_unknown_muscle_names_the_option(tmp_path, capsys):
+    from exoapp.cli import main
+
+    assert main(["bank", "build", "--muscle", "rectus_femorus", "--force", "300", "--out",
+                 str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--muscle rectus_femorus" in err and "rectus_femoris" in err
+    assert not (tmp_path / "b.json").exists()
