@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+
 from exoapp.cli._common import (add_body_args, add_device_arg, check_output_file, load_body,
                                 load_device_arg, nonneg_float, print_json)
 from exoapp.errors import InputError
