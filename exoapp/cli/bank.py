@@ -98,6 +98,8 @@ def _build(args) -> int:
     key = BankKey(model.digest, digest_of(leg.subject.to_dict()), device_hash(device), pdigest)
     bank = build_bank(solver, device.linkage, args.muscle, fn, key, tuple(kr), vels,
                       profile_name=pname)
+    if args.profile is not None:
+        _warn_if_beyond_f_max(fn, kr, vels, args.muscle, float(model.f_max[j]))
     try:
         save_bank(bank, args.out)
     except OSError as e:
@@ -108,6 +110,20 @@ def _build(args) -> int:
         _print(bank)
         print(f"written to {args.out}")
     return 0
+
+
+def _warn_if_beyond_f_max(fn, knee_range, vels, muscle: str, f_max_N: float) -> None:
+    """A profile asking more than the muscle can pull gets a bank of the saturated force:
+    say so (a constant --force beyond f_max is refused instead)."""
+    import sys
+
+    import numpy as np
+
+    knees = np.linspace(knee_range[0], knee_range[1], 161)
+    peak = max(float(fn(float(k), float(v))) for v in vels for k in knees)
+    if peak > f_max_N:
+        print(f"exoapp: warning: --profile asks up to {peak:.0f} N of {muscle}, beyond its "
+              f"f_max {f_max_N:g} N: the bank fits the saturated force there", file=sys.stderr)
 
 
 def _show(args) -> int:

@@ -122,3 +122,16 @@ def test_bank_build_unknown_muscle_names_the_option(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--muscle rectus_femorus" in err and "rectus_femoris" in err
     assert not (tmp_path / "b.json").exists()
+
+
+def test_bank_build_warns_of_a_profile_beyond_f_max(tmp_path, capsys):
+    prof = tmp_path / "big.toml"
+    prof.write_text('[profile]\nname = "big"\nmuscle = "rectus_femoris"\nrom_deg = [-90, -45]\n'
+                    '[force]\nformula = "900 + 400 * s"\n')
+    assert main(["bank", "build", "--profile", str(prof), "--out", str(tmp_path / "b.json"),
+                 "--velocities", "0"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "warning" in err and "1300 N" in err and "f_max 1000" in err
+    assert main(["bank", "build", "--profile", "table4_set3", "--out",
+                 str(tmp_path / "c.json"), "--velocities", "0"]) == 0
+    assert capsys.readouterr().err == ""
