@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from exoapp.cli._common import check_output_file
 from exoapp.errors import InputError
 
 _SUFFIX_FORMAT = {".md": "markdown", ".mmd": "mermaid", ".dot": "dot", ".gv": "dot"}
@@ -40,16 +41,7 @@ def _diagram(args) -> int:
             raise InputError(f"--out {args.out}: unknown suffix {suffix or '(none)'!r}; "
                              f"use .md, .mmd or .dot (or give --format)")
         fmt = _SUFFIX_FORMAT[suffix]
-    if args.out is not None:
-        out = Path(args.out)
-        if out.is_dir():
-            raise InputError(f"--out {args.out}: a directory; give a file name "
-                             "(.md, .mmd or .dot)")
-        if not out.parent.is_dir():          # before the table is printed
-            raise InputError(f"--out {args.out}: no such directory: {out.parent}")
-        if out.exists() and not args.force:
-            raise InputError(f"{args.out} exists already: give --force to overwrite it, "
-                             "or another --out")
+    check_output_file(args.out, "--out", overwrite=args.force)   # before the table prints
     text = render(fmt or "mermaid")
     print(table_text(), end="")
     if args.out is None:
