@@ -93,6 +93,12 @@ class _NotStarted(Exception):
 def _init(q, stop=None) -> None:
     global _Q, _STOP
     _Q, _STOP = q, stop
+    if q is not None:
+        # progress is best effort: this worker's exit never waits for the queue's feeder
+        # thread. A stop signal landing inside the first put (the feeder thread's start)
+        # left its sentinel unregistered and the exit joined the thread forever (the batch
+        # then hung in the pool's shutdown); a full pipe nobody drains blocked it as well
+        q.cancel_join_thread()
     # between sessions a Ctrl-C (SIGTERM, SIGHUP) is only noted: a KeyboardInterrupt while
     # the worker waits for its task printed a traceback from multiprocessing's queue
     _handle_stop_signals(_note_signal)

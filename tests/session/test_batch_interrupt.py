@@ -47,6 +47,47 @@ def test_a_signal_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_
             signal.signal(sig, h)
 
 
+_PUT_INTERRUPTED = """
+import multiprocessing as mp, multiprocessing.queues as mq
+from exoapp.session import batch
+
+q = mp.get_context("spawn").Queue()
+real = mq.Finalize
+
+
+def finalize(obj, callback, *args, **kwargs):
+    # a signal landing between the feeder thread's start and its sentinel's registration
+    if callback is mq.Queue._finalize_close:
+        raise KeyboardInterrupt
+    return real(obj, callback, *args, **kwargs)
+
+
+mq.Finalize = finalize
+batch._init(q)
+try:
+    batch._Q.put_nowait("progress")
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+def test_a_worker_interrupted_inside_its_first_progress_report_still_exits(tmp_path):
+    """A stop signal inside a worker's first progress put (it starts the queue's feeder
+    thread) left the worker unable to exit: it joined a feeder thread nothing would stop,
+    and the batch hung in its pool's shutdown (seen in CI: a Ctrl-C 4.5 s into a batch on
+    a loaded machine never returned)."""
+    proc = subprocess.Popen([sys.executable, "-c", _PUT_INTERRUPTED], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("the worker did not exit: it waits for the progress queue's thread")
+    assert proc.returncode == 0, err
+    assert out.strip() == "interrupted"
+
+
 @needs_script
 @pytest.mark.parametrize("delay_s", [0.6, 1.5, 3.0, 4.5])
 def test_ctrl_c_at_any_moment_of_a_batch_exits_130_without_a_traceback(tmp_path, delay_s):
