@@ -56,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # a Ctrl-C at any moment, the ~0.2 s of importing the commands too, is one line
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("exoapp: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     if argv is None:
         argv = sys.argv[1:]
     if not argv and sys.stdin.isatty() and sys.stdout.isatty():
@@ -75,9 +84,6 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"exoapp: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("exoapp: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         return 0
     except OSError as exc:          # a file or device the command could not use

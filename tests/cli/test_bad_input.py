@@ -74,6 +74,17 @@ def test_an_unexpected_exception_is_one_line_unless_debugging(monkeypatch, capsy
         main(["anything"])
 
 
+def test_a_ctrl_c_while_the_commands_load_is_one_line(monkeypatch, capsys):
+    """The ~0.2 s of importing every command's module (before any command runs) printed
+    Python's KeyboardInterrupt traceback when Ctrl-C landed there."""
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("exoapp.cli.build_parser", interrupted)
+    assert main(["run", "quick_demo"]) == 130
+    assert capsys.readouterr().err == "exoapp: interrupted\n"
+
+
 class _Fixed:
     def __init__(self, args):
         self.args = args
