@@ -102,8 +102,8 @@ def _init(q, stop=None) -> None:
     # between sessions a Ctrl-C (SIGTERM, SIGHUP) is only noted: a KeyboardInterrupt while
     # the worker waits for its task printed a traceback from multiprocessing's queue
     _handle_stop_signals(_note_signal)
-    if hasattr(signal, "pthread_sigmask"):     # a spawned worker inherits the start's mask
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    if hasattr(signal, "pthread_sigmask"):     # the forkserver started with them blocked
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, *STOP_SIGNALS))
     threading.Thread(target=_orphan_watch, name="exoapp-batch-orphan", daemon=True).start()
 
 
@@ -311,13 +311,20 @@ def _context():
     # starts with SIGINT ignored, so a Ctrl-C then prints no traceback from inside an import;
     # SIGTERM and SIGHUP too (it and the resource tracker it starts), so a signal to the
     # process group (a closed terminal, a service manager) does not kill them under the
-    # sessions - they end with this process (the workers set their handlers in _init)
+    # sessions - they end with this process (the workers set their handlers in _init).
+    # This thread blocks them meanwhile: a blocked signal stays pending though ignored, and
+    # reaches the handler once restored (a Ctrl-C in these ~20 ms was lost; it still is if
+    # another thread of this process takes it - the batch has none yet)
     old = {}
+    sigs = (signal.SIGINT, *STOP_SIGNALS)
     try:
-        for sig in (signal.SIGINT, *STOP_SIGNALS):
+        for sig in sigs:
             old[sig] = signal.signal(sig, signal.SIG_IGN)
     except ValueError:          # not the main thread: no handler to change
         pass
+    masked = bool(old) and hasattr(signal, "pthread_sigmask")
+    if masked:
+        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
     # and with this process's import path, not the current directory first: the server is
     # a `python -c` (cwd first on its path) and Python < 3.12 ignores the path it is handed,
     # so a folder named exoapp where the user stands would be what the workers import
@@ -335,6 +342,8 @@ def _context():
                 os.environ[k] = v
         for sig, h in old.items():
             signal.signal(sig, h)
+        if masked:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
     return ctx
 
 

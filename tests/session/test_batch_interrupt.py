@@ -47,6 +47,32 @@ def test_a_signal_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_
             signal.signal(sig, h)
 
 
+_FORKSERVER_STARTS = """
+import os, signal
+from multiprocessing import forkserver
+from exoapp.session import batch
+
+forkserver.ensure_running = lambda: os.kill(os.getpid(), signal.SIGINT)
+try:
+    batch._context()
+except KeyboardInterrupt:
+    print("raised", signal.getsignal(signal.SIGINT) is signal.default_int_handler,
+          signal.pthread_sigmask(signal.SIG_BLOCK, []) == set())
+"""
+
+
+@pytest.mark.skipif("forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+                    reason="no forkserver here")
+def test_a_ctrl_c_while_the_forkserver_starts_is_raised_once_it_is_up(tmp_path):
+    """The batch starts its forkserver with the stop signals ignored (so the server takes
+    none while it imports); a Ctrl-C to the batch in that moment was lost with them. It is
+    held instead and raised once the batch's own handler is back, nothing left blocked.
+    (In a process of its own: a thread of this one could take the signal.)"""
+    res = subprocess.run([sys.executable, "-c", _FORKSERVER_STARTS], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
+    assert res.stdout.split() == ["raised", "True", "True"], res.stderr
+
+
 _PUT_INTERRUPTED = """
 import multiprocessing as mp, multiprocessing.queues as mq
 from exoapp.session import batch
