@@ -40,3 +40,24 @@ async def test_plots_refresh_at_least_10_hz(make_app):
         rates = [(c.updates - n) / dt for c, n in zip(charts, n0)]
         assert min(rates) >= 10, f"plot refresh rates {rates} per second"
         assert app.view.health().rate_Hz == pytest.approx(500, rel=0.01)
+
+
+@run_async
+async def test_live_widgets_take_a_new_theme_at_once(make_app):
+    """The charts and the EMG gauge keep their component styles between redraws (textual's
+    own cache is emptied by each refresh); a theme change must still reach them."""
+    from exoapp.tui.widgets.gauge import ThresholdGauge
+
+    app, fake = make_app("session", fake=StreamingFake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")
+        await pilot.pause(0.3)
+        widgets = [*app.screen.query(Chart), app.screen.query_one(ThresholdGauge)]
+        names = {w: sorted(w.COMPONENT_CLASSES) for w in widgets}
+        before = {w: [w.component_style(n) for n in names[w]] for w in widgets}
+        app.theme = "textual-light" if app.theme != "textual-light" else "textual-dark"
+        await pilot.pause(0.3)
+        for w in widgets:
+            now = [w.component_style(n) for n in names[w]]
+            assert now == [w.get_component_rich_style(n) for n in names[w]]
+            assert now != before[w]

@@ -14,9 +14,9 @@ import numpy as np
 from rich.segment import Segment
 from rich.style import Style
 from textual.strip import Strip
-from textual.widget import Widget
 
 from exoapp.tui.raster import nice_limits, render
+from exoapp.tui.widgets.styled import StyledWidget
 
 __all__ = ["Chart"]
 
@@ -38,7 +38,7 @@ def _fmt(v: float) -> str:
     return s[:_GUTTER - 1]
 
 
-class Chart(Widget):
+class Chart(StyledWidget):
     """Series over a shared x range; :meth:`set_data` replaces them and redraws."""
 
     COMPONENT_CLASSES = {"chart--series-0", "chart--series-1", "chart--series-2",
@@ -82,13 +82,15 @@ class Chart(Widget):
         hi = max([float(v.max()) for v in vals] + hl)
         return nice_limits(lo, hi, min_span=1e-3 * max(1.0, abs(lo), abs(hi)))
 
-    def _style(self, owner: int) -> Style:
-        n = len(self._series)
-        if owner < 0:
-            return Style()
-        if owner >= n:
-            return self.get_component_rich_style("chart--line")
-        return self.get_component_rich_style(f"chart--series-{owner % 4}")
+    def _styles(self):
+        """owner (:class:`~exoapp.tui.raster.Canvas`) -> style."""
+        n, blank = len(self._series), Style()
+        line = self.component_style("chart--line")
+        series = [self.component_style(f"chart--series-{i}") for i in range(4)]
+
+        def style(owner: int) -> Style:
+            return blank if owner < 0 else line if owner >= n else series[owner % 4]
+        return style
 
     def _build(self) -> None:
         w, h = self.size.width, self.size.height
@@ -97,33 +99,35 @@ class Chart(Widget):
         if w < _GUTTER + 4 or h < 2:
             self._lines = [Strip.blank(w) for _ in range(h)]
             return
+        style = self._styles()
+        n = len(self._series)
         legend: list[Segment] = []
-        lst = self.get_component_rich_style("chart--legend")
-        for i, lab in enumerate(self.labels[:len(self._series)] or self.labels):
-            legend += [Segment("━ ", self._style(i)), Segment(lab + "  ", lst)]
+        lst = self.component_style("chart--legend")
+        for i, lab in enumerate(self.labels[:n] or self.labels):
+            legend += [Segment("━ ", style(i)), Segment(lab + "  ", lst)]
         for j, lab in enumerate(self.line_labels):
-            legend += [Segment("┄ ", self._style(len(self._series) + j)),
-                       Segment(lab + "  ", lst)]
+            legend += [Segment("┄ ", style(n + j)), Segment(lab + "  ", lst)]
         lines.append(Strip(legend).crop_extend(0, w, None))
         ph = h - 1
         pw = w - _GUTTER
         self.ylim = lo, hi = self._limits()
         canvas = render(pw, ph, self._series, self._xlim, (lo, hi), self._hlines)
-        axis = self.get_component_rich_style("chart--axis")
+        axis = self.component_style("chart--axis")
         labels = {0: _fmt(hi), ph - 1: _fmt(lo)}
         if ph >= 5:
             labels[(ph - 1) // 2] = _fmt(0.5 * (lo + hi))
         for r in range(ph):
             lab = labels.get(r, "")
             segs = [Segment(lab.rjust(_GUTTER - 1) + ("┤" if lab else "│"), axis)]
-            segs += [Segment(text, self._style(own)) for text, own in canvas.runs(r)]
+            segs += [Segment(text, style(own)) for text, own in canvas.runs(r)]
             lines.append(Strip(segs).crop_extend(0, w, None))
         self._lines = lines
 
     def render_line(self, y: int) -> Strip:
-        if self._built_for != (self.size.width, self.size.height):
+        size = self.size
+        if self._built_for != (size.width, size.height):
             self._build()
-        return self._lines[y] if y < len(self._lines) else Strip.blank(self.size.width)
+        return self._lines[y] if y < len(self._lines) else Strip.blank(size.width)
 
     def on_resize(self) -> None:
         self._built_for = None

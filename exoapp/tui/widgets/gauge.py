@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 
 from rich.text import Text
-from textual.widget import Widget
+
+from exoapp.tui.widgets.styled import StyledWidget
 
 __all__ = ["ThresholdGauge"]
 
 
-class ThresholdGauge(Widget):
+class ThresholdGauge(StyledWidget):
     """``label [#####|....] value / threshold``; full scale = ``scale`` x threshold.
     Styles: ``gauge--below``, ``gauge--above``, ``gauge--mark`` component classes."""
 
@@ -34,23 +35,22 @@ class ThresholdGauge(Widget):
         width = max(4, self.size.width - len(head) - len(nums) - 2)
         t = Text(head)
         if not (math.isfinite(v) and math.isfinite(thr)) or thr <= 0:
-            t.append("[" + " " * width + "]", self.get_component_rich_style("gauge--empty"))
+            t.append("[" + " " * width + "]", self.component_style("gauge--empty"))
             t.append(nums)
             return t
         full = self.scale * thr
         fill = int(round(min(max(v / full, 0.0), 1.0) * width))
         mark = min(width - 1, int(round(width / self.scale)))
-        style = self.get_component_rich_style("gauge--above" if v >= thr else "gauge--below")
-        empty = self.get_component_rich_style("gauge--empty")
-        mark_style = self.get_component_rich_style("gauge--mark")
+        style = self.component_style("gauge--above" if v >= thr else "gauge--below")
+        empty = self.component_style("gauge--empty")
+        mark_style = self.component_style("gauge--mark")
+        # a few runs, not a span per cell (one per cell cost ~6 ms a refresh)
         t.append("[")
-        for i in range(width):
-            if i == mark:
-                t.append("|", mark_style)
-            elif i < fill:
-                t.append("█", style)
-            else:
-                t.append("·", empty)
+        t.append("█" * min(fill, mark), style)
+        t.append("·" * (mark - fill), empty)
+        t.append("|", mark_style)
+        t.append("█" * (fill - mark - 1), style)
+        t.append("·" * (width - max(fill, mark + 1)), empty)
         t.append("]")
         t.append(nums)
         return t
