@@ -107,15 +107,19 @@ def _none(duration: float, out: Path, rt: bool, protocol: Path) -> dict:
                 frames=None, telemetry=None, lost=None)
 
 
-async def _wait(pilot, cond, timeout: float, what: str) -> None:
+async def _wait(pilot, cond, timeout: float, what: str, fault_ends: bool = False) -> None:
+    """Wait for ``cond``; with ``fault_ends`` a latched fault ends the wait at once (the
+    session will not get there: it waited out the timeout)."""
     t0 = time.monotonic()
     while not cond():
-        if time.monotonic() - t0 > timeout:
-            app = pilot.app
-            v = app.view
+        app = pilot.app
+        v = app.view
+        late = time.monotonic() - t0 > timeout
+        if late or (fault_ends and v.fault_cause):
             why = f", fault {v.fault_cause}: {v.fault_reason}" if v.fault_cause else ""
-            raise RunFailed(f"console: timed out waiting for {what} (state "
-                             f"{v.state!r}{why}, result {app.session_result})")
+            raise RunFailed(f"console: {'timed out waiting' if late else 'faulted waiting'} "
+                            f"for {what} (state {v.state!r}{why}, result "
+                            f"{app.session_result})")
         await pilot.pause(0.05)
 
 
@@ -169,9 +173,9 @@ async def _console(duration: float, out: Path, rt: bool, protocol: Path) -> dict
         updates0 = sum(c.updates for c in charts)
         pid = _pid(app.session)
         sched = sched_of(pid)
-        await _wait(pilot, lambda: app.view.state is State.WAIT_EMG, 60, "WAIT_EMG")
+        await _wait(pilot, lambda: app.view.state is State.WAIT_EMG, 60, "WAIT_EMG", True)
         await pilot.press("s")                           # the subject may start
-        await _wait(pilot, lambda: app.view.state is State.TRACK, 60, "tracking")
+        await _wait(pilot, lambda: app.view.state is State.TRACK, 60, "tracking", True)
         while app.view.value("t_s") < duration:          # the app runs on its own meanwhile
             if app.session_result is not None:
                 break                                    # ended early: measured as it is
