@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # a Ctrl-C at any moment, the ~0.2 s of importing the commands too, is one line
+    # a Ctrl-C from here on, the ~0.2 s of importing the commands too, is one line (not
+    # in Python's own start and the import of this module, ~0.1 s: its traceback)
     try:
         return _main(argv)
     except KeyboardInterrupt:

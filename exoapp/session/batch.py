@@ -45,6 +45,7 @@ from exoapp.session.batch_signals import (
     STOP_SIGNALS,
     BatchTerminated,
     signals_deferred,
+    signals_held,
     stop_signals_as_interrupt,
 )
 
@@ -102,7 +103,7 @@ def _init(q, stop=None) -> None:
     # between sessions a Ctrl-C (SIGTERM, SIGHUP) is only noted: a KeyboardInterrupt while
     # the worker waits for its task printed a traceback from multiprocessing's queue
     _handle_stop_signals(_note_signal)
-    if hasattr(signal, "pthread_sigmask"):     # the forkserver started with them blocked
+    if hasattr(signal, "pthread_sigmask"):     # a mask blocked while the server started
         signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, *STOP_SIGNALS))
     threading.Thread(target=_orphan_watch, name="exoapp-batch-orphan", daemon=True).start()
 
@@ -305,46 +306,47 @@ def _context():
         return mp.get_context("spawn")
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(list(_PRELOAD))
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
-    # the server process imports _PRELOAD on its own, before it ignores SIGINT itself: it
-    # starts with SIGINT ignored, so a Ctrl-C then prints no traceback from inside an import;
-    # SIGTERM and SIGHUP too (it and the resource tracker it starts), so a signal to the
-    # process group (a closed terminal, a service manager) does not kill them under the
-    # sessions - they end with this process (the workers set their handlers in _init).
-    # This thread blocks them meanwhile: a blocked signal stays pending though ignored, and
-    # reaches the handler once restored (a Ctrl-C in these ~20 ms was lost; it still is if
-    # another thread of this process takes it - the batch has none yet)
-    old = {}
-    sigs = (signal.SIGINT, *STOP_SIGNALS)
-    try:
-        for sig in sigs:
-            old[sig] = signal.signal(sig, signal.SIG_IGN)
-    except ValueError:          # not the main thread: no handler to change
-        pass
-    masked = bool(old) and hasattr(signal, "pthread_sigmask")
-    if masked:
-        signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    # and with this process's import path, not the current directory first: the server is
-    # a `python -c` (cwd first on its path) and Python < 3.12 ignores the path it is handed,
-    # so a folder named exoapp where the user stands would be what the workers import
-    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "PYTHONSAFEPATH")}
-    os.environ["PYTHONSAFEPATH"] = "1"
-    os.environ["PYTHONPATH"] = os.pathsep.join(os.path.abspath(d) if d == "" else d
-                                               for d in sys.path)
-    try:
+    # Both helper processes start with this process's stop signals held (signals_held):
+    # ignored, so a signal to the process group (a closed terminal, a service manager)
+    # does not kill them under the sessions - they end with this process (the workers set
+    # their handlers in _init) - and kept pending here, raised once the handlers are back.
+    # The resource tracker first, on its own: its start guards SIGINT and SIGTERM itself
+    # (and unblocks them, which would discard one held across it), so only SIGHUP here.
+    # The forkserver imports _PRELOAD before it ignores SIGINT itself: it starts with all
+    # three ignored, so a Ctrl-C then prints no traceback from inside an import.
+    if hasattr(signal, "SIGHUP"):
+        with signals_held((signal.SIGHUP,)):
+            resource_tracker.ensure_running()
+    with signals_held((signal.SIGINT, *STOP_SIGNALS)), _server_import_path():
         forkserver.ensure_running()
-    finally:
-        for k, v in saved.items():
+    return ctx
+
+
+class _server_import_path:
+    """The forkserver starts with this process's import path, not the current directory
+    first: it is a `python -c` (cwd first on its path) and Python < 3.12 ignores the path
+    it is handed, so a folder named exoapp where the user stands would be what the workers
+    import."""
+
+    _KEYS = ("PYTHONPATH", "PYTHONSAFEPATH")
+
+    def __enter__(self):
+        path = os.pathsep.join(os.path.abspath(d) if d == "" else d
+                               for d in sys.path if isinstance(d, str))
+        self._saved = {k: os.environ.get(k) for k in self._KEYS}
+        os.environ["PYTHONSAFEPATH"] = "1"
+        os.environ["PYTHONPATH"] = path
+        return self
+
+    def __exit__(self, *exc):
+        for k, v in self._saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-        for sig, h in old.items():
-            signal.signal(sig, h)
-        if masked:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, sigs)
-    return ctx
+        return False
 
 
 def _drain(q, bars) -> None:

@@ -1,11 +1,13 @@
 """Signals of a headless batch (:mod:`exoapp.session.batch`): which ones stop it, and how
-the batch process defers them while its process pool starts."""
+the batch process defers them while its process pool and helper processes start."""
 
 from __future__ import annotations
 
 import signal
+import threading
 
-__all__ = ["STOP_SIGNALS", "BatchTerminated", "signals_deferred", "stop_signals_as_interrupt"]
+__all__ = ["STOP_SIGNALS", "BatchTerminated", "signals_deferred", "signals_held",
+           "stop_signals_as_interrupt"]
 
 
 class BatchTerminated(KeyboardInterrupt):
@@ -72,4 +74,44 @@ class stop_signals_as_interrupt:
     def __exit__(self, *exc):
         for sig, h in self._old.items():
             signal.signal(sig, h)
+        return False
+
+
+class signals_held:
+    """During the block ``sigs`` are ignored, so a process started meanwhile begins with
+    them ignored (a Python child keeps SIG_IGN across exec, not a handler), and blocked in
+    this thread, so one that arrives stays pending (an ignored, unblocked signal is
+    discarded); at the end the handlers are back first, then a pending signal reaches
+    them. Main thread only (elsewhere the block changes nothing). A thread of this process
+    that does not block them could still take one, and it is lost."""
+
+    def __init__(self, sigs) -> None:
+        self.sigs = tuple(sigs)
+        self._old: dict = {}
+        self._masked = False
+
+    def __enter__(self):
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        try:
+            if hasattr(signal, "pthread_sigmask"):
+                # blocked before ignored: nothing arriving in between is discarded
+                signal.pthread_sigmask(signal.SIG_BLOCK, self.sigs)
+                self._masked = True
+            for sig in self.sigs:
+                self._old[sig] = signal.signal(sig, signal.SIG_IGN)
+        except BaseException:   # a signal raised by a handler while this set up
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            for sig, h in self._old.items():
+                signal.signal(sig, h)
+        finally:
+            self._old = {}
+            if self._masked:
+                self._masked = False
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, self.sigs)
         return False

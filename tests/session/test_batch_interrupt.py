@@ -47,30 +47,44 @@ def test_a_signal_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_
             signal.signal(sig, h)
 
 
-_FORKSERVER_STARTS = """
-import os, signal
-from multiprocessing import forkserver
+_HELPER_STARTS = """
+import os, signal, sys
+from multiprocessing import util
 from exoapp.session import batch
 
-forkserver.ensure_running = lambda: os.kill(os.getpid(), signal.SIGINT)
+which, real, n = int(sys.argv[1]), util.spawnv_passfds, [0]
+
+
+def spawn(*args, **kwargs):      # 1: the resource tracker, 2: the forkserver
+    n[0] += 1
+    if n[0] == which:
+        os.kill(os.getpid(), signal.SIGINT)
+    return real(*args, **kwargs)
+
+
+util.spawnv_passfds = spawn
 try:
     batch._context()
+    print("lost", n[0])
 except KeyboardInterrupt:
-    print("raised", signal.getsignal(signal.SIGINT) is signal.default_int_handler,
+    print("raised", n[0], signal.getsignal(signal.SIGINT) is signal.default_int_handler,
           signal.pthread_sigmask(signal.SIG_BLOCK, []) == set())
 """
 
 
 @pytest.mark.skipif("forkserver" not in __import__("multiprocessing").get_all_start_methods(),
                     reason="no forkserver here")
-def test_a_ctrl_c_while_the_forkserver_starts_is_raised_once_it_is_up(tmp_path):
-    """The batch starts its forkserver with the stop signals ignored (so the server takes
-    none while it imports); a Ctrl-C to the batch in that moment was lost with them. It is
-    held instead and raised once the batch's own handler is back, nothing left blocked.
-    (In a process of its own: a thread of this one could take the signal.)"""
-    res = subprocess.run([sys.executable, "-c", _FORKSERVER_STARTS], cwd=tmp_path,
+@pytest.mark.parametrize("which", [1, 2], ids=["resource-tracker", "forkserver"])
+def test_a_ctrl_c_while_the_helper_processes_start_is_raised_once_they_are_up(tmp_path,
+                                                                              which):
+    """The batch starts the resource tracker and the forkserver with its stop signals
+    ignored (so they take none while they start); a Ctrl-C to the batch in that moment was
+    lost with them. It is held instead and raised once the batch's own handler is back,
+    nothing left blocked. (In a process of its own: a thread of this one could take the
+    signal.)"""
+    res = subprocess.run([sys.executable, "-c", _HELPER_STARTS, str(which)], cwd=tmp_path,
                          capture_output=True, text=True, timeout=60)
-    assert res.stdout.split() == ["raised", "True", "True"], res.stderr
+    assert res.stdout.split() == ["raised", str(which), "True", "True"], res.stderr
 
 
 _PUT_INTERRUPTED = """

@@ -55,9 +55,13 @@ async def test_live_widgets_take_a_new_theme_at_once(make_app):
         widgets = [*app.screen.query(Chart), app.screen.query_one(ThresholdGauge)]
         names = {w: sorted(w.COMPONENT_CLASSES) for w in widgets}
         before = {w: [w.component_style(n) for n in names[w]] for w in widgets}
+        fake.telemetry = lambda: ((), 0)            # no new data: the drawn lines recolour
+        await pilot.pause(0.2)
         app.theme = "textual-light" if app.theme != "textual-light" else "textual-dark"
         await pilot.pause(0.3)
         for w in widgets:
             now = [w.component_style(n) for n in names[w]]
             assert now == [w.get_component_rich_style(n) for n in names[w]]
             assert now != before[w]
+        axis = widgets[0].component_style("chart--axis")
+        assert axis in {seg.style for seg in widgets[0].render_line(1)}

@@ -129,6 +129,10 @@ class Chart(StyledWidget):
             self._build()
         return self._lines[y] if y < len(self._lines) else Strip.blank(size.width)
 
+    def notify_style_update(self) -> None:
+        self._built_for = None      # new colours for the drawn lines too (no new data)
+        super().notify_style_update()
+
     def on_resize(self) -> None:
         self._built_for = None
         self.refresh()
