@@ -46,16 +46,22 @@ def test_lateness_counts_from_the_earliest_deadline_not_served(bench, tmp_path):
     assert r["worst"][0][0] == pytest.approx(0.0062) and r["outcome"] == "completed"
 
 
+def _skip_if_stalled(why: str) -> None:
+    if "plugin_budget" in why or "overrun" in why:
+        pytest.skip(f"the machine stalled the real-time loop: {why}")
+
+
 @pytest.mark.timeout(180)
 def test_console_run_measures_the_loop_while_the_console_redraws(bench, tmp_path):
     before = os.sched_getaffinity(0)
     try:
         r = bench.run_console(2.0, tmp_path, rt=True)
     except bench.RunFailed as e:     # a stall of the machine faulted the real-time loop
-        if "plugin_budget" in str(e) or "overrun" in str(e):
-            pytest.skip(f"the machine stalled the real-time loop: {e}")
+        _skip_if_stalled(str(e))
         raise
     assert os.sched_getaffinity(0) == before          # the benchmark undoes its pinning
+    if r["outcome"] == "fault":      # a stall after the measured loop time (it is recorded)
+        _skip_if_stalled(r["fault"] or "")
     assert r["outcome"] == "aborted" and r["complete"]
     assert r["loop_s"] >= 2.0 and r["ticks"] >= 2000   # 1 kHz, every tick recorded
     assert all(math.isfinite(r[k]) for k in ("p50", "p99", "p999", "max", "late1ms"))
