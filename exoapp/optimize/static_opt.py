@@ -196,43 +196,47 @@ def so_single_joint(arms: list[float], h: list[float], fmax: list[float],
     fmax_i)`` with the multiplier found by a breakpoint search. ``tau`` beyond capacity
     saturates every engaged muscle.
     """
-    n = len(arms)
-    f = [0.0] * n
-    if tau == 0.0:
+    lam = single_joint_multiplier(arms, h, fmax, tau)
+    f = [0.0] * len(arms)
+    if lam == 0.0:
         return f
+    for i, a in enumerate(arms):
+        if a * lam > 0.0:
+            u = a * h[i] * lam
+            f[i] = u if u < fmax[i] else fmax[i]
+    return f
+
+
+def single_joint_multiplier(arms, h, fmax, tau: float) -> float:
+    """The multiplier ``lam`` of :func:`so_single_joint` (``f_i = clip(arms_i h_i lam, 0,
+    fmax_i)``): a breakpoint search over the muscles' saturation points, in plain Python
+    for a per-tick caller (the virtual subject's nervous system). 0 for no torque or no
+    muscle that can give it."""
+    if tau == 0.0:
+        return 0.0
     s = 1.0 if tau > 0.0 else -1.0
     items = []
     slope = 0.0
-    for i in range(n):
-        a = arms[i]
+    for a, hi, fm in zip(arms, h, fmax):
         if a * s > 0.0:
-            k = a * a * h[i]
+            k = a * a * hi
             slope += k
-            items.append((fmax[i] / (abs(a) * h[i]), k))
+            items.append((fm / (a * s * hi), k))
     if not items:
-        return f
-    items.sort()
+        return 0.0
+    if len(items) > 1:
+        items.sort()
     target = tau * s
     t_acc = prev = 0.0
-    lam = None
     for sat, k in items:
         t_end = t_acc + slope * (sat - prev)
         if t_end >= target:
-            lam = prev + (target - t_acc) / slope
-            break
+            return s * (prev + (target - t_acc) / slope)
         t_acc, prev = t_end, sat
         slope -= k
         if slope <= 1e-300:
             break
-    if lam is None:
-        lam = prev
-    lam *= s
-    for i in range(n):
-        a = arms[i]
-        if a * s > 0.0:
-            u = a * h[i] * lam
-            f[i] = u if u < fmax[i] else fmax[i]
-    return f
+    return s * prev         # beyond capacity: every engaged muscle saturates
 
 
 def _newton(ac: np.ndarray, h: np.ndarray, fmax: np.ndarray, tau_c: np.ndarray,

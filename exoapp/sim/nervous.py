@@ -27,7 +27,7 @@ import numpy as np
 
 from exoapp.errors import InfeasibleTarget, SolverError
 from exoapp.model.muscles import MuscleModel
-from exoapp.optimize.static_opt import StaticOptimizer
+from exoapp.optimize.static_opt import StaticOptimizer, single_joint_multiplier
 from exoapp.sim.intent import IntentControl, Phase
 from exoapp.sim.single_joint import compile_arm, so_single_joint
 from exoapp.sim.subject import VirtualSubject
@@ -259,34 +259,7 @@ class NervousSystem:
         self.tau_command[1] = tau
         # static optimum (exact single-joint solution, as so_single_joint)
         kh = self._k_h
-        lam = 0.0
-        if tau != 0.0:
-            s = 1.0 if tau > 0.0 else -1.0
-            items = []
-            slope = 0.0
-            for a, h, fm in zip(arms, kh, kfm):
-                if a * s > 0.0:
-                    k = a * a * h
-                    slope += k
-                    items.append((fm / (a * s * h), k))
-            if items:
-                if len(items) > 1:
-                    items.sort()
-                target = tau * s
-                t_acc = prev = 0.0
-                lam = -1.0
-                for sat, k in items:
-                    t_end = t_acc + slope * (sat - prev)
-                    if t_end >= target:
-                        lam = prev + (target - t_acc) / slope
-                        break
-                    t_acc, prev = t_end, sat
-                    slope -= k
-                    if slope <= 1e-300:
-                        break
-                if lam < 0.0:
-                    lam = prev
-                lam *= s
+        lam = single_joint_multiplier(arms, kh, kfm, tau)
         # activation dynamics, electromechanical delay, muscle torque
         act, exc, fo = self.activation, self.excitation, self.forces
         up, down = self.f_up, self.f_down
