@@ -31,7 +31,7 @@ from exoapp.control.safety import cause_code
 from exoapp.session.codes import State
 
 __all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
-           "ESTOP_REASON"]
+           "ESTOP_REASON", "run_child"]
 
 #: the fault message of the operator's emergency stop
 ESTOP_REASON = "operator emergency stop"
@@ -119,20 +119,26 @@ class UiHook:
         self.ring.push(r)
 
 
-def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn) -> None:
+def run_child(spec, ring_name: str, capacity: int, conn, load, make_hook,
+              **run_kwargs) -> None:
+    """The body of a session child process, shared by :class:`SessionProcess` and the
+    console's child: real-time settings (``spec.realtime``: the loop takes the last CPU
+    and SCHED_FIFO at ``spec.rt_priority`` where allowed, docs/realtime.md), the
+    telemetry ring, ``load()`` -> the protocol, one virtual subject (``spec.seed``,
+    ``spec.subject_name``), :func:`~exoapp.session.run.run_session` with the hook
+    ``make_hook(inner, engine, supervisor, ring)`` and ``run_kwargs`` (``max_duration_s``
+    may be a callable of the protocol); the result (or the error as one line, never a
+    traceback on the UI's screen) goes back through ``conn``."""
     import dataclasses
+    import os
     import warnings
 
     from exoapp.control.telemetry import SharedRing
     from exoapp.session.batch import make_subjects
-    from exoapp.session.protocol import load_protocol
     from exoapp.session.run import run_session
 
     warnings.simplefilter("ignore")
     if spec.realtime:
-        # the loop's process takes the last CPU and SCHED_FIFO where allowed (docs/realtime.md)
-        import os
-
         from exoapp.control.runner import apply_realtime_settings
 
         n = os.cpu_count() or 1
@@ -141,18 +147,19 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
     result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
     p = None
     try:
-        p = load_protocol(spec.protocol, check_feasibility=False)
-        if spec.backend and spec.backend != p.backend:
-            p = dataclasses.replace(p, backend=spec.backend)
+        p = load()
         subj = make_subjects(1, spec.seed)[0]
         subj = dataclasses.replace(subj, name=spec.subject_name)
-
-        def wrap(inner, engine, sup):
-            return UiHook(inner, engine, sup, ring, inbox, estop, spec.auto_start)
-
+        cap = run_kwargs.pop("max_duration_s", None)
+        if callable(cap):
+            run_kwargs["max_duration_s"] = cap(p)
+        elif cap is not None:
+            run_kwargs["max_duration_s"] = cap
         res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
-                          realtime=spec.realtime, wrap_hook=wrap,
-                          abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
+                          realtime=spec.realtime,
+                          wrap_hook=lambda inner, engine, sup: make_hook(inner, engine,
+                                                                         sup, ring),
+                          **run_kwargs)
         result = dataclasses.asdict(res)
     except Exception as e:  # reported to the UI, never a traceback on its screen
         if p is not None:   # a backend's option error names the protocol's key
@@ -166,6 +173,23 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
         except Exception:
             pass
         ring.close()
+
+
+def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn) -> None:
+    import dataclasses
+
+    from exoapp.session.protocol import load_protocol
+
+    def load():
+        p = load_protocol(spec.protocol, check_feasibility=False)
+        if spec.backend and spec.backend != p.backend:
+            p = dataclasses.replace(p, backend=spec.backend)
+        return p
+
+    run_child(spec, ring_name, capacity, conn, load,
+              lambda inner, engine, sup, ring: UiHook(inner, engine, sup, ring, inbox, estop,
+                                                      spec.auto_start),
+              abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
 
 
 class SessionProcess:

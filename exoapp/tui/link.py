@@ -23,7 +23,6 @@ See the module doc of :mod:`exoapp.session.process` for the data paths.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import multiprocessing as mp
 import os
@@ -39,6 +38,7 @@ from exoapp.session.process import (
     TELEMETRY_FIELDS,
     SessionProcess,
     UiHook,
+    run_child,
 )
 
 __all__ = ["ConsoleSpec", "ConsoleSession", "load_console_protocol"]
@@ -177,51 +177,21 @@ class _OperatorHook(UiHook):
 
 def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outbox, estop,
                    conn) -> None:
-    """The session child (mirrors :func:`exoapp.session.process._child`)."""
-    import warnings
+    """The console's session child: :func:`exoapp.session.process.run_child` with the
+    console's protocol overrides, its operator hook and a duration cap."""
+    from exoapp.session.run import _expected_duration
 
-    from exoapp.control.telemetry import SharedRing
-    from exoapp.session.batch import make_subjects
-    from exoapp.session.run import _expected_duration, run_session
-
-    warnings.simplefilter("ignore")
     outbox.cancel_join_thread()      # never hang at exit on an unread event
-    if spec.realtime:
-        from exoapp.control.runner import apply_realtime_settings
-
-        n = os.cpu_count() or 1
-        apply_realtime_settings(n - 1 if n > 1 else None, spec.rt_priority)
-    ring = SharedRing(capacity, len(TELEMETRY_FIELDS), name=ring_name)
-    result: dict[str, Any] = {"outcome": "error", "directory": None, "faults": []}
-    p = None
-    try:
-        p = load_console_protocol(spec.protocol, backend=spec.backend, device=spec.device,
-                                  controller=spec.controller, calibration=spec.calibration,
-                                  check_feasibility=False)
-        subj = make_subjects(1, spec.seed)[0]
-        subj = dataclasses.replace(subj, name=spec.subject_name)
-
-        def wrap(inner, engine, sup):
-            return _OperatorHook(inner, engine, sup, ring, inbox, estop, spec.auto_start,
-                                 outbox)
-
-        cap = _expected_duration(p) * 3 + 120.0 + spec.operator_slack_s
-        res = run_session(p, subject=subj, seed=spec.seed, out_dir=spec.out_dir,
-                          realtime=spec.realtime, wrap_hook=wrap, max_duration_s=cap,
-                          abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
-        result = dataclasses.asdict(res)
-    except Exception as e:  # reported to the console, never a traceback on its screen
-        if p is not None:   # a backend's option error names the protocol's key
-            from exoapp.session.protocol import backend_option_error
-
-            e = backend_option_error(e, p)
-        result["error"] = f"{type(e).__name__}: {e}"
-    finally:
-        try:
-            conn.send(result)
-        except Exception:
-            pass
-        ring.close()
+    run_child(spec, ring_name, capacity, conn,
+              lambda: load_console_protocol(spec.protocol, backend=spec.backend,
+                                            device=spec.device, controller=spec.controller,
+                                            calibration=spec.calibration,
+                                            check_feasibility=False),
+              lambda inner, engine, sup, ring: _OperatorHook(inner, engine, sup, ring, inbox,
+                                                             estop, spec.auto_start, outbox),
+              max_duration_s=lambda p: (_expected_duration(p) * 3 + 120.0
+                                        + spec.operator_slack_s),
+              abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
 
 
 class ConsoleSession(SessionProcess):
