@@ -87,6 +87,10 @@ def _main(argv: list[str] | None) -> int:
         return exc.exit_code
     except BrokenPipeError:
         return 0
+    except SystemExit as exc:       # no command exits so: a plugin's or library's sys.exit()
+        print(f"exoapp: error: the command was ended by a sys.exit({exc.code!r}) inside it "
+              f"(a plugin's?); nothing after that point ran", file=sys.stderr)
+        return 1
     except OSError as exc:          # a file or device the command could not use
         if os.environ.get("EXOAPP_DEBUG"):
             raise

@@ -21,14 +21,20 @@ from __future__ import annotations
 
 import math
 import re
+import signal
 import sys
 import time
 
 from exoapp.cli._common import nonneg_int
+from exoapp.control.signals import LoopTerminated, actuating
 from exoapp.errors import InputError
 
 _FAULT = re.compile(r"^(?P<kind>[a-z_]+)(?::(?P<p>[0-9.]+))?(?:@(?P<start>[0-9.]+))?"
                     r"(?:\+(?P<dur>[0-9.]+))?$")
+#: --move's bounds: a valve opened at most this far (10 V = fully open to the supply) and
+#: this long, so a typo (65 for 6.5, 30 s for 0.3) cannot drive the rod across its stroke
+MOVE_MAX_V = 8.0
+MOVE_MAX_S = 2.0
 _CHANNELS = ("pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m",
              "knee_angle_rad")
 
@@ -49,9 +55,11 @@ def register(sub) -> None:
     c.add_argument("--move", action="store_true",
                    help="also open each valve in turn and check its chamber pressure rises")
     c.add_argument("--move-voltage", type=float, default=6.5, metavar="V",
-                   help="valve command for --move (default 6.5 V; 5 V = closed)")
+                   help=f"valve command for --move, above the closed 5 V and at most "
+                        f"{MOVE_MAX_V:g} V (default 6.5 V)")
     c.add_argument("--move-s", type=float, default=0.3, metavar="S",
-                   help="how long each valve is opened (default 0.3 s)")
+                   help=f"how long each valve is opened, at most {MOVE_MAX_S:g} s "
+                        f"(default 0.3 s)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.set_defaults(func=_check)
     b = sub.add_parser("can-box", help="run the emulated actuator box on a CAN bus")
@@ -162,8 +170,7 @@ def _move(b, args, t, patm) -> tuple[list[dict], bool]:
 
     n = max(1, int(round(args.move_s / 0.001)))
     out, ok = [], True
-    b.activate()
-    try:
+    with actuating(b):     # a signal or an error on the way vents the valves
         for valve, cmd, ch in (("a", Command(args.move_voltage, 0.0, "check"), "pressure_a_Pa"),
                                ("b", Command(0.0, args.move_voltage, "check"), "pressure_b_Pa")):
             rows, t = _acquire(b, n, t, cmd)
@@ -176,8 +183,6 @@ def _move(b, args, t, patm) -> tuple[list[dict], bool]:
             out.append({"valve": valve, "command_V": args.move_voltage,
                         "pressure_open_Pa": p_open, "pressure_vented_Pa": p_vent,
                         "status": "ok" if passed else "FAIL (no pressure rise)"})
-    finally:
-        b.deactivate()
     return out, ok
 
 
@@ -187,6 +192,13 @@ def _check(args) -> int:
 
     if args.samples < 1:
         raise InputError("--samples must be >= 1")
+    if args.move:
+        v, d = args.move_voltage, args.move_s
+        if not (math.isfinite(v) and 5.0 < v <= MOVE_MAX_V):
+            raise InputError(f"--move-voltage {v:g} V: must be above the valves' closed "
+                             f"centre 5 V and at most {MOVE_MAX_V:g} V")
+        if not (math.isfinite(d) and 0.0 < d <= MOVE_MAX_S):
+            raise InputError(f"--move-s {d:g}: must be > 0 and at most {MOVE_MAX_S:g} s")
     b = open_backend(args.backend, _config(args))
     try:
         dev = _device(args, b)
@@ -195,7 +207,16 @@ def _check(args) -> int:
         chans, ok = _channel_report(samples, _expected(dev), b.emg_muscles)
         moves = []
         if args.move:
-            moves, ok_m = _move(b, args, t, dev.supply.atmosphere_Pa)
+            try:
+                moves, ok_m = _move(b, args, t, dev.supply.atmosphere_Pa)
+            except LoopTerminated as e:   # SIGTERM/SIGHUP: vented on the way out
+                signum = e.args[0] if e.args else signal.SIGTERM
+                _say(f"exoapp: stopped by {signal.Signals(signum).name} during --move: "
+                     f"valves vented")
+                return 128 + int(signum)
+            except KeyboardInterrupt:
+                _say("exoapp: interrupted during --move: valves vented")
+                return 130
             ok &= ok_m
     finally:
         b.close()
@@ -206,6 +227,13 @@ def _check(args) -> int:
     else:
         _print(report)
     return 0 if ok else 1
+
+
+def _say(line: str) -> None:
+    try:
+        print(line, file=sys.stderr)
+    except OSError:                 # SIGHUP: the terminal may be gone
+        pass
 
 
 def _plain(obj):

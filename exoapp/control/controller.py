@@ -100,7 +100,12 @@ class Controller:
         if not isinstance(cmd, Command):
             raise ControllerError(f"controller '{self.name}': _step returned "
                                   f"{type(cmd).__name__}, not a Command")
-        if not cmd.is_finite():
+        try:
+            finite = cmd.is_finite()
+        except TypeError:                       # e.g. Command("7", "3")
+            raise ControllerError(f"controller '{self.name}': non-numeric command "
+                                  f"({cmd.valve_a_V!r} V, {cmd.valve_b_V!r} V)") from None
+        if not finite:
             raise ControllerError(f"controller '{self.name}': non-finite command "
                                   f"({cmd.valve_a_V!r} V, {cmd.valve_b_V!r} V)")
         return cmd.clamped()
@@ -147,6 +152,9 @@ def controller_class(name: str) -> type[Controller]:
         cls = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError) as e:
         raise ControllerError(f"controller '{name}': cannot load {module}:{attr}: {e}") from e
+    except (Exception, SystemExit) as e:  # the plugin module's own failure (or sys.exit())
+        raise ControllerError(f"controller '{name}': importing {module} failed: "
+                              f"{type(e).__name__}: {e}") from e
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise ControllerError(f"controller '{name}': {module}:{attr} is not a Controller")
     return cls
@@ -155,4 +163,11 @@ def controller_class(name: str) -> type[Controller]:
 def load_controller(name: str, **params: Any) -> Controller:
     """Build controller ``name`` with parameter overrides ``params`` (ConfigError names an
     unknown or invalid parameter)."""
-    return controller_class(name)(**params)
+    cls = controller_class(name)
+    try:
+        return cls(**params)
+    except ExoError:
+        raise
+    except (Exception, SystemExit) as e:  # a plugin's constructor failing is bad input too
+        raise ControllerError(f"controller '{name}': {cls.__name__}() failed: "
+                              f"{type(e).__name__}: {e}") from e

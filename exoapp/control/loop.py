@@ -41,7 +41,6 @@ from __future__ import annotations
 import collections
 import gc
 import math
-import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -52,15 +51,16 @@ from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
 from exoapp.control.safety import Fault, SafetySupervisor, cause_code
+from exoapp.control.signals import (
+    LoopTerminated,
+    hold_signals,
+    install_stop_signals,
+    restore_signals,
+)
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 
 __all__ = ["LoopConfig", "LoopResult", "ControlLoop", "LoopTerminated"]
-
-
-class LoopTerminated(BaseException):
-    """Raised inside the loop by the SIGTERM/SIGHUP handler (like KeyboardInterrupt for
-    SIGINT)."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,11 @@ class ControlLoop:
             self._stop = True
         elif op == "reset":
             self.supervisor.reset()
-            self.controller.reset()
+            try:
+                self.controller.reset()
+            except (Exception, SystemExit) as e:  # a plugin's failure latches a fault
+                self.supervisor.trip("plugin_error", f"controller reset() raised "
+                                                     f"{type(e).__name__}: {e}")
         elif op == "trip":
             self.supervisor.trip("external", str(msg.get("reason", "operator stop")))
         elif op == "reference":
@@ -277,20 +281,25 @@ class ControlLoop:
         if hook is not None:
             try:
                 ref, rate, override = hook.before(t, s, self.rod_velocity_m_s)
-            except Exception as e:  # the planner's failure is a safety fault too
+            # the planner's (or a profile plugin's) failure is a safety fault too; a
+            # plugin's sys.exit() as well (only a signal's exceptions leave the loop)
+            except (Exception, SystemExit) as e:
                 err, ref, rate, override = e, math.nan, 0.0, None
         else:
             ref, rate = self.reference.value(t), self.reference.rate(t)
         c0 = self._clock()
         if override is not None:
             cmd = override
-            self.controller.reset()        # no integrator wind-up while overridden
+            try:
+                self.controller.reset()    # no integrator wind-up while overridden
+            except (Exception, SystemExit) as e:
+                err = e
         elif err is None:
             inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
                                   s.rod_position_m, self.rod_velocity_m_s, rate)
             try:
                 cmd = self.controller.step(inp)
-            except Exception as e:  # a plugin's failure is a safety fault, not a crash
+            except (Exception, SystemExit) as e:  # a plugin's failure is a fault, not a crash
                 err = e
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
@@ -318,22 +327,11 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ safety exits
     def _install_signals(self):
-        def on_term(signum, frame):
-            raise LoopTerminated(signum)
-        try:
-            old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
-                   signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
-            if hasattr(signal, "SIGHUP"):      # the terminal went away: not a kill -9
-                old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_term)
-            return old
-        except ValueError:  # pragma: no cover - not in the main thread after all
-            return None
+        return install_stop_signals()
 
     def _shutdown(self, watchdog, old_handlers, gc_was: bool) -> None:
         # no signal may interrupt the way out
-        if old_handlers is not None:
-            for sig in old_handlers:
-                signal.signal(sig, signal.SIG_IGN)
+        hold_signals(old_handlers)
         try:
             if watchdog is not None:
                 watchdog[1].set()
@@ -347,9 +345,7 @@ class ControlLoop:
                 gc.unfreeze()
                 if gc_was:
                     gc.enable()
-            if old_handlers is not None:
-                for sig, h in old_handlers.items():
-                    signal.signal(sig, h)
+            restore_signals(old_handlers)
 
     def _start_watchdog(self):
         stop = threading.Event()

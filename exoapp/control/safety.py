@@ -36,6 +36,7 @@ measured (NaN: a rod position sensor) and the supervisor was given the device's
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from exoapp.control.estimate import VelocityEstimator
@@ -141,10 +142,27 @@ class Fault:
     def __str__(self) -> str:
         # t_s is the sample's time on the backend's clock (the simulator's runs on through
         # calibration and sessions), not a session's time
+        # a fault latched outside a tick (operator, signal, backend) has no sample
+        if self.seq < 0 or not math.isfinite(self.t_s):
+            return f"{self.cause}: {self.message}"
         return f"{self.cause}: {self.message} (sample {self.seq}, backend t={self.t_s:.4f} s)"
 
 
 _REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
+
+
+def _plain(cmd: Command) -> Command:
+    """``cmd`` as a plain :class:`Command` of floats; a voltage that is not a real number
+    (a string, a bool, an array) is kept as it is, for the check to refuse by name."""
+    def num(v):
+        if isinstance(v, numbers.Real) and not isinstance(v, bool):
+            try:
+                return float(v)
+            except (TypeError, ValueError, OverflowError):
+                return v
+        return v
+
+    return Command(num(cmd.valve_a_V), num(cmd.valve_b_V), source=str(cmd.source))
 
 
 class SafetySupervisor:
@@ -196,6 +214,15 @@ class SafetySupervisor:
                plugin_error: BaseException | None = None) -> Command:
         """The command to write this tick: ``command`` if everything is in bounds, else the
         safe command (and a latched fault)."""
+        if command is not None and isinstance(command, Command) and not (
+                type(command) is Command and type(command.valve_a_V) is float
+                and type(command.valve_b_V) is float):
+            # what goes on is a plain Command of plain floats built here: a plugin's
+            # subclass (its own clamped(), say) or odd number types never reach the bus
+            try:
+                command = _plain(command)
+            except (Exception, SystemExit) as e:   # a subclass's attribute raising
+                command, plugin_error = None, plugin_error or e
         problem = self._check(sample, command, lateness_s, plugin_elapsed_s, plugin_error)
         if problem is not None:
             self.trip(problem[0], problem[1], sample.t_s, sample.seq)
@@ -211,6 +238,9 @@ class SafetySupervisor:
             return "plugin_error", f"controller raised {type(err).__name__}: {err}"
         if cmd is None or not isinstance(cmd, Command):
             return "plugin_output", f"controller returned {type(cmd).__name__}"
+        if type(cmd.valve_a_V) is not float or type(cmd.valve_b_V) is not float:
+            return "plugin_output", (f"command voltages are not numbers: valve_a_V="
+                                     f"{cmd.valve_a_V!r}, valve_b_V={cmd.valve_b_V!r}")
         if not cmd.is_finite():
             return "plugin_output", (f"non-finite command valve_a_V={cmd.valve_a_V!r}, "
                                      f"valve_b_V={cmd.valve_b_V!r}")

@@ -22,7 +22,7 @@ from exoapp.control.plant import resolve_device, supply_force_N
 from exoapp.control.record import COL
 from exoapp.control.reference import SineReference
 from exoapp.control.safety import SafetyLimits, SafetySupervisor
-from exoapp.errors import ConfigError
+from exoapp.errors import ConfigError, SafetyFault
 from exoapp.io.registry import open_backend
 
 __all__ = ["TrackingResult", "sine_metrics", "run_tracking"]
@@ -106,6 +106,12 @@ def run_tracking(freq_Hz: float = 1.0, low: float = 0.2, high: float = 0.8, *,
     t = d[:, COL["start_s"]]
     # analyse whole periods after settling
     n_per = math.floor((t[-1] - settle_s) * freq_Hz) if len(t) else 0
+    if n_per < 1 and res.fault is not None:   # it stopped on the fault, vented
+        where = str(res.fault).removeprefix(f"{res.fault.cause}: ")
+        err = SafetyFault(res.fault.cause, f"{where}; the run stopped on it (valves vented) "
+                                           f"before a whole period to analyse")
+        err.exit_code = 3
+        raise err
     if n_per < 1:
         raise ConfigError(f"run too short to analyse a whole period at {freq_Hz} Hz",
                           key="duration", value=duration_s)

@@ -150,9 +150,13 @@ class Backend:
                                  f"{type(command).__name__}")
         for ch in ("valve_a_V", "valve_b_V"):
             v = getattr(command, ch)
-            if not math.isfinite(v):
+            try:
+                finite = not isinstance(v, bool) and math.isfinite(v)
+            except TypeError:                        # not a number at all
+                finite = False
+            if not finite:
                 raise BackendIOError(f"backend '{self.name}': channel '{ch}' value {v!r} "
-                                     f"is not finite")
+                                     f"is not a finite number")
         self._write_locked(command.clamped())
 
     def write_safe(self) -> None:

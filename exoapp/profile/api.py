@@ -294,7 +294,8 @@ class Profile:
             out = self._force(state, p)
         except ProfileError:
             raise
-        except Exception as e:  # a Python profile's own bug: name the profile, keep the cause
+        # a Python profile's own bug (or its sys.exit()): name the profile, keep the cause
+        except (Exception, SystemExit) as e:
             raise ProfileError(f"profile '{self.name}' failed at knee {state.knee_rad:.4f} "
                                f"rad: {type(e).__name__}: {e}") from e
         return self._result(out, state)

@@ -194,7 +194,8 @@ def discover(extra_dirs: Iterable[str | Path] = (), *, entry_points: bool = True
             try:
                 obj = ep.load()
                 accept(_profiles_of(obj, origin), "entry point")
-            except Exception as e:  # noqa: BLE001 - a broken plugin must not stop discovery
+            # a broken plugin (even one calling sys.exit()) must not stop discovery
+            except (Exception, SystemExit) as e:  # noqa: BLE001
                 problems.append(LoadProblem(origin, f"{type(e).__name__}: {e}"))
     return Discovery(tuple(entries), tuple(problems))
 
@@ -318,7 +319,7 @@ def _profiles_of(obj, origin: str) -> list[Profile]:
                 prof = item()
             except ProfileError as e:
                 raise ProfileError(str(e), file=origin) from e
-            except Exception as e:  # noqa: BLE001
+            except (Exception, SystemExit) as e:  # noqa: BLE001
                 raise ProfileError(f"{item.__name__}() failed: {type(e).__name__}: {e}",
                                    file=origin) from e
         elif isinstance(item, Profile):

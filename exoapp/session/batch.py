@@ -263,7 +263,6 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
     q = ctx.Queue(maxsize=1000)
     stop = ctx.Event()
-    results: list[dict[str, Any] | None] = [None] * len(subs)
     bars = _Bars(subs, p, show_progress)
     pool, futs = None, []
     try:
@@ -295,8 +294,27 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     finally:
         if pool is not None:
             pool.shutdown(wait=True)
+    return _collect(futs, [s.name for s in subs])
+
+
+def _collect(futs, names: list[str]) -> list[dict[str, Any]]:
+    """The sessions' results, in order. One that failed (an error outside its loop, a
+    plugin's sys.exit()) is an ``outcome: error`` row naming the error, so the others'
+    results and the report are kept; when every one failed, the first error is raised
+    (e.g. a backend that cannot open: one error for the batch)."""
+    results: list[dict[str, Any] | None] = [None] * len(futs)
+    failed = []
     for i, f in enumerate(futs):
-        results[i] = f.result()
+        try:
+            results[i] = f.result()
+        except (Exception, SystemExit) as e:
+            failed.append((i, e))
+    if failed and len(failed) == len(futs):
+        raise failed[0][1]
+    for i, e in failed:
+        results[i] = {"directory": None, "outcome": "error", "sim_time_s": 0.0,
+                      "wall_s": 0.0, "subject": names[i],
+                      "faults": ({"cause": "error", "reason": f"{type(e).__name__}: {e}"},)}
     return [r for r in results if r is not None]
 
 

@@ -160,3 +160,14 @@ def test_rod_position_outside_the_stroke_names_the_option(action, x, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"--rod-position {float(x):g}" in err
     assert "stroke" in err and "clamp_rod_m" not in err
+
+
+def test_a_sys_exit_inside_a_command_is_an_error_not_a_silent_success(monkeypatch, capsys):
+    # no exoapp command exits so; a plugin's or library's sys.exit(0) must not read as
+    # success (it did: exit 0, nothing printed)
+    import exoapp.cli.solve as solve_cmd
+
+    monkeypatch.setattr(solve_cmd, "run", lambda args: __import__("sys").exit(0))
+    assert main(["solve", "--force", "200"]) == 1
+    err = capsys.readouterr().err
+    assert "sys.exit(0)" in err and len(err.strip().splitlines()) == 1

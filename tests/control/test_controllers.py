@@ -129,6 +129,39 @@ def test_registry_builtins_entry_points_and_paths():
         controller_class("nope")
 
 
+_BROKEN = '''
+import sys
+from plugins.pi import PIController
+if "{mode}" == "import":
+    sys.exit(0)
+if "{mode}" == "import_error":
+    raise ValueError("no calibration table")
+
+
+class Broken(PIController):
+    def __init__(self, **kw):
+        if "{mode}" == "init":
+            sys.exit(3)
+        raise RuntimeError("needs a licence key")
+'''
+
+
+@pytest.mark.parametrize("mode, needle", [
+    ("import", "importing .* failed: SystemExit: 0"),
+    ("import_error", "importing .* failed: ValueError: no calibration table"),
+    ("init", r"Broken\(\) failed: SystemExit: 3"),
+    ("other", r"Broken\(\) failed: RuntimeError: needs a licence key"),
+])
+def test_a_plugin_failing_to_load_is_a_controller_error(tmp_path, monkeypatch, mode, needle):
+    # not an exit of the whole program (sys.exit) nor an internal error
+    mod = f"broken_ctrl_{mode}"
+    (tmp_path / f"{mod}.py").write_text(_BROKEN.format(mode=mode))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ControllerError, match=needle) as ei:
+        load_controller(f"{mod}:Broken")
+    assert "\n" not in str(ei.value)
+
+
 def test_feedforward_inverts_the_chamber_model():
     dev = load_device()
     c = FeedforwardPIController()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 
 import numpy as np
@@ -90,6 +91,96 @@ def test_plugin_exception_vents_in_the_same_tick():
     _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
     assert "ZeroDivisionError" in res.fault.message
     assert np.isnan(res.log.data[100, COL["ctrl_a_V"]])
+
+
+def test_plugin_sys_exit_is_a_fault_not_an_exit():
+    # a plugin calling sys.exit() (a copied CLI helper) must not end the loop as if all
+    # were well: it is the plugin's failure, vented in that tick
+    def leave(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            sys.exit(0)
+    b, loop, res = _run(on_step=leave)
+    _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
+    assert "SystemExit" in res.fault.message and res.stopped_by == "duration"
+
+
+class _StepStrings(ScriptedController):
+    def step(self, inp):             # past the base class' own checks
+        return Command("7", "3") if inp.t_s >= INJECT_AT - 1e-9 else super().step(inp)
+
+
+def test_non_numeric_command_is_a_fault():
+    def strings(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            return Command("7", "3")
+    b, loop, res = _run(on_step=strings)       # the base class' step() refuses it
+    _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
+    assert "non-numeric command ('7' V, '3' V)" in res.fault.message
+    # a plugin overriding step() itself: the supervisor refuses it
+    b = InjectingBackend().configure({})
+    loop = ControlLoop(b, _StepStrings(), ConstantReference(150.0),
+                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+    res = loop.run(**RUN)
+    _assert_vented_within_one_tick(b, res, "plugin_output", max_ticks_after=0)
+    assert "not numbers" in res.fault.message and "'7'" in res.fault.message
+
+
+class _NoClip(Command):
+    __slots__ = ()
+
+    def clamped(self):               # a subclass that would skip the bus' 0-10 V clip
+        return self
+
+
+def test_what_the_supervisor_passes_on_is_a_plain_command_of_floats():
+    sup = SafetySupervisor(SafetyLimits())
+    s = Sample(0.0, 101325.0, 101325.0, 0.0, 0.05, seq=1)
+    out = sup.filter(s, _NoClip(1e6, -1e6))
+    assert type(out) is Command and sup.fault is None
+    assert out.clamped() == Command(10.0, 0.0)
+    out = sup.filter(dataclasses.replace(s, t_s=0.001, seq=2), Command(np.float32(6), 4))
+    assert type(out) is Command and type(out.valve_a_V) is float and out == Command(6.0, 4.0)
+    for bad in (Command(True, 5.0), Command(5.0, np.array([1.0, 2.0]))):
+        sup = SafetySupervisor(SafetyLimits())
+        assert sup.filter(s, bad).is_safe() and sup.fault.cause == "plugin_output"
+
+
+class _ResetRaises(ScriptedController):
+    def reset(self):                 # fine when built, broken once running
+        if getattr(self, "n", 0) > 0:
+            raise AttributeError("'_ResetRaises' object has no attribute 'filter_state'")
+
+
+class _Hold:
+    """A session-like hook that overrides the command (holds vented) after INJECT_AT."""
+    finished = False
+
+    def before(self, t, s, v):
+        return 150.0, 0.0, (Command(0.0, 0.0, source="hold") if t >= INJECT_AT - 1e-9
+                            else None)
+
+    def after(self, *a):
+        pass
+
+
+def test_a_controller_reset_that_raises_is_a_fault_not_a_crash():
+    # overridden ticks reset the controller (no wind-up): its failure there latches
+    b = InjectingBackend().configure({})
+    loop = ControlLoop(b, _ResetRaises(), ConstantReference(150.0), hook=_Hold(),
+                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+    res = loop.run(**RUN)
+    assert res.fault is not None and res.fault.cause == "plugin_error"
+    assert "filter_state" in res.fault.message and b.cmd.is_safe()
+    # and an operator reset message: the supervisor's latch is cleared, the controller's
+    # failure latches again
+    b = InjectingBackend().configure({})
+    loop = ControlLoop(b, _ResetRaises(), ConstantReference(150.0),
+                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+    loop.controller.n = 1
+    loop.post({"op": "reset"})
+    res = loop.run(**RUN)
+    assert res.fault is not None and res.fault.cause == "plugin_error"
+    assert "reset()" in res.fault.message and b.cmd.is_safe()
 
 
 def test_plugin_nan_output_vents():

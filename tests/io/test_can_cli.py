@@ -3,16 +3,24 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import can
+import pytest
 
 from exoapp.cli import main
 from exoapp.io.can_backend import CanBackend
 from exoapp.io.channels import Command
 from exoapp.sim.canbox import CanBox
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _channel() -> str:
@@ -86,3 +94,46 @@ def test_hw_check_usage_errors(capsys):
     assert main(["hw", "check"]) == 2
     assert "--backend" in capsys.readouterr().err
     assert main(["hw", "check", "--backend", "sim", "--samples", "0"]) == 2
+
+
+@pytest.mark.parametrize("opt, value, needle", [
+    ("--move-voltage", "65", "--move-voltage 65 V"),      # a typo for 6.5: fully open
+    ("--move-voltage", "4", "--move-voltage 4 V"),        # below the closed centre
+    ("--move-voltage", "nan", "--move-voltage nan V"),
+    ("--move-s", "nan", "--move-s nan"),
+    ("--move-s", "30", "--move-s 30"),
+    ("--move-s", "0", "--move-s 0"),
+])
+def test_hw_check_move_values_are_bounded_before_anything_opens(capsys, opt, value, needle):
+    # --move bypasses the safety supervisor (no session): its values are what bounds it
+    assert main(["hw", "check", "--backend", "sim", "--move", opt, value]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGHUP, 129),
+                                     (signal.SIGINT, 130)])
+def test_a_signal_during_hw_check_move_vents_the_valves(tmp_path, sig, rc):
+    log = tmp_path / "valves.txt"
+    env = dict(os.environ, EXOAPP_TEST_VALVE_LOG=str(log),
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.Popen([sys.executable, "-m", "exoapp", "hw", "check", "--backend",
+                          "tests.io._paced_sim:PacedLoggingSim", "--samples", "20", "--move",
+                          "--move-s", "2"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        while not (log.exists() and " check" in log.read_text()):   # valve a is open
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.01)
+        time.sleep(0.3)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    last = log.read_text().splitlines()[-1]
+    assert p.returncode == rc, err
+    assert last == "0.0 0.0 safe", last                    # vented on the way out
+    assert "valves vented" in err and "Traceback" not in err

@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import sys
 
 import pytest
 
@@ -104,6 +105,7 @@ def _profile(fn, muscles=("rectus_femoris",), **attrs):
     (lambda self, s, p: "200", "not a number"),
     (lambda self, s, p: 1 / 0, "ZeroDivisionError"),
     (lambda self, s, p: {"vasti": 1.0}, "declared muscles"),
+    (lambda self, s, p: sys.exit(0), "SystemExit"),     # a copied CLI helper's exit
 ])
 def test_bad_results_raise_profile_error(fn, needle):
     with pytest.raises(ProfileError, match=needle) as ei:

@@ -350,3 +350,27 @@ def test_a_folder_named_exoapp_where_the_user_stands_is_not_what_the_workers_imp
     assert proc.returncode == 0, proc.stderr
     assert "fake" not in proc.stdout + proc.stderr
     assert [read_session(d).manifest["outcome"] for d in out.iterdir()] == ["completed"]
+
+
+def test_one_failed_session_of_a_batch_keeps_the_others_results():
+    # a session that failed outside its loop (a plugin's error, its sys.exit()) is an
+    # 'error' row naming it; the other subjects' results and the report are kept. All
+    # failed (a backend that cannot open): that one error for the batch.
+    from concurrent.futures import Future
+
+    from exoapp.session.batch import _collect
+
+    def fut(result=None, exc=None):
+        f = Future()
+        f.set_exception(exc) if exc is not None else f.set_result(result)
+        return f
+
+    ok = {"subject": "S01", "outcome": "completed", "directory": "d1", "faults": ()}
+    rows = _collect([fut(ok), fut(exc=SystemExit(0)), fut(exc=ValueError("bad table"))],
+                    ["S01", "S02", "S03"])
+    assert rows[0] == ok
+    assert [r["outcome"] for r in rows] == ["completed", "error", "error"]
+    assert rows[1]["subject"] == "S02" and rows[1]["faults"][0]["reason"] == "SystemExit: 0"
+    assert rows[2]["faults"][0]["reason"] == "ValueError: bad table"
+    with pytest.raises(ValueError, match="first"):
+        _collect([fut(exc=ValueError("first")), fut(exc=KeyError("second"))], ["a", "b"])
