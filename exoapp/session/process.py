@@ -210,8 +210,19 @@ class SessionProcess:
         self._result: dict | None = None
 
     def start(self) -> "SessionProcess":
+        # the session directories there before this child: a lost result is read back
+        # only from one it made (never an older session's)
+        self._before = self._session_dirs()
         self._proc.start()
         return self
+
+    def _session_dirs(self) -> set[str]:
+        root = Path(self.spec.out_dir) if self.spec.out_dir else None
+        try:
+            return {d.name for d in root.iterdir()} if root is not None and root.is_dir() \
+                else set()
+        except OSError:
+            return set()
 
     @property
     def alive(self) -> bool:
@@ -249,15 +260,19 @@ class SessionProcess:
         return self._result
 
     def _result_from_disk(self) -> dict:
-        """The outcome the child wrote into its session's manifest (newest session under
-        ``spec.out_dir``), when the result message was lost; else "crashed"."""
+        """The outcome the child wrote into its session's manifest (the newest session
+        directory under ``spec.out_dir`` that it made), when the result message was lost;
+        else "crashed" (nothing recorded)."""
         import json
 
-        lost = {"outcome": "crashed", "directory": None, "faults": []}
+        lost = {"outcome": "crashed", "directory": None, "faults": [],
+                "note": "the session process ended without a result or a recording"}
         root = Path(self.spec.out_dir) if self.spec.out_dir else None
         if root is None or not root.is_dir():
             return lost
-        dirs = sorted((d for d in root.iterdir() if (d / "manifest.json").is_file()),
+        before = getattr(self, "_before", set())
+        dirs = sorted((d for d in root.iterdir() if d.name not in before
+                       and (d / "manifest.json").is_file()),
                       key=lambda d: d.stat().st_mtime)
         if not dirs:
             return lost

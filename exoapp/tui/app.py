@@ -170,10 +170,10 @@ class ConsoleApp(App):
         self.estop_count += 1
         what = []
         if self.session is not None and getattr(self.session, "started", True):
-            if self.view.empty and not self._ended and hasattr(self.session, "vent_now"):
-                self.session.vent_now()      # its loop is not running yet (stiction test)
-            else:
-                self.session.estop()
+            # the flag is read every tick by each of the child's loops (the in-session
+            # stiction test's too): no signal, which would end a child still starting
+            # before it records anything, and would read as a signal, not an e-stop
+            self.session.estop()
             self.estop_pending = True
             what.append("session")
         if self.cal_job is not None and self.cal_job.result(0) is None:

@@ -235,14 +235,6 @@ class ConsoleSession(SessionProcess):
                 break
         return out
 
-    def vent_now(self) -> None:
-        """E-stop before the session loop runs (the in-session stiction test): the e-stop
-        flag is only read by the session loop, so also send SIGTERM; the calibration loop
-        vents on its way out and the session ends as ``calibration_failed``, data kept."""
-        self.estop()
-        if self._proc.is_alive():
-            self._proc.terminate()
-
     def reset(self) -> None:
         """Operator fault reset: lower the e-stop flag, then ask the engine to reset."""
         self.clear_estop()

@@ -97,10 +97,6 @@ class FakeSession:
     def estop(self) -> None:
         self.estops += 1
 
-    def vent_now(self) -> None:
-        self.vented = getattr(self, "vented", 0) + 1
-        self.estop()
-
     def reset(self) -> None:
         self.sent.append("reset")
 

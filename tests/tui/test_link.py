@@ -127,13 +127,27 @@ class _BrokenPipe:
 def test_a_lost_result_message_is_read_back_from_the_manifest(tmp_path):
     from exoapp.session.process import SessionProcess, SessionSpec
 
-    old, new = tmp_path / "20261217-000000_a", tmp_path / "20261217-000100_b"
-    for d, outcome in ((old, "completed"), (new, "aborted")):
+    def session_dir(name, outcome):
+        d = tmp_path / name
         d.mkdir()
         (d / "manifest.json").write_text(json.dumps(
             {"outcome": outcome, "faults": [{"cause": "external"}]}))
         time.sleep(0.02)                      # distinct mtimes: the newest is the session
+        return d
+
+    older = session_dir("20261217-000000_a", "completed")      # an earlier session's
     s = SessionProcess(SessionSpec("quick_demo", out_dir=str(tmp_path)))
+    s._before = s._session_dirs()             # what start() notes
+    s._parent = _BrokenPipe()
+    try:                                      # the child recorded nothing: never 'older'
+        res = s.result(0)
+    finally:
+        s.ring.close()
+    assert res["outcome"] == "crashed" and res["directory"] is None, res
+    assert older.name in s._before
+    s = SessionProcess(SessionSpec("quick_demo", out_dir=str(tmp_path)))
+    s._before = s._session_dirs()
+    new = session_dir("20261217-000100_b", "aborted")          # the child's
     s._parent = _BrokenPipe()
     try:
         res = s.result(0)

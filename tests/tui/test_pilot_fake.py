@@ -216,20 +216,22 @@ async def test_session_end_shows_summary(make_app):
 
 
 @run_async
-async def test_estop_before_the_session_loop_runs_terminates_the_child(make_app):
-    """Before any telemetry (the in-session stiction test) the e-stop flag is not read
-    yet: the console also ends the child (its calibration loop vents on the way out)."""
+async def test_estop_before_the_session_loop_runs_raises_the_flag_only(make_app):
+    """Before any telemetry (the child starting, or in its in-session stiction test) the
+    e-stop is the flag, as later: each of the child's loops reads it every tick. (A
+    SIGTERM there killed a child still starting: no recording, and the summary then
+    showed an older session's.)"""
     app, fake = make_app("session", fake=FakeSession())
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.press("s")
         await _settle(pilot)
         assert fake.started and app.view.empty
         await pilot.press("ctrl+e")
-        assert getattr(fake, "vented", 0) == 1
+        assert fake.estops == 1 and fake.alive
         fake.feed(rows(State.FAULT, 0.0, 0.1, fault_code=14))
         await _settle(pilot)
-        await pilot.press("ctrl+e")             # the loop runs: the flag is enough
-        assert fake.vented == 1 and fake.estops == 2
+        await pilot.press("ctrl+e")
+        assert fake.estops == 2
 
 
 @run_async
