@@ -8,6 +8,7 @@ import pytest
 from exoapp.session.codes import State
 from exoapp.tui.screens.confirm import ConfirmScreen
 from exoapp.tui.screens.help import HelpScreen
+from exoapp.tui.screens.setup import SetupScreen
 from exoapp.tui.screens.session import SessionScreen
 from exoapp.tui.screens.summary import SummaryScreen
 from tests.tui.conftest import run_async, tracking_fake
@@ -177,6 +178,32 @@ async def test_setup_errors_in_place(make_app, tmp_path):
         text = str(app.screen.query_one("#error-protocol").render())
         assert "bad.toml" in text and "key '" in text
         assert not app.screen.query_one("#error-subject").has_class("shown")
+
+
+@run_async
+async def test_setup_refuses_a_hardware_backend_without_its_driver(make_app, monkeypatch):
+    # as `exoapp run` does: no calibration screen for a backend that cannot be built, and
+    # the whole message (its install hint) readable at 80 columns: the error line wraps
+    from exoapp.errors import BackendUnavailable
+    from exoapp.io import registry
+
+    def unavailable():
+        raise BackendUnavailable("backend 'nidaq' needs the nidaqmx driver: install the "
+                                 "NI-DAQmx runtime and the Python driver with: pip install "
+                                 "'exoapp[nidaq]'")
+    monkeypatch.setitem(registry._RUNTIME, "nidaq", unavailable)
+    app, _ = make_app("setup", backend="nidaq")
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.pause()
+        await pilot.press("enter")
+        err = app.screen.query_one("#error-backend")
+        for _ in range(40):
+            await pilot.pause(0.05)
+            if err.has_class("shown"):
+                break
+        assert err.has_class("shown") and isinstance(app.screen, SetupScreen)
+        assert "exoapp[nidaq]" in str(err.render())
+        assert err.region.right <= 80 and err.size.height >= 2      # wrapped, not cut
 
 
 @run_async

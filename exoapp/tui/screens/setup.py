@@ -127,9 +127,18 @@ class SetupScreen(Screen):
         from exoapp.errors import ExoError
         from exoapp.tui.link import load_console_protocol
 
+        from exoapp.errors import BackendUnavailable
+
         try:
             p = load_console_protocol(v["protocol"], backend=v["backend"],
                                       device=v["device"], controller=v["controller"])
+            if p.backend != "sim":  # its driver is there: known now, not after calibrating
+                from exoapp.io.registry import backend_class
+
+                backend_class(p.backend)()      # built only (no device is opened)
+        except BackendUnavailable as e:
+            self.post_message(M.ProtocolChecked(error=str(e), field="backend"))
+            return
         except ExoError as e:
             self.post_message(M.ProtocolChecked(
                 error=str(e), field=field_of_error(getattr(e, "key", None), str(e))))
