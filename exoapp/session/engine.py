@@ -148,7 +148,12 @@ class SessionEngine:
             if trig == "reset" and self.supervisor is not None:
                 self.supervisor.reset()
                 ctx.fault_cause = None
-            self.machine.fire(trig, reason=reason)
+            state = self.machine.state
+            if not self.machine.fire(trig, reason=reason) and self.recorder is not None:
+                # an operator action the table refused (abort in FAULT: reset first) is
+                # on record too, with the state that refused it
+                self.recorder.event("refused", t, trigger=trig, state=state.name.lower(),
+                                    reason=reason)
         sup = self.supervisor
         if sup is not None and sup.latched and self.machine.state is not State.FAULT:
             ctx.fault_cause = sup.fault.cause

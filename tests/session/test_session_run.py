@@ -374,3 +374,33 @@ def test_one_failed_session_of_a_batch_keeps_the_others_results():
     assert rows[2]["faults"][0]["reason"] == "ValueError: bad table"
     with pytest.raises(ValueError, match="first"):
         _collect([fut(exc=ValueError("first")), fut(exc=KeyError("second"))], ["a", "b"])
+
+
+def test_an_operator_trigger_the_table_refuses_is_on_record(tmp_path):
+    # abort in FAULT is refused (reset first): the operator's press is recorded anyway
+    sets = '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\nrepetitions = 3\n'
+    p = load_protocol(_protocol(tmp_path, sets))
+    plan = []
+
+    def progress(engine):
+        st = engine.state
+        engine.stop_at_end = st is State.ABORTED   # as the console: FAULT waits for it
+        if not plan and st is State.TRACK:
+            engine.supervisor.trip("external", "test stop")
+            plan.append("tripped")
+        elif plan == ["tripped"] and st is State.FAULT:
+            engine.request("abort", reason="operator (console)")
+            plan.append("abort")
+        elif plan == ["tripped", "abort"]:
+            engine.request("reset")
+            engine.request("abort", reason="operator (console)")
+            plan.append("reset")
+
+    res = run_session(p, out_dir=tmp_path, seed=2, progress=progress, max_duration_s=120)
+    assert res.outcome == "aborted", res
+    ev = read_session(res.directory).events
+    refused = [e for e in ev if e.get("kind") == "refused"]
+    assert len(refused) == 1 and refused[0]["trigger"] == "abort"
+    assert refused[0]["state"] == "fault" and refused[0]["reason"] == "operator (console)"
+    moves = [(e.get("trigger"), e.get("dest")) for e in ev if e.get("kind") == "transition"]
+    assert moves[-2:] == [("reset", "idle"), ("abort", "aborted")]

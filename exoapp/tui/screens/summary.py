@@ -72,8 +72,9 @@ class SummaryScreen(Screen):
             if r.get("why"):
                 lines.append(f"[b]last[/b]      {escape(str(r['why']))}")
             for f in r.get("faults") or ():
-                lines.append(f"[b]fault[/b]     {escape(str(f.get('cause')))}: "
-                             f"{escape(str(f.get('reason')))}")
+                cause, reason = str(f.get("cause")), str(f.get("reason"))
+                text = reason if reason.startswith(f"{cause}:") else f"{cause}: {reason}"
+                lines.append(f"[b]fault[/b]     {escape(text)}")
             if r.get("error"):
                 lines.append(f"[b]error[/b]     {escape(str(r['error']))}")
             lines.append(f"[b]data[/b]      {escape(str(d or 'nothing recorded'))}")
