@@ -143,7 +143,9 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
     if res.fault is not None:
         if res.stopped_by == "signal":
             raise CalibrationInterrupted(f"calibration interrupted: {res.fault}")
-        raise CalibrationError(f"calibration stopped by a safety fault: {res.fault}")
+        err = CalibrationError(f"calibration stopped by a safety fault: {res.fault}")
+        err.fault = res.fault            # for a session's record of its faults
+        raise err
     return res.log.data
 
 

@@ -231,6 +231,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 else:
                     machine.fire("calibration_failed", reason=str(e))
                     outcome = "calibration_failed"
+                    f = getattr(e, "fault", None)   # the supervisor stopped it: on record
+                    if f is not None:
+                        faults = ({"t_s": t_sim, "cause": f.cause, "reason": str(f)},)
                 return SessionResult(str(directory) if directory else None, outcome,
                                      faults, t_sim, time.perf_counter() - wall0, name)
         controller = load_controller(p.controller.name, **controller_gains(p, ctx.stiction_N))

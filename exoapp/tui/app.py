@@ -289,6 +289,7 @@ class ConsoleApp(App):
                                                    "faults": []}
             for ev in s.events():
                 self.view.event(ev)
+            self.view.ended(self.session_result)
             self.post_message(M.SessionEnded(self.session_result))
 
     def on_session_ended(self, message: M.SessionEnded) -> None:

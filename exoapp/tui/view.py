@@ -70,6 +70,7 @@ class TelemetryView:
         self.events: list[dict] = []
         self.fault_reason: str | None = None     # the last FAULT transition's reason
         self.fault_cause: str | None = None
+        self.ended_in_fault = False               # the session ended with a fault on record
         self.hold = True                          # the EMG gate waits for the operator
 
     # ------------------------------------------------------------------ input
@@ -98,6 +99,15 @@ class TelemetryView:
         if first > 0 and self._n - first < self._cap // 2:
             self._buf[:self._n - first] = self._buf[first:self._n]
             self._n -= first
+
+    def ended(self, result: dict) -> None:
+        """The session's end: a fault on its record (e.g. the supervisor stopped the
+        in-session stiction test, before any telemetry) shows as the safety state."""
+        faults = result.get("faults") or ()
+        if faults and isinstance(faults[-1], dict):
+            self.fault_cause = faults[-1].get("cause") or self.fault_cause
+            self.fault_reason = faults[-1].get("reason") or self.fault_reason
+            self.ended_in_fault = True
 
     def event(self, ev: dict) -> None:
         self.events.append(ev)
@@ -178,7 +188,7 @@ class TelemetryView:
         """(ok, text): the latched fault and its cause, or that all limits hold."""
         st = self.state
         cause = cause_name(self.value("fault_code"))
-        if st is State.FAULT or cause is not None:
+        if st is State.FAULT or cause is not None or self.ended_in_fault:
             name = self.fault_cause or cause or "fault"
             why = self.fault_reason or ""
             if why.startswith(f"{name}: "):

@@ -404,3 +404,24 @@ def test_an_operator_trigger_the_table_refuses_is_on_record(tmp_path):
     assert refused[0]["state"] == "fault" and refused[0]["reason"] == "operator (console)"
     moves = [(e.get("trigger"), e.get("dest")) for e in ev if e.get("kind") == "transition"]
     assert moves[-2:] == [("reset", "idle"), ("abort", "aborted")]
+
+
+def test_a_safety_fault_that_stops_the_stiction_test_is_on_the_sessions_record(
+        tmp_path, monkeypatch):
+    # calibration_failed by the supervisor (e.g. an overrun on a busy machine): the fault
+    # is in the result and the manifest (faults was empty: the console showed "OK")
+    from exoapp.control import calibration
+    from exoapp.control.safety import Fault
+
+    def faulted(*a, **kw):
+        err = calibration.CalibrationError("calibration stopped by a safety fault: ...")
+        err.fault = Fault("overrun", "tick started 160.949 ms late > 5.000 ms", 0.012, 12)
+        raise err
+    monkeypatch.setattr(calibration, "calibrate_stiction", faulted)
+    sets = '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\nrepetitions = 1\n'
+    res = run_session(load_protocol(_protocol(tmp_path, sets)), out_dir=tmp_path, seed=2)
+    assert res.outcome == "calibration_failed"
+    assert [f["cause"] for f in res.faults] == ["overrun"]
+    assert "160.949 ms late" in res.faults[0]["reason"]
+    m = read_session(res.directory).manifest
+    assert m["outcome"] == "calibration_failed" and m["faults"][0]["cause"] == "overrun"

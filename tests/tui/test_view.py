@@ -57,6 +57,20 @@ def test_view_emg_wait_rest_and_fault_texts():
     assert v.safety()[0] and v.fault_cause is None
 
 
+def test_a_session_that_ended_on_a_fault_before_any_telemetry_shows_it():
+    # the supervisor stopped the in-session stiction test (an overrun): no FAULT state
+    # or fault code ever reached the console, and it said "OK: all limits hold"
+    v = TelemetryView(nominal_Hz=500)
+    v.ended({"outcome": "calibration_failed", "directory": "d", "faults": [
+        {"cause": "overrun", "reason": "overrun: tick started 160.949 ms late > 5.000 ms "
+                                       "(sample 12, backend t=0.0120 s)"}]})
+    ok, text = v.safety()
+    assert not ok and text.startswith("FAULT (overrun)\ntick started 160.949 ms late")
+    v = TelemetryView(nominal_Hz=500)
+    v.ended({"outcome": "completed", "directory": "d", "faults": []})
+    assert v.safety() == (True, "OK: all limits hold")
+
+
 def test_cause_names():
     assert cause_name(0) is None and cause_name(math.nan) is None
     assert cause_name(14) == "external" and cause_name(4) == "overrun"
