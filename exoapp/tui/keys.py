@@ -4,8 +4,8 @@ docs/tui.md all come from it.
 The emergency stop is ``ctrl+e`` (and ``!``): priority bindings of the app, so they reach it
 from every screen and dialog. ``ctrl+e`` works even while a text field has the focus;
 ``!`` is then typed into the field (Textual lets a focused text field consume printable
-keys), which only happens on the set-up screen, where nothing actuates. F-keys are not used:
-some terminals and multiplexers do not pass them through.
+keys), which only happens on the set-up screen, where nothing actuates. No action needs an
+F-key (``f1`` only doubles ``?``): some terminals and multiplexers do not pass them through.
 """
 
 from __future__ import annotations

@@ -153,6 +153,17 @@ class TelemetryView:
         t = t[first:] - t[-1]
         return t, [rows[first:, TCOL[n]] for n in names]
 
+    def knee_motion_rad(self, over_s: float = 1.0) -> float:
+        """How far the knee moved (max - min, rad) over the last ``over_s`` of telemetry;
+        NaN without knee data."""
+        rows = self.rows
+        if not len(rows):
+            return math.nan
+        t = rows[:, 0]
+        k = rows[int(np.searchsorted(t, t[-1] - over_s)):, TCOL["knee_angle_rad"]]
+        k = k[np.isfinite(k)]
+        return float(k.max() - k.min()) if k.size else math.nan
+
     def counters(self) -> dict:
         """Set (1-based), repetition (1-based), their totals and the rest left (s)."""
         r = self.latest

@@ -3,9 +3,11 @@ confirmations, set-up validation in place, summary."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from exoapp.session.codes import State
+from exoapp.session.process import TCOL
 from exoapp.tui.screens.confirm import ConfirmScreen
 from exoapp.tui.screens.help import HelpScreen
 from exoapp.tui.screens.setup import SetupScreen
@@ -51,7 +53,15 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         assert "FAULT (external)" in str(scr.query_one("#safety-panel").render())
         await pilot.press("r")
         assert fake.sent[-1] == "reset"
-        fake.feed(rows(State.IDLE, 31.2, 0.2))
+        idle = rows(State.IDLE, 31.2, 1.2)          # the relaxed leg still swings
+        t = idle[:, TCOL["t_s"]]
+        idle[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)
+        fake.feed(idle)
+        await _settle(pilot)
+        await pilot.press("s")                      # a restart now would fault again
+        assert fake.sent[-1] == "reset"
+        assert any("still swinging" in n.message for n in app._notifications)
+        fake.feed(rows(State.IDLE, 32.4, 1.2))      # settled
         await _settle(pilot)
         await pilot.press("s")                      # restart the set after the reset
         assert fake.sent[-1] == "start"

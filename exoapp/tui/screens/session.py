@@ -33,6 +33,8 @@ def _set(widget: Static, text: str) -> None:
         widget.update(text, layout=False)
 
 _PAUSABLE = (State.DITHER, State.WAIT_EMG, State.TRACK, State.REST)
+#: a restart (s in IDLE) waits until the knee moved less than this over the last second
+SETTLED_KNEE_MOTION_RAD = math.radians(3.0)
 
 
 def progress_text(v: TelemetryView) -> str:
@@ -192,6 +194,12 @@ class SessionScreen(Screen):
         if st is State.WAIT_EMG and v.hold:
             app.send("start")
         elif st is State.IDLE:
+            # after a fault reset the relaxed leg may still swing on the vented device (a
+            # pause or a dropped load kicks it out): a restart then faults again at once
+            moved = v.knee_motion_rad(1.0)
+            if moved > SETTLED_KNEE_MOTION_RAD:
+                return self._refuse(f"the leg is still swinging ({math.degrees(moved):.0f} "
+                                    f"deg in the last second): s again once it settles")
             app.send("start")
         elif st is None:
             self._refuse("the session is starting (stiction test, dither)")
