@@ -31,7 +31,7 @@ from exoapp.control.safety import cause_code
 from exoapp.session.codes import State
 
 __all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
-           "ESTOP_REASON", "run_child"]
+           "ESTOP_REASON", "run_child", "split_trigger"]
 
 #: the fault message of the operator's emergency stop
 ESTOP_REASON = "operator emergency stop"
@@ -57,6 +57,13 @@ class SessionSpec:
     subject_name: str = "S01"
     auto_start: bool = False       # start tracking without waiting for the operator
     rt_priority: int | None = 50   # SCHED_FIFO priority of the loop process (None: off)
+
+
+def split_trigger(message: str) -> tuple[str, str]:
+    """An inbox message ``"trigger"`` or ``"trigger:reason"`` -> (trigger, reason); the
+    reason defaults to "operator" (the front end's stop on a signal names the signal)."""
+    trig, _, reason = str(message).partition(":")
+    return trig, reason or "operator"
 
 
 class UiHook:
@@ -86,10 +93,11 @@ class UiHook:
                     trig = self.inbox.get_nowait()
                 except (queue.Empty, OSError, EOFError, ValueError):
                     break
+                trig, reason = split_trigger(trig)
                 if trig == "start":
                     self.hold = False
                 else:
-                    self.e.request(trig, "operator")
+                    self.e.request(trig, reason)
         if self.hold and self.e.state is State.WAIT_EMG:
             # the operator has not started yet: keep the EMG gate shut (the leg is held)
             self.e.ctx.emg_above_since_s = None
@@ -138,6 +146,14 @@ def run_child(spec, ring_name: str, capacity: int, conn, load, make_hook,
     from exoapp.session.run import run_session
 
     warnings.simplefilter("ignore")
+    # a process group of its own: a signal to the terminal's group (a closed terminal's
+    # SIGHUP) goes to the front end, which stops this child cleanly with the reason on
+    # record, instead of killing or interrupting both (the orphan guard covers a front
+    # end that dies without that)
+    try:
+        os.setpgrp()
+    except OSError:
+        pass
     if spec.realtime:
         from exoapp.control.runner import apply_realtime_settings
 
@@ -286,13 +302,14 @@ class SessionProcess:
                 "faults": list(m.get("faults") or []), "subject": self.spec.subject_name,
                 "note": "result message lost; read from the session's manifest"}
 
-    def stop(self, timeout: float = 30.0) -> dict | None:
-        """Clean stop: abort (the valves vent at once), then wait up to ``timeout`` for the
+    def stop(self, timeout: float = 30.0, reason: str | None = None) -> dict | None:
+        """Clean stop: abort (the valves vent at once; ``reason`` on record, default the
+        operator's), then wait up to ``timeout`` for the
         child to close its recording and send its result (a lockstep session's writer
         may have seconds of backlog to drain; killing it then would cut the recording and
         the result short)."""
         if self._proc.is_alive():
-            self.send("abort")
+            self.send("abort" if reason is None else f"abort:{reason}")
             self._proc.join(timeout)
         if self._proc.is_alive():
             self.estop()

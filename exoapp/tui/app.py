@@ -126,21 +126,22 @@ class ConsoleApp(App):
         Not through ``exit()``: Textual's shutdown writes to the terminal that is gone, its
         writer thread dies on the I/O error and the shutdown then waits for it forever."""
         try:
-            self.shutdown()
+            self.shutdown(reason="the terminal closed (SIGHUP)")
         finally:
             os._exit(0)
 
     def _on_terminate(self) -> None:
         """SIGTERM (the terminal is still there): clean stop, then a normal exit."""
-        self.shutdown()
+        self.shutdown(reason="SIGTERM to the console")
         self.exit(return_code=0)
 
     def on_unmount(self) -> None:
         self.shutdown()
 
-    def shutdown(self) -> dict | None:
+    def shutdown(self, reason: str | None = None) -> dict | None:
         """Stop whatever actuates (idempotent): calibration job, then the session (clean
-        stop: abort, wait for the child to vent and close its recording)."""
+        stop: abort - ``reason`` on its record, default the operator's - and wait for the
+        child to vent and close its recording)."""
         if self._shut:
             return self.session_result
         self._shut = True
@@ -153,7 +154,7 @@ class ConsoleApp(App):
                 pass
         if self.session is not None:
             try:
-                res = self.session.stop()
+                res = self.session.stop(reason=reason)
                 if res is not None:
                     self.session_result = res
             finally:

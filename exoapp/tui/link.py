@@ -39,6 +39,7 @@ from exoapp.session.process import (
     SessionProcess,
     UiHook,
     run_child,
+    split_trigger,
 )
 
 __all__ = ["ConsoleSpec", "ConsoleSession", "load_console_protocol"]
@@ -133,16 +134,17 @@ class _OperatorHook(UiHook):
                 trig = self.inbox.get_nowait()
             except (queue.Empty, OSError, EOFError, ValueError):
                 return
+            trig, reason = split_trigger(trig)
             if trig == "start":
                 self.hold = False
                 if e.state is State.IDLE:              # after a fault reset
-                    e.request("start", "operator")
-            elif trig == "abort" and e.state is State.FAULT:
-                self._end("fault", "operator abort while faulted")  # no abort out of FAULT
+                    e.request("start", reason)
+            elif trig == "abort" and e.state is State.FAULT:   # no abort out of FAULT
+                self._end("fault", f"{reason} abort while faulted")
             else:
                 if trig == "reset":
                     self.hold = not self.auto_start
-                e.request(trig, "operator")
+                e.request(trig, reason)
 
     def _end(self, outcome: str, reason: str) -> None:
         e = self.e
@@ -150,6 +152,8 @@ class _OperatorHook(UiHook):
             e.finished, e.outcome = True, outcome
             self._emit({"kind": "end", "outcome": outcome, "reason": reason,
                         "t_s": e.ctx.now_s})
+            if e.recorder is not None:      # on record too (e.g. an abort while faulted)
+                e.recorder.event("end", e.ctx.now_s, outcome=outcome, reason=reason)
 
     def after(self, t, s, cmd, out, timing, fault):
         super().after(t, s, cmd, out, timing, fault)
@@ -240,10 +244,10 @@ class ConsoleSession(SessionProcess):
         self.clear_estop()
         self.send("reset")
 
-    def stop(self, timeout: float = 30.0) -> dict | None:
+    def stop(self, timeout: float = 30.0, reason: str | None = None) -> dict | None:
         if not self._started:
             return None
-        return super().stop(timeout)
+        return super().stop(timeout, reason)
 
     def close(self) -> None:
         super().close()

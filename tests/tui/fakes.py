@@ -103,8 +103,9 @@ class FakeSession:
     def result(self, timeout: float = 0.0):
         return None if self._alive else self._result
 
-    def stop(self, timeout: float = 10.0):
+    def stop(self, timeout: float = 10.0, reason: str | None = None):
         self.stopped = True
+        self.stop_reasons = getattr(self, "stop_reasons", []) + [reason]
         if self._alive:
             self.finish({"outcome": "aborted", "directory": None, "faults": []})
         return self._result

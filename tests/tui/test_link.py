@@ -66,6 +66,55 @@ def test_a_killed_console_leaves_no_session_running(tmp_path):
             p.kill()
     assert manifest is not None, "the orphaned session did not end and close its data"
     assert manifest["outcome"] == "aborted"
+    ends = [json.loads(line) for line in next(out.glob("*/events.jsonl")).read_text()
+            .splitlines() if '"end"' in line]
+    assert ends and ends[-1]["reason"] == "the console went away"
+
+
+def _events(d) -> list[dict]:
+    return [json.loads(line) for line in (d / "events.jsonl").read_text().splitlines()]
+
+
+def test_a_stop_names_its_reason_and_the_child_keeps_out_of_the_terminals_signals(
+        tmp_path):
+    # SIGTERM and a closed terminal (SIGHUP) both stop the session through the console,
+    # with the reason on record; the child is in a process group of its own, so a
+    # terminal's SIGHUP does not interrupt it behind the console's back
+    import os
+
+    from exoapp.tui.link import ConsoleSession, ConsoleSpec
+
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path), realtime=False))
+    s.start()
+    try:
+        t0 = time.monotonic()
+        while s.ring.written == 0 and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        assert os.getpgid(s.pid) == s.pid != os.getpgid(0)
+        res = s.stop(reason="SIGTERM to the console")
+    finally:
+        s.close()
+    assert res["outcome"] == "aborted", res
+    ev = _events(next(tmp_path.glob("*/")))
+    abort = [e for e in ev if e.get("trigger") == "abort"]
+    assert abort and abort[0]["reason"] == "SIGTERM to the console"
+    # in FAULT (abort is refused there: the console ends the session): on record too
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path / "b"),
+                                   realtime=False)).start()
+    try:
+        t0 = time.monotonic()
+        while s.ring.written == 0 and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        s.estop()
+        while not any(e.get("dest") == "fault" for e in s.events()) \
+                and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        res = s.stop(reason="the terminal closed (SIGHUP)")
+    finally:
+        s.close()
+    assert res["outcome"] == "fault", res
+    ends = [e for e in _events(next((tmp_path / "b").glob("*/"))) if e["kind"] == "end"]
+    assert ends[-1]["reason"] == "the terminal closed (SIGHUP) abort while faulted"
 
 
 def test_calibration_job_runs_and_is_stopped_by_cancel():

@@ -231,6 +231,17 @@ async def test_quit_while_running_asks_and_stops_cleanly(make_app):
 
 
 @run_async
+async def test_sigterm_to_the_console_stops_the_session_with_that_reason(make_app):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        app._on_terminate()                       # what the SIGTERM handler runs
+        await _settle(pilot, 4)
+    assert fake.stopped and fake.stop_reasons[0] == "SIGTERM to the console"
+
+
+@run_async
 async def test_session_end_shows_summary(make_app):
     app, fake = make_app("session", fake=tracking_fake())
     async with app.run_test(size=(160, 48)) as pilot:
