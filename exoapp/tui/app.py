@@ -56,6 +56,9 @@ class ConsoleApp(App):
     """exoapp operator console (see the module doc)."""
 
     TITLE = "exoapp"
+    # no command palette: nothing of the console is in it, and its footer entry pushed
+    # "? Help" off an 80-column footer
+    ENABLE_COMMAND_PALETTE = False
     CSS_PATH = ["app.tcss", "screens.tcss"]
     BINDINGS = [
         Binding(ESTOP_KEYS[0], "estop", "E-STOP", priority=True, id="estop"),
@@ -63,6 +66,8 @@ class ConsoleApp(App):
                 id="estop_alt"),
         Binding("question_mark,f1", "help", "Help", id="help"),
         Binding("ctrl+q", "request_quit", "Quit", priority=True, id="quit"),
+        # a terminal's habit: say what does stop things here (a text field keeps its copy)
+        Binding("ctrl+c", "ctrl_c_hint", show=False, id="ctrl_c"),
     ]
 
     def __init__(self, config: ConsoleConfig | None = None, *,
@@ -185,6 +190,11 @@ class ConsoleApp(App):
         self.notify(text, title="EMERGENCY STOP", severity="error", timeout=6)
         for scr in self.screen_stack:
             scr.post_message(M.EstopRaised(", ".join(what) or "nothing"))
+
+    def action_ctrl_c_hint(self) -> None:
+        self.notify("ctrl+c stops nothing here: ctrl+e (or !) is the emergency stop, ctrl+q "
+                    "quits (the session is stopped cleanly first)", severity="warning",
+                    timeout=6)
 
     def action_help(self) -> None:
         from exoapp.tui.screens.help import HelpScreen

@@ -21,6 +21,8 @@ KEYMAP: tuple[tuple[str, str, str], ...] = (
                                    "field only ctrl+e"),
     ("everywhere", "?  or  f1", "this help"),
     ("everywhere", "ctrl+q", "quit; a running session is stopped cleanly, data kept"),
+    ("everywhere", "ctrl+c", "stops nothing: a reminder of ctrl+e and ctrl+q (copies in a "
+                             "text field)"),
     ("set-up", "tab / shift+tab", "next / previous field"),
     ("set-up", "enter", "check the set-up (errors show next to the field) and go on"),
     ("calibration", "1  2  3", "run the stiction / viscous C_v / valve calibration"),

@@ -231,6 +231,19 @@ async def test_quit_while_running_asks_and_stops_cleanly(make_app):
 
 
 @run_async
+async def test_ctrl_c_says_which_keys_stop_things(make_app):
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        await pilot.press("ctrl+c")
+        await pilot.pause()
+        assert any("ctrl+e" in n.message and "ctrl+q" in n.message
+                   for n in app._notifications)
+        assert fake.alive and not fake.stopped and fake.estops == 0
+
+
+@run_async
 async def test_sigterm_to_the_console_stops_the_session_with_that_reason(make_app):
     app, fake = make_app("session", fake=tracking_fake())
     async with app.run_test(size=(80, 24)) as pilot:

@@ -130,9 +130,10 @@ class SessionScreen(Screen):
         p = app.protocol
         name = getattr(p, "name", c.protocol)
         muscle = getattr(p, "target_muscle", "?")
+        # what runs it first (simulator or hardware, pacing): at 80 columns the end is cut
         self.query_one("#session-title", TitleBar).update(
-            f"session {name}: subject {c.subject}, target {muscle}, backend "
-            f"{getattr(p, 'backend', c.backend or '?')}, {app.mode_label}")
+            f"backend {getattr(p, 'backend', c.backend or '?')}, {app.mode_label} | session "
+            f"{name}: subject {c.subject}, target {muscle}")
         st = v.state
         state = self.query_one("#state-panel", Static)
         if self.ended is not None:
