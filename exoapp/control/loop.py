@@ -50,7 +50,7 @@ from exoapp.control.controller import Controller, ControllerInput
 from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
-from exoapp.control.safety import Fault, SafetySupervisor, cause_code
+from exoapp.control.safety import Fault, SafetySupervisor, cause_code, loggable
 from exoapp.control.signals import (
     LoopTerminated,
     hold_signals,
@@ -307,6 +307,8 @@ class ControlLoop:
         out = sup.filter(s, cmd, lateness_s=lateness if (timing and judge_timing) else 0.0,
                          plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err)
         b.write(out)
+        if cmd is not None:
+            cmd = loggable(cmd)     # a refused return value must not break the record
         end = deadline if cfg.lockstep else self._clock() - self._t0
         fault = sup.fault
         log, telemetry = self.log, self.telemetry

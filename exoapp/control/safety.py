@@ -43,7 +43,8 @@ from exoapp.control.estimate import VelocityEstimator
 from exoapp.errors import ConfigError, SafetyFault
 from exoapp.io.channels import SAFE_COMMAND, Command, Sample
 
-__all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code"]
+__all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code",
+           "loggable"]
 
 CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
           "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",
@@ -149,6 +150,22 @@ class Fault:
 
 
 _REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
+
+
+def loggable(cmd) -> Command | None:
+    """What a controller returned, for the tick's record: itself when a plain Command of
+    floats, else a plain copy when its voltages are real numbers, else None (not a
+    Command, or voltages a log cannot hold: the record shows NaN)."""
+    if type(cmd) is Command and type(cmd.valve_a_V) is float \
+            and type(cmd.valve_b_V) is float:
+        return cmd
+    if not isinstance(cmd, Command):
+        return None
+    try:
+        c = _plain(cmd)
+    except (Exception, SystemExit):
+        return None
+    return c if type(c.valve_a_V) is float and type(c.valve_b_V) is float else None
 
 
 def _plain(cmd: Command) -> Command:

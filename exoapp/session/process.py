@@ -31,7 +31,7 @@ from exoapp.control.safety import cause_code
 from exoapp.session.codes import State
 
 __all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
-           "ESTOP_REASON", "run_child", "split_trigger"]
+           "ESTOP_REASON", "run_child", "split_trigger", "calibration_abort"]
 
 #: the fault message of the operator's emergency stop
 ESTOP_REASON = "operator emergency stop"
@@ -146,14 +146,6 @@ def run_child(spec, ring_name: str, capacity: int, conn, load, make_hook,
     from exoapp.session.run import run_session
 
     warnings.simplefilter("ignore")
-    # a process group of its own: a signal to the terminal's group (a closed terminal's
-    # SIGHUP) goes to the front end, which stops this child cleanly with the reason on
-    # record, instead of killing or interrupting both (the orphan guard covers a front
-    # end that dies without that)
-    try:
-        os.setpgrp()
-    except OSError:
-        pass
     if spec.realtime:
         from exoapp.control.runner import apply_realtime_settings
 
@@ -191,7 +183,20 @@ def run_child(spec, ring_name: str, capacity: int, conn, load, make_hook,
         ring.close()
 
 
-def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn) -> None:
+def calibration_abort(estop, stop_request):
+    """The in-session stiction test's stop check, asked every tick (its loop reads no
+    inbox): the e-stop flag (:data:`ESTOP_REASON`: a fault) or a front end's stop
+    (``"abort:<reason>"``: :meth:`SessionProcess.stop` wrote the reason)."""
+    def check() -> str | None:
+        if estop.is_set():
+            return ESTOP_REASON
+        r = stop_request.value
+        return f"abort:{r.decode('utf-8', 'replace')}" if r else None
+    return check
+
+
+def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, stop_request,
+           conn) -> None:
     import dataclasses
 
     from exoapp.session.protocol import load_protocol
@@ -205,7 +210,7 @@ def _child(spec: SessionSpec, ring_name: str, capacity: int, inbox, estop, conn)
     run_child(spec, ring_name, capacity, conn, load,
               lambda inner, engine, sup, ring: UiHook(inner, engine, sup, ring, inbox, estop,
                                                       spec.auto_start),
-              abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
+              abort_calibration=calibration_abort(estop, stop_request))
 
 
 class SessionProcess:
@@ -219,10 +224,11 @@ class SessionProcess:
         self.ring = SharedRing(ring_capacity, len(TELEMETRY_FIELDS))
         self.inbox = ctx.Queue()
         self.estop_flag = ctx.Event()
+        self.stop_request = ctx.Array("c", 256)   # a stop's reason (stiction test), b"": none
         self._parent, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, name="exoapp-session", daemon=True,
                                  args=(spec, self.ring.name, ring_capacity, self.inbox,
-                                       self.estop_flag, child))
+                                       self.estop_flag, self.stop_request, child))
         self._result: dict | None = None
 
     def start(self) -> "SessionProcess":
@@ -287,8 +293,11 @@ class SessionProcess:
         if root is None or not root.is_dir():
             return lost
         before = getattr(self, "_before", set())
+        from exoapp.session.run import session_dir_pattern
+
+        mine = session_dir_pattern(self.spec.subject_name, self.spec.seed)
         dirs = sorted((d for d in root.iterdir() if d.name not in before
-                       and (d / "manifest.json").is_file()),
+                       and mine.search(d.name) and (d / "manifest.json").is_file()),
                       key=lambda d: d.stat().st_mtime)
         if not dirs:
             return lost
@@ -309,7 +318,11 @@ class SessionProcess:
         may have seconds of backlog to drain; killing it then would cut the recording and
         the result short)."""
         if self._proc.is_alive():
-            self.send("abort" if reason is None else f"abort:{reason}")
+            why = reason or "operator"
+            # read every tick by the stiction test (no inbox there), by the loop from the
+            # inbox
+            self.stop_request.value = why.encode("utf-8", "replace")[:255]
+            self.send(f"abort:{why}")
             self._proc.join(timeout)
         if self._proc.is_alive():
             self.estop()

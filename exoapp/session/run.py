@@ -68,6 +68,12 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "session"
 
 
+def session_dir_pattern(subject_name: str, seed: int) -> re.Pattern:
+    """What the name of a session directory of this subject and seed ends with
+    (``<stamp>_<protocol>_<subject>_s<seed>[_<n>]``, as :func:`run_session` names it)."""
+    return re.compile(rf"_{re.escape(_slug(subject_name))}_s{int(seed)}(_\d+)?$")
+
+
 def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | None = None,
                 realtime: bool = False, backend=None, record: bool | None = None,
                 progress: Callable[[Any], None] | None = None,
@@ -223,6 +229,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                     machine.fire("abort", reason=f"interrupted during the stiction test "
                                  f"({e})")
                     outcome = "interrupted"
+                elif why and why.startswith("abort:"):   # a front end's stop (quit, ...)
+                    machine.fire("abort", reason=f"{why[6:]} (during the stiction test)")
+                    outcome = "aborted"
                 elif why:           # the operator's e-stop: a fault, on record as such
                     engine.ctx.fault_cause = "external"
                     machine.fire("fault", reason=f"external: {why} (during the stiction "

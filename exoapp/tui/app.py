@@ -131,7 +131,7 @@ class ConsoleApp(App):
         Not through ``exit()``: Textual's shutdown writes to the terminal that is gone, its
         writer thread dies on the I/O error and the shutdown then waits for it forever."""
         try:
-            self.shutdown(reason="the terminal closed (SIGHUP)")
+            self.shutdown(reason="the terminal closed (SIGHUP)")   # the child got it too
         finally:
             os._exit(0)
 
@@ -175,10 +175,11 @@ class ConsoleApp(App):
         a calibration child gets SIGTERM and vents on its way out."""
         self.estop_count += 1
         what = []
-        if self.session is not None and getattr(self.session, "started", True):
+        if self.session is not None and not self._ended:
             # the flag is read every tick by each of the child's loops (the in-session
-            # stiction test's too): no signal, which would end a child still starting
-            # before it records anything, and would read as a signal, not an e-stop
+            # stiction test's too), from its first: no signal, which would end a child
+            # still starting before it records anything, and read as a signal, not an
+            # e-stop; a child still being spawned reads it once it runs
             self.session.estop()
             self.estop_pending = True
             what.append("session")

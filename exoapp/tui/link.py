@@ -38,6 +38,7 @@ from exoapp.session.process import (
     TELEMETRY_FIELDS,
     SessionProcess,
     UiHook,
+    calibration_abort,
     run_child,
     split_trigger,
 )
@@ -170,7 +171,9 @@ class _OperatorHook(UiHook):
         if st is State.DONE:
             self._end("completed", "all sets done")
         elif st is State.ABORTED:
-            self._end("aborted", "operator abort")
+            why = next((r.reason for r in reversed(hist) if r.dest is State.ABORTED),
+                       "operator")
+            self._end("aborted", f"abort: {why}")
 
     def _emit(self, event: dict) -> None:
         try:
@@ -180,7 +183,7 @@ class _OperatorHook(UiHook):
 
 
 def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outbox, estop,
-                   conn) -> None:
+                   stop_request, conn) -> None:
     """The console's session child: :func:`exoapp.session.process.run_child` with the
     console's protocol overrides, its operator hook and a duration cap."""
     from exoapp.session.run import _expected_duration
@@ -195,7 +198,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                                                              estop, spec.auto_start, outbox),
               max_duration_s=lambda p: (_expected_duration(p) * 3 + 120.0
                                         + spec.operator_slack_s),
-              abort_calibration=lambda: ESTOP_REASON if estop.is_set() else None)
+              abort_calibration=calibration_abort(estop, stop_request))
 
 
 class ConsoleSession(SessionProcess):
@@ -212,11 +215,13 @@ class ConsoleSession(SessionProcess):
         self.inbox = ctx.Queue()
         self.outbox = ctx.Queue()
         self.estop_flag = ctx.Event()
+        self.stop_request = ctx.Array("c", 256)
         self._parent, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_console_child, name="exoapp-console-session",
                                  daemon=True,
                                  args=(spec, self.ring.name, ring_capacity, self.inbox,
-                                       self.outbox, self.estop_flag, child))
+                                       self.outbox, self.estop_flag, self.stop_request,
+                                       child))
         self._result: dict | None = None
         self._started = False
 

@@ -104,6 +104,9 @@ class TelemetryView:
         """The session's end: a fault on its record (e.g. the supervisor stopped the
         in-session stiction test, before any telemetry) shows as the safety state."""
         faults = result.get("faults") or ()
+        # a fault reset before a completed (or aborted) end is history, not the state
+        if result.get("outcome") not in ("fault", "calibration_failed"):
+            return
         if faults and isinstance(faults[-1], dict):
             self.fault_cause = faults[-1].get("cause") or self.fault_cause
             self.fault_reason = faults[-1].get("reason") or self.fault_reason

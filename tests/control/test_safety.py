@@ -125,6 +125,28 @@ def test_non_numeric_command_is_a_fault():
     assert "not numbers" in res.fault.message and "'7'" in res.fault.message
 
 
+class _StepReturns(ScriptedController):
+    def __init__(self, value):
+        super().__init__()
+        self.value = value
+
+    def step(self, inp):             # past the base class' checks, from the injection on
+        return self.value if inp.t_s >= INJECT_AT - 1e-9 else super().step(inp)
+
+
+@pytest.mark.parametrize("value", [Command("seven", "three"), 7.0, "7",
+                                   Command(5.0, [1.0])])
+def test_a_refused_return_value_is_a_fault_not_a_crash_of_the_record(value):
+    # the tick's record holds the controller's command; one the supervisor refused (not
+    # a Command, voltages that are not numbers) is NaN there: the run ends normally
+    b = InjectingBackend().configure({})
+    loop = ControlLoop(b, _StepReturns(value), ConstantReference(150.0),
+                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+    res = loop.run(**RUN)
+    _assert_vented_within_one_tick(b, res, "plugin_output", max_ticks_after=0)
+    assert np.isnan(res.log.data[100:, COL["ctrl_a_V"]]).all()
+
+
 class _NoClip(Command):
     __slots__ = ()
 

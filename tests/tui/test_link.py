@@ -75,22 +75,21 @@ def _events(d) -> list[dict]:
     return [json.loads(line) for line in (d / "events.jsonl").read_text().splitlines()]
 
 
-def test_a_stop_names_its_reason_and_the_child_keeps_out_of_the_terminals_signals(
-        tmp_path):
-    # SIGTERM and a closed terminal (SIGHUP) both stop the session through the console,
-    # with the reason on record; the child is in a process group of its own, so a
-    # terminal's SIGHUP does not interrupt it behind the console's back
-    import os
+def _wait_running(s, timeout=60):
+    t0 = time.monotonic()
+    while s.ring.written == 0 and time.monotonic() - t0 < timeout:
+        time.sleep(0.05)
 
+
+def test_a_stop_names_its_reason_on_record(tmp_path):
+    # SIGTERM to the console stops the session through it: its reason on record, in the
+    # abort transition and the console's end event (not "operator abort")
     from exoapp.tui.link import ConsoleSession, ConsoleSpec
 
     s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path), realtime=False))
     s.start()
     try:
-        t0 = time.monotonic()
-        while s.ring.written == 0 and time.monotonic() - t0 < 60:
-            time.sleep(0.05)
-        assert os.getpgid(s.pid) == s.pid != os.getpgid(0)
+        _wait_running(s)
         res = s.stop(reason="SIGTERM to the console")
     finally:
         s.close()
@@ -98,23 +97,54 @@ def test_a_stop_names_its_reason_and_the_child_keeps_out_of_the_terminals_signal
     ev = _events(next(tmp_path.glob("*/")))
     abort = [e for e in ev if e.get("trigger") == "abort"]
     assert abort and abort[0]["reason"] == "SIGTERM to the console"
+    ends = [e for e in ev if e["kind"] == "end"]
+    assert ends and ends[-1]["reason"] == "abort: SIGTERM to the console"
     # in FAULT (abort is refused there: the console ends the session): on record too
     s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path / "b"),
                                    realtime=False)).start()
     try:
-        t0 = time.monotonic()
-        while s.ring.written == 0 and time.monotonic() - t0 < 60:
-            time.sleep(0.05)
+        _wait_running(s)
         s.estop()
+        t0 = time.monotonic()
         while not any(e.get("dest") == "fault" for e in s.events()) \
                 and time.monotonic() - t0 < 60:
             time.sleep(0.05)
-        res = s.stop(reason="the terminal closed (SIGHUP)")
+        res = s.stop(reason="SIGTERM to the console")
     finally:
         s.close()
     assert res["outcome"] == "fault", res
     ends = [e for e in _events(next((tmp_path / "b").glob("*/"))) if e["kind"] == "end"]
-    assert ends[-1]["reason"] == "the terminal closed (SIGHUP) abort while faulted"
+    assert ends[-1]["reason"] == "SIGTERM to the console abort while faulted"
+
+
+def test_a_stop_during_the_in_session_stiction_test_ends_it_at_once(tmp_path):
+    # that test's loop reads no inbox: the stop reaches it through stop_request, every
+    # tick (it ran the test to its end, then dither, before the abort was read)
+    from exoapp.tui.link import ConsoleSession, ConsoleSpec
+
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path), realtime=True,
+                                   rt_priority=None)).start()
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60:      # the calibrate transition is on record
+            d = next(tmp_path.glob("*/events.jsonl"), None)
+            if d is not None and '"calibrate"' in d.read_text():
+                break
+            time.sleep(0.02)
+        t1 = time.monotonic()
+        res = s.stop(reason="SIGTERM to the console")
+        took = time.monotonic() - t1
+    finally:
+        s.close()
+    if res["outcome"] == "calibration_failed" and res["faults"] and \
+            res["faults"][0]["cause"] in ("overrun", "plugin_budget"):
+        pytest.skip(f"the machine stalled the real-time loop first: {res['faults'][0]}")
+    assert res["outcome"] == "aborted", res
+    ev = _events(next(tmp_path.glob("*/")))
+    abort = [e for e in ev if e.get("trigger") == "abort"]
+    assert abort[0]["source"] == "calibrate_stiction"
+    assert abort[0]["reason"] == "SIGTERM to the console (during the stiction test)"
+    assert not any(e.get("dest") == "dither" for e in ev) and took < 10
 
 
 def test_calibration_job_runs_and_is_stopped_by_cancel():
@@ -184,7 +214,7 @@ def test_a_lost_result_message_is_read_back_from_the_manifest(tmp_path):
         time.sleep(0.02)                      # distinct mtimes: the newest is the session
         return d
 
-    older = session_dir("20261217-000000_a", "completed")      # an earlier session's
+    older = session_dir("20261217-000000_quick_demo_S01_s0", "completed")  # earlier
     s = SessionProcess(SessionSpec("quick_demo", out_dir=str(tmp_path)))
     s._before = s._session_dirs()             # what start() notes
     s._parent = _BrokenPipe()
@@ -196,7 +226,8 @@ def test_a_lost_result_message_is_read_back_from_the_manifest(tmp_path):
     assert older.name in s._before
     s = SessionProcess(SessionSpec("quick_demo", out_dir=str(tmp_path)))
     s._before = s._session_dirs()
-    new = session_dir("20261217-000100_b", "aborted")          # the child's
+    new = session_dir("20261217-000100_quick_demo_S01_s0_2", "aborted")   # the child's
+    session_dir("20261217-000101_quick_demo_S02_s0", "running")   # a second console's, newer
     s._parent = _BrokenPipe()
     try:
         res = s.result(0)

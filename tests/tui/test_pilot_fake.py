@@ -289,10 +289,14 @@ async def test_estop_before_the_session_loop_runs_raises_the_flag_only(make_app)
         assert fake.started and app.view.empty
         await pilot.press("ctrl+e")
         assert fake.estops == 1 and fake.alive
+        fake.started = False                    # still being spawned: the flag too (it
+        await pilot.press("ctrl+e")             # said "nothing is actuating")
+        assert fake.estops == 2
+        fake.started = True
         fake.feed(rows(State.FAULT, 0.0, 0.1, fault_code=14))
         await _settle(pilot)
         await pilot.press("ctrl+e")
-        assert fake.estops == 2
+        assert fake.estops == 3
 
 
 @run_async

@@ -69,6 +69,12 @@ def test_a_session_that_ended_on_a_fault_before_any_telemetry_shows_it():
     v = TelemetryView(nominal_Hz=500)
     v.ended({"outcome": "completed", "directory": "d", "faults": []})
     assert v.safety() == (True, "OK: all limits hold")
+    # a fault reset before the session completed is history, not the state at the end
+    v = TelemetryView(nominal_Hz=500)
+    v.push(rows(State.DONE, 0.0, 0.5))
+    v.ended({"outcome": "completed", "directory": "d", "faults": [
+        {"cause": "velocity_limit", "reason": "velocity_limit: knee 3.2 rad/s"}]})
+    assert v.safety() == (True, "OK: all limits hold")
 
 
 def test_cause_names():
