@@ -119,7 +119,8 @@ def test_non_numeric_command_is_a_fault():
     # a plugin overriding step() itself: the supervisor refuses it
     b = InjectingBackend().configure({})
     loop = ControlLoop(b, _StepStrings(), ConstantReference(150.0),
-                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+                       supervisor=SafetySupervisor(SafetyLimits()),
+                       config=LoopConfig(lockstep=True))
     res = loop.run(**RUN)
     _assert_vented_within_one_tick(b, res, "plugin_output", max_ticks_after=0)
     assert "not numbers" in res.fault.message and "'7'" in res.fault.message
@@ -141,7 +142,8 @@ def test_a_refused_return_value_is_a_fault_not_a_crash_of_the_record(value):
     # a Command, voltages that are not numbers) is NaN there: the run ends normally
     b = InjectingBackend().configure({})
     loop = ControlLoop(b, _StepReturns(value), ConstantReference(150.0),
-                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+                       supervisor=SafetySupervisor(SafetyLimits()),
+                       config=LoopConfig(lockstep=True))
     res = loop.run(**RUN)
     _assert_vented_within_one_tick(b, res, "plugin_output", max_ticks_after=0)
     assert np.isnan(res.log.data[100:, COL["ctrl_a_V"]]).all()
@@ -189,7 +191,8 @@ def test_a_controller_reset_that_raises_is_a_fault_not_a_crash():
     # overridden ticks reset the controller (no wind-up): its failure there latches
     b = InjectingBackend().configure({})
     loop = ControlLoop(b, _ResetRaises(), ConstantReference(150.0), hook=_Hold(),
-                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+                       supervisor=SafetySupervisor(SafetyLimits()),
+                       config=LoopConfig(lockstep=True))
     res = loop.run(**RUN)
     assert res.fault is not None and res.fault.cause == "plugin_error"
     assert "filter_state" in res.fault.message and b.cmd.is_safe()
@@ -197,7 +200,8 @@ def test_a_controller_reset_that_raises_is_a_fault_not_a_crash():
     # failure latches again
     b = InjectingBackend().configure({})
     loop = ControlLoop(b, _ResetRaises(), ConstantReference(150.0),
-                       supervisor=SafetySupervisor(SafetyLimits()), config=LoopConfig())
+                       supervisor=SafetySupervisor(SafetyLimits()),
+                       config=LoopConfig(lockstep=True))
     loop.controller.n = 1
     loop.post({"op": "reset"})
     res = loop.run(**RUN)
