@@ -148,15 +148,17 @@ class Backend:
         if not isinstance(command, Command):
             raise BackendIOError(f"backend '{self.name}': write() needs a Command, got "
                                  f"{type(command).__name__}")
-        for ch in ("valve_a_V", "valve_b_V"):
-            v = getattr(command, ch)
-            try:
-                finite = not isinstance(v, bool) and math.isfinite(v)
-            except TypeError:                        # not a number at all
-                finite = False
-            if not finite:
-                raise BackendIOError(f"backend '{self.name}': channel '{ch}' value {v!r} "
-                                     f"is not a finite number")
+        a, b = command.valve_a_V, command.valve_b_V
+        if not (type(a) is float and type(b) is float and math.isfinite(a)
+                and math.isfinite(b)):               # the per-tick case is the first test
+            for ch, v in (("valve_a_V", a), ("valve_b_V", b)):
+                try:
+                    finite = not isinstance(v, bool) and math.isfinite(v)
+                except TypeError:                    # not a number at all
+                    finite = False
+                if not finite:
+                    raise BackendIOError(f"backend '{self.name}': channel '{ch}' value "
+                                         f"{v!r} is not a finite number")
         self._write_locked(command.clamped())
 
     def write_safe(self) -> None:
