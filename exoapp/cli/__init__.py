@@ -19,6 +19,7 @@ from exoapp.errors import ExoError
 #: sub-command modules, in the order ``exoapp --help`` lists them
 COMMAND_MODULES = (
     "exoapp.cli.run_cmd",
+    "exoapp.cli.protocol_cmd",
     "exoapp.cli.solve",
     "exoapp.cli.model_cmd",
     "exoapp.cli.device_cmd",

@@ -258,7 +258,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         loop = ControlLoop(backend, controller, {"kind": "constant", "force_N": 0.0},
                            supervisor=supervisor, config=cfg,
                            hook=hook, keep_log=False)   # the recorder keeps the ticks; none read the log
-        cap = max_duration_s or _expected_duration(p) * 3 + 120.0
+        cap = max_duration_s or expected_duration_s(p) * 3 + 120.0
         try:
             result = loop.run(duration_s=cap)
         except ExoError as e:   # the backend failed: the loop vented and re-raised
@@ -356,7 +356,9 @@ def _subject_info(vs) -> dict | None:
             "velocity_rad_s": vs.intent.velocity_rad_s}
 
 
-def _expected_duration(p) -> float:
+def expected_duration_s(p) -> float:
+    """A rough session time of protocol ``p`` (s): strokes there and back at the
+    protocol's speed plus pauses, rests, dither; for duration caps and previews."""
     lo, hi = p.range_rad
     per_rep = 2 * (hi - lo) / max(p.knee_velocity_rad_s, 1e-3) + 3.0
     return sum(s.repetitions * per_rep + s.rest_s + p.dither_s + 5.0 for s in p.sets) + 10.0

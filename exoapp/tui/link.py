@@ -186,7 +186,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                    stop_request, conn) -> None:
     """The console's session child: :func:`exoapp.session.process.run_child` with the
     console's protocol overrides, its operator hook and a duration cap."""
-    from exoapp.session.run import _expected_duration
+    from exoapp.session.run import expected_duration_s
 
     outbox.cancel_join_thread()      # never hang at exit on an unread event
     run_child(spec, ring_name, capacity, conn,
@@ -196,7 +196,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                                             check_feasibility=False),
               lambda inner, engine, sup, ring: _OperatorHook(inner, engine, sup, ring, inbox,
                                                              estop, spec.auto_start, outbox),
-              max_duration_s=lambda p: (_expected_duration(p) * 3 + 120.0
+              max_duration_s=lambda p: (expected_duration_s(p) * 3 + 120.0
                                         + spec.operator_slack_s),
               abort_calibration=calibration_abort(estop, stop_request))
 
