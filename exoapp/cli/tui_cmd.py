@@ -34,6 +34,13 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    if args.backend:        # the set-up screen offers the registered names only
+        from exoapp.io.registry import available_backends
+
+        known = available_backends()
+        if args.backend not in known:
+            raise InputError(f"--backend {args.backend!r}: unknown backend; known: "
+                             f"{', '.join(known)}")
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         raise InputError("exoapp tui needs a terminal (stdin and stdout must be a TTY)")
     from exoapp.tui.app import ConsoleApp, ConsoleConfig

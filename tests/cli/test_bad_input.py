@@ -18,6 +18,7 @@ from exoapp.cli import main
     (["profile", "check", "table4_set1", "--speeds", "100000000"], 2, "1..200"),
     (["profile", "check", "table4_set1", "--angles", "1"], 2, "2..2000"),
     (["sim", "subject", "--force", "1e30"], 2, "[-10000, 10000] N"),
+    (["tui", "--backend", "bogus"], 2, "--backend 'bogus': unknown backend; known:"),
     (["sim", "subject", "--force", "5000"], 2, "device 'sim_rig' force limit 3000 N"),
     (["sim", "subject", "--torque", "1e30"], 2, "[-500, 500] N m"),
     (["profile", "preview", "table4_set1", "--velocity", "1e30"], 2, "[-360, 360] deg/s"),
