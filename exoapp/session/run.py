@@ -206,6 +206,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         engine.supervisor = supervisor
         ctx, machine = engine.ctx, engine.machine
         if ctx.calibration_valid():
+            if recorder is not None:    # what was used, even if the file changes later
+                recorder.update_manifest(calibration=_calibration_record(p))
             machine.fire("start", reason="calibration file")
         else:
             machine.fire("calibrate", reason="no valid calibration")
@@ -354,6 +356,23 @@ def _subject_info(vs) -> dict | None:
             "f_max_scale": dict(pert.f_max_scale),
             "moment_arm_scale": dict(pert.moment_arm_scale),
             "velocity_rad_s": vs.intent.velocity_rad_s}
+
+
+def _calibration_record(p) -> dict:
+    """The manifest's ``calibration`` for a session that took it from the protocol's
+    calibration file: the stiction used, the file, its hash and its content then."""
+    import hashlib
+    import tomllib
+
+    rec: dict = {"stiction_N": p.calibration_stiction_N, "source": "file",
+                 "file": p.calibration}
+    try:
+        raw = Path(p.calibration).read_bytes()
+        rec["file_sha256"] = hashlib.sha256(raw).hexdigest()[:16]
+        rec["file_content"] = tomllib.loads(raw.decode("utf-8"))
+    except (OSError, ValueError, TypeError):   # validated at load; gone since: say so
+        rec["file_sha256"] = None
+    return rec
 
 
 def expected_duration_s(p) -> float:

@@ -425,3 +425,24 @@ def test_a_safety_fault_that_stops_the_stiction_test_is_on_the_sessions_record(
     assert "160.949 ms late" in res.faults[0]["reason"]
     m = read_session(res.directory).manifest
     assert m["outcome"] == "calibration_failed" and m["faults"][0]["cause"] == "overrun"
+
+
+def test_a_session_on_a_calibration_file_records_what_it_used(tmp_path):
+    # no stiction test: the manifest's calibration names the file, its hash and its
+    # content then (a later 'w' in the console rewrites that file in place)
+    cal = tmp_path / "cal.toml"
+    cal.write_text('device = "sim_rig"\nbackend = "sim"\n[stiction]\nstiction_N = 61.5\n'
+                   'date = 2026-12-18T23:48:21Z\n')
+    sets = '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\nrepetitions = 1\n'
+    f = tmp_path / "mini_cal.toml"
+    f.write_text(f'calibration = "{cal}"\n' + MINI + sets)
+    res = run_session(load_protocol(f), out_dir=tmp_path / "out", seed=2)
+    assert res.outcome == "completed", res
+    s = read_session(res.directory)
+    c = s.manifest["calibration"]
+    assert c["source"] == "file" and c["stiction_N"] == 61.5 and c["file"] == str(cal)
+    assert len(c["file_sha256"]) == 16
+    assert c["file_content"]["stiction"]["stiction_N"] == 61.5
+    assert c["file_content"]["stiction"]["date"].startswith("2026-12-18")  # a TOML date
+    moves = [e.get("trigger") for e in s.events if e.get("kind") == "transition"]
+    assert "calibrate" not in moves
