@@ -4,7 +4,9 @@ Which samples: the tracking samples (``state == State.TRACK``) of each set withi
 set's range of motion (its ``range_rad`` in the manifest's protocol, else -pi/2..-pi/4; the
 knee angle as the controller estimated it); if a set has extending samples
 (``direction == +1``) only those count, the knee extension from -pi/2 to -pi/4 being the
-exercise (the return to flexion is not). Which signals, for the target
+exercise (the return to flexion is not); a repetition that never finished (no
+``rep_done`` transition on record for it: the session stopped, faulted or was killed
+during it) is left out and counted (``unfinished_reps_left_out``). Which signals, for the target
 muscle ``m`` (manifest ``target_muscle``, else ``protocol.target_muscle``, else the only
 EMG muscle, else ``rectus_femoris``): desired force ``desired_muscle_force_N``; achieved
 force ``f_true_<m>`` (the virtual subject's) where recorded and finite, else the
@@ -69,6 +71,9 @@ class SetData:
     rep: np.ndarray               # repetition key (int; unique across pooled sessions)
     achieved_source: str = "predicted"
     range_rad: tuple[float, float] = KNEE_RANGE_RAD
+    #: repetitions left out because they never finished (no ``rep_done`` on record: the
+    #: session was stopped, faulted or killed during them)
+    unfinished_reps: int = 0
 
     @staticmethod
     def pool_sessions(sessions) -> list["SetData"]:
@@ -91,7 +96,7 @@ class SetData:
                        cat([p.angle for p in parts]), cat([p.desired for p in parts]),
                        cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
                        cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
-                       parts[0].range_rad)
+                       parts[0].range_rad, sum(p.unfinished_reps for p in parts))
 
 
 def target_muscle(s: SessionData) -> str:
@@ -114,6 +119,24 @@ def _set_meta(s: SessionData) -> dict[int, dict]:
                 out[int(e["index"])] = e
             except (TypeError, ValueError):
                 continue
+    return out
+
+
+def _reps_done(s: SessionData) -> dict[int, int] | None:
+    """Set number (1-based, as the samples count) -> repetitions finished (its
+    ``rep_done`` transitions); None when the session has no events to tell."""
+    events = s.events or []
+    if not any(isinstance(e, dict) and e.get("kind") == "transition" for e in events):
+        return None
+    out: dict[int, int] = {}
+    for e in events:
+        if isinstance(e, dict) and e.get("kind") == "transition" \
+                and e.get("trigger") == "rep_done":
+            try:
+                k = int(e.get("set_index")) + 1
+            except (TypeError, ValueError):
+                continue
+            out[k] = out.get(k, 0) + 1
     return out
 
 
@@ -146,6 +169,7 @@ def extract_sets(s: SessionData, target: str | None = None,
             track &= d
     meta = _set_meta(s)
     ranges = _set_ranges(s)
+    done = _reps_done(s)
     set_col = s.column("set_index")
     knee = s.column("knee_angle_rad")
     out = []
@@ -165,6 +189,17 @@ def extract_sets(s: SessionData, target: str | None = None,
         rep = (s.column("rep_index")[sel] if s.has_column("rep_index")
                else np.zeros(int(sel.sum())))
         rep = np.nan_to_num(rep, nan=-1).astype(int)
+        unfinished = 0
+        if done is not None and rep.size:   # repetitions that never finished: left out
+            keep = rep < done.get(int(idx), 0)
+            unfinished = int(np.unique(rep[~keep]).size)
+            if unfinished:
+                knee_s, desired, achieved, emg, rep = (
+                    knee[sel][keep], desired[keep], achieved[keep], emg[keep], rep[keep])
+            else:
+                knee_s = knee[sel]
+        else:
+            knee_s = knee[sel]
         rep = rep - rep.min() if rep.size else rep
         info = meta.get(int(idx), {})
         if "mode" in info:
@@ -175,8 +210,8 @@ def extract_sets(s: SessionData, target: str | None = None,
             mode = "direct"
         profile = info.get("profile")
         out.append(SetData(int(idx), None if profile is None else str(profile), mode,
-                           knee[sel], desired, achieved, emg, rep, source,
-                           (float(lo), float(hi))))
+                           knee_s, desired, achieved, emg, rep, source,
+                           (float(lo), float(hi)), unfinished))
     return out
 
 
@@ -228,6 +263,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
         "index": d.index, "profile": d.profile, "mode": d.mode,
         "achieved_source": d.achieved_source,
         "n_samples": int(d.angle.size), "n_reps": int(np.unique(d.rep).size),
+        "unfinished_reps_left_out": int(d.unfinished_reps),
         "force_desired_mean_N": _f(mean_des),
         "force_achieved_mean_N": _f(ach.mean()) if ach.size else None,
         "force_achieved_sd_N": _f(_sd(ach)),

@@ -263,6 +263,13 @@ def _section(res: dict, title: str) -> list[str]:
               "includes the profile's own rise or fall). Errors: achieved minus desired at "
               "each sample. An indirect set holds the muscle torque, not the force: its "
               "error against the profile is what the direct/indirect comparison measures."]
+        cut = [(st["index"], st.get("unfinished_reps_left_out") or 0) for st in res["sets"]]
+        cut = [(i, n) for i, n in cut if n]
+        if cut:
+            L += ["", "Left out: " + ", ".join(f"set {i}: {n} unfinished repetition(s)"
+                                               for i, n in cut)
+                  + " (no 'rep_done' on record: the session stopped, faulted or was killed "
+                    "during them; their samples are in the recording, not in these numbers)."]
     L += ["", "One-tailed t-tests on per-repetition means (H1: the set with the lower "
           "desired force has the lower mean):", "",
           "| sets | measure | H1 | n | means | t | p | confidence |",

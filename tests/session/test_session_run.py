@@ -446,3 +446,31 @@ def test_a_session_on_a_calibration_file_records_what_it_used(tmp_path):
     assert c["file_content"]["stiction"]["date"].startswith("2026-12-18")  # a TOML date
     moves = [e.get("trigger") for e in s.events if e.get("kind") == "transition"]
     assert "calibrate" not in moves
+
+
+def test_a_repetition_that_never_finished_is_left_out_of_the_statistics(tmp_path):
+    # aborted (or faulted, killed) mid-repetition: that fragment is not a repetition of
+    # the set's statistics and t-tests; the report says how many were left out
+    from exoapp.session.analysis import extract_sets, set_stats
+
+    sets = '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\nrepetitions = 3\n'
+    p = load_protocol(_protocol(tmp_path, sets))
+
+    def progress(engine):
+        if engine.state is State.TRACK and engine.ctx.rep == 1 and engine.knee > -1.2:
+            engine.request("abort")
+
+    res = run_session(p, out_dir=tmp_path, seed=2, progress=progress, max_duration_s=120)
+    assert res.outcome == "aborted", res
+    s = read_session(res.directory)
+    (d,) = extract_sets(s)
+    assert d.unfinished_reps == 1 and np.unique(d.rep).size == 1
+    st = set_stats(d)
+    assert st["n_reps"] == 1 and st["unfinished_reps_left_out"] == 1
+    track = (s.column("state") == State.TRACK) & (s.column("rep_index") == 1)
+    assert track.any()                  # the fragment is recorded, only not counted
+    from exoapp.session.report import write_report
+
+    write_report(res.directory, tmp_path / "rep", figures=False)
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "Left out: set 1: 1 unfinished repetition(s)" in text
