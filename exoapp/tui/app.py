@@ -85,6 +85,7 @@ class ConsoleApp(App):
         self.poll_hz = poll_hz
         self.protocol = None                  # the validated protocol (set-up screen)
         self.calibration: dict[str, dict] = {}   # kind -> result dict
+        self.calibration_rig: tuple | None = None  # (device, backend) they were measured on
         self.calibration_file: str | None = None
         self.use_calibration = False
         self.cal_job = None

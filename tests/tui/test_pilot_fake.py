@@ -166,6 +166,64 @@ async def test_calibration_shows_fit_and_continues(make_app, tmp_path):
 
 
 @run_async
+async def test_calibration_results_belong_to_the_device_they_were_measured_on(make_app,
+                                                                            tmp_path):
+    # back to the set-up, another device: the earlier results (and the file handed to
+    # the session, the 'use' tick) are dropped, not shown or written under its name
+    import dataclasses
+
+    from exoapp.tui.screens.calibration import CalibrationScreen
+
+    app, fake = make_app("calibration", out_dir=str(tmp_path))
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("1")
+        await _settle(pilot, 2)
+        await pilot.click("#use-cal")
+        await pilot.press("w")
+        await _settle(pilot, 3)
+        assert app.calibration and app.calibration_file and app.use_calibration
+        app.protocol = dataclasses.replace(app.protocol, device_name="sim_rig_pfc")
+        app.switch_to(CalibrationScreen())
+        await _settle(pilot, 2)
+        assert app.calibration == {} and app.calibration_file is None
+        assert not app.use_calibration
+        assert "not run" in str(app.screen.query_one("#status-stiction").render())
+        assert app.screen.query_one("#use-cal").disabled
+
+
+@run_async
+async def test_write_waits_for_a_running_calibration(make_app, tmp_path):
+    app, _ = make_app("calibration", out_dir=str(tmp_path))
+
+    class Slow:
+        def __init__(self, *a):
+            self.cancelled = False
+
+        def start(self):
+            return self
+
+        def result(self, timeout=0.0):
+            return {"kind": "viscous", "error": "stopped by the operator (valves vented)"} \
+                if self.cancelled else None
+
+        def cancel(self):
+            self.cancelled = True
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("1")
+        await _settle(pilot, 2)
+        app.calibration_factory = Slow
+        await pilot.press("2")
+        await pilot.pause()
+        await pilot.press("w")
+        await _settle(pilot, 2)
+        assert app.calibration_file is None       # not written meanwhile
+        assert any("wait for the viscous" in n.message for n in app._notifications)
+        await pilot.press("ctrl+e")               # ends the slow one
+        await _settle(pilot, 4)
+        assert app.cal_job is None
+
+
+@run_async
 async def test_setup_errors_in_place(make_app, tmp_path):
     app, _ = make_app("setup")
     bad = tmp_path / "bad.toml"

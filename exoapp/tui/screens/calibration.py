@@ -30,6 +30,23 @@ __all__ = ["CalibrationScreen"]
 _KEYS = {"1": "stiction", "2": "viscous", "3": "valve"}
 
 
+def rig_of(protocol) -> tuple:
+    """(device, backend) a calibration is measured on."""
+    return (getattr(protocol, "device_name", None), getattr(protocol, "backend", None))
+
+
+def forget_other_rig(app) -> None:
+    """Results measured on another device or backend than the protocol's now are not
+    this rig's: dropped, with the file handed to the session and the 'use' choice (they
+    were shown, and written under the new device's name)."""
+    if app.calibration and app.calibration_rig not in (None, rig_of(app.protocol)):
+        app.calibration.clear()
+        app.calibration_file, app.use_calibration, app.calibration_rig = None, False, None
+        dev, be = rig_of(app.protocol)
+        app.notify(f"device or backend changed (now {dev}, {be}): the earlier calibration "
+                   f"results are dropped", severity="warning", timeout=6)
+
+
 class CalibrationScreen(Screen):
     BINDINGS = [("1", "run('stiction')", "Stiction"), ("2", "run('viscous')", "C_v"),
                 ("3", "run('valve')", "Valve"), ("w", "write", "Write file"),
@@ -43,6 +60,7 @@ class CalibrationScreen(Screen):
         self.shown: str | None = None
 
     def compose(self) -> ComposeResult:
+        forget_other_rig(self.app)        # before the results and the checkbox show
         p = self.app.protocol
         dev = getattr(p, "device_name", "?")
         be = getattr(p, "backend", "sim")
@@ -117,6 +135,7 @@ class CalibrationScreen(Screen):
             self._status(message.kind, out["error"], "error")
             return
         self.app.calibration[message.kind] = out["result"]
+        self.app.calibration_rig = rig_of(self.app.protocol)
         self.app.calibration_file = None          # the file no longer holds everything
         self._show(message.kind, out)
         if message.kind == "stiction":
@@ -147,6 +166,10 @@ class CalibrationScreen(Screen):
 
     # ------------------------------------------------------------------ file, navigation
     def action_write(self, then_continue: bool = False) -> None:
+        if self.running:
+            self.notify(f"wait for the {self.running} calibration (or e-stop it)",
+                        severity="warning")
+            return
         if not self.app.calibration:
             self.notify("run a calibration first", severity="warning")
             return
