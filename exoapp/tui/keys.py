@@ -24,10 +24,12 @@ KEYMAP: tuple[tuple[str, str, str], ...] = (
     ("everywhere", "ctrl+c", "stops nothing: a reminder of ctrl+e and ctrl+q (copies in a "
                              "text field)"),
     ("set-up", "tab / shift+tab", "next / previous field"),
-    ("set-up", "enter", "check the set-up (errors show next to the field) and go on"),
+    ("set-up", "enter", "check the set-up (errors show next to the field) and go on; "
+                       "on a drop-down list it opens the list"),
     ("calibration", "1  2  3", "run the stiction / viscous C_v / valve calibration"),
     ("calibration", "w", "write the results to a calibration file (in the data folder)"),
-    ("calibration", "c  (or enter)", "continue to the session screen"),
+    ("calibration", "c  (or enter)", "continue to the session screen (enter on the "
+                                 "checkbox ticks it instead)"),
     ("calibration", "escape", "back to the set-up"),
     ("session", "s", "start the session (stiction test, dither, hold the start); press "
                      "again to let the subject start (opens the EMG gate); after a fault "
