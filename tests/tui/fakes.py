@@ -175,3 +175,20 @@ def fake_summary() -> dict:
     return {"sessions": [s], "combined": s,
             "figures": ["force_by_set.png", "emg_by_angle.png", "emg_by_set.png",
                         "direct_indirect.png"]}
+
+
+class SlowCalibration:
+    """A calibration job that runs until cancelled (then: stopped by the operator)."""
+
+    def __init__(self, kind: str = "valve", *a):
+        self.kind, self.cancelled = kind, False
+
+    def start(self):
+        return self
+
+    def result(self, timeout=0.0):
+        return {"kind": self.kind, "error": "stopped by the operator (valves vented)"} \
+            if self.cancelled else None
+
+    def cancel(self):
+        self.cancelled = True

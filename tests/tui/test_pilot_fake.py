@@ -14,7 +14,7 @@ from exoapp.tui.screens.setup import SetupScreen
 from exoapp.tui.screens.session import SessionScreen
 from exoapp.tui.screens.summary import SummaryScreen
 from tests.tui.conftest import run_async, tracking_fake
-from tests.tui.fakes import FakeSession, rows
+from tests.tui.fakes import FakeSession, SlowCalibration, rows
 
 
 async def _settle(pilot, n=3):
@@ -119,22 +119,7 @@ async def test_estop_on_setup_with_a_text_field_focused(make_app):
 @run_async
 async def test_estop_stops_a_running_calibration(make_app):
     app, _ = make_app("calibration")
-
-    class Slow:
-        def __init__(self, *a):
-            self.cancelled = False
-
-        def start(self):
-            return self
-
-        def result(self, timeout=0.0):
-            return {"kind": "valve", "error": "stopped by the operator (valves vented)"} \
-                if self.cancelled else None
-
-        def cancel(self):
-            self.cancelled = True
-
-    app.calibration_factory = Slow
+    app.calibration_factory = SlowCalibration
     async with app.run_test(size=(160, 48)) as pilot:
         await pilot.press("3")
         await pilot.pause()
@@ -194,24 +179,10 @@ async def test_calibration_results_belong_to_the_device_they_were_measured_on(ma
 @run_async
 async def test_write_waits_for_a_running_calibration(make_app, tmp_path):
     app, _ = make_app("calibration", out_dir=str(tmp_path))
-
-    class Slow:
-        def __init__(self, *a):
-            self.cancelled = False
-
-        def start(self):
-            return self
-
-        def result(self, timeout=0.0):
-            return {"kind": "viscous", "error": "stopped by the operator (valves vented)"} \
-                if self.cancelled else None
-
-        def cancel(self):
-            self.cancelled = True
     async with app.run_test(size=(160, 48)) as pilot:
         await pilot.press("1")
         await _settle(pilot, 2)
-        app.calibration_factory = Slow
+        app.calibration_factory = SlowCalibration
         await pilot.press("2")
         await pilot.pause()
         await pilot.press("w")
