@@ -35,19 +35,11 @@ def _list(args) -> int:
 
 
 def _check(args) -> int:
-    from exoapp.session.protocol import load_protocol, protocol_from_dict, protocol_to_dict
+    from exoapp.session.protocol import protocol_to_dict
     from exoapp.session.run import expected_duration_s
+    from exoapp.tui.link import load_console_protocol   # the file with a --backend override
 
-    p = load_protocol(args.protocol, check_feasibility=args.backend is None)
-    if args.backend is not None and args.backend != p.backend:
-        import tomllib
-        from pathlib import Path
-
-        data = tomllib.loads(Path(p.source).read_text(encoding="utf-8"))
-        data["backend"] = args.backend            # validated like the file's own
-        p = protocol_from_dict(data, source=p.source, digest=p.digest)
-    elif args.backend is not None:
-        p = load_protocol(args.protocol)
+    p = load_console_protocol(args.protocol, backend=args.backend)
     if p.backend != "sim":      # its driver is there (nothing is opened)
         from exoapp.io.registry import backend_class
 

@@ -152,12 +152,17 @@ class Fault:
 _REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
 
 
+def _is_plain(cmd) -> bool:
+    """A plain :class:`Command` of two plain floats (what reaches the bus)."""
+    return (type(cmd) is Command and type(cmd.valve_a_V) is float
+            and type(cmd.valve_b_V) is float)
+
+
 def loggable(cmd) -> Command | None:
     """What a controller returned, for the tick's record: itself when a plain Command of
     floats, else a plain copy when its voltages are real numbers, else None (not a
     Command, or voltages a log cannot hold: the record shows NaN)."""
-    if type(cmd) is Command and type(cmd.valve_a_V) is float \
-            and type(cmd.valve_b_V) is float:
+    if _is_plain(cmd):
         return cmd
     if not isinstance(cmd, Command):
         return None
@@ -165,7 +170,7 @@ def loggable(cmd) -> Command | None:
         c = _plain(cmd)
     except (Exception, SystemExit):
         return None
-    return c if type(c.valve_a_V) is float and type(c.valve_b_V) is float else None
+    return c if _is_plain(c) else None
 
 
 def _plain(cmd: Command) -> Command:
@@ -231,9 +236,7 @@ class SafetySupervisor:
                plugin_error: BaseException | None = None) -> Command:
         """The command to write this tick: ``command`` if everything is in bounds, else the
         safe command (and a latched fault)."""
-        if command is not None and isinstance(command, Command) and not (
-                type(command) is Command and type(command.valve_a_V) is float
-                and type(command.valve_b_V) is float):
+        if isinstance(command, Command) and not _is_plain(command):
             # what goes on is a plain Command of plain floats built here: a plugin's
             # subclass (its own clamped(), say) or odd number types never reach the bus
             try:
@@ -255,7 +258,7 @@ class SafetySupervisor:
             return "plugin_error", f"controller raised {type(err).__name__}: {err}"
         if cmd is None or not isinstance(cmd, Command):
             return "plugin_output", f"controller returned {type(cmd).__name__}"
-        if type(cmd.valve_a_V) is not float or type(cmd.valve_b_V) is not float:
+        if not _is_plain(cmd):
             return "plugin_output", (f"command voltages are not numbers: valve_a_V="
                                      f"{cmd.valve_a_V!r}, valve_b_V={cmd.valve_b_V!r}")
         if not cmd.is_finite():
