@@ -40,11 +40,13 @@ from typing import Mapping
 from exoapp.errors import ProfileError
 
 __all__ = ["ProfileState", "ProfileParam", "DesiredForce", "ProfileInfo", "Profile",
-           "check_unit", "DEFAULT_MAX_VELOCITY_RAD_S", "NAME_RE"]
+           "check_unit", "DEFAULT_MAX_VELOCITY_RAD_S", "NAME_RE", "COUNT_LIMITS"]
 
 #: the thesis exercise: "slow constant velocity (below 45 deg/s)"
 DEFAULT_MAX_VELOCITY_RAD_S = math.radians(45.0)
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+#: the most ``repetitions`` (a set) and ``sets`` a profile may declare (at least 1 each)
+COUNT_LIMITS = MappingProxyType({"repetitions": 1000, "sets": 100})
 _PROFILE_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]*$")
 
 
@@ -352,7 +354,7 @@ class Profile:
             raise ProfileError(f"{where}: max_velocity_rad_s {v:g} must be in (0, 2 pi] "
                                f"rad/s{hint}")
         self.max_velocity_rad_s = v
-        for k, hi in (("repetitions", 1000), ("sets", 100)):
+        for k, hi in COUNT_LIMITS.items():
             c = getattr(self, k)
             if isinstance(c, bool) or not isinstance(c, int) or not 1 <= c <= hi:
                 raise ProfileError(f"{where}: {k} must be an integer in [1, {hi}], got {c!r}")

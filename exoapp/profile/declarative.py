@@ -47,7 +47,13 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 from exoapp.errors import ProfileError
-from exoapp.profile.api import NAME_RE, Profile, ProfileParam, ProfileState
+from exoapp.profile.api import (
+    COUNT_LIMITS,
+    NAME_RE,
+    Profile,
+    ProfileParam,
+    ProfileState,
+)
 from exoapp.profile.expr import CONSTANTS, FUNCTIONS, ExprError, compile_expr
 from exoapp.profile.tomlsupport import Ctx, PointTable, toml_error
 
@@ -158,6 +164,11 @@ def parse_toml_profile(text: str, source: str = "<profile>",
     except (RecursionError, MemoryError):
         raise ProfileError("not valid TOML: nested too deeply", file=source) from None
     cx = Ctx(source, text)
+    if not data:
+        raise cx.fail(None, "empty profile: the file defines nothing (only blank lines or "
+                      "comments); a profile needs a [profile] table (muscle, rom_deg) and "
+                      "a [force] table (formula); `exoapp profile new NAME` writes a "
+                      "template")
     cx.unknown(data, _TOP_KEYS, "")
     if muscle_names is None:
         from exoapp.profile.registry import default_muscle_names
@@ -177,8 +188,10 @@ def parse_toml_profile(text: str, source: str = "<profile>",
     muscles = _muscles(cx, meta, tuple(muscle_names))
     rom = _rom(cx, meta)
     vmax = _velocity(cx, meta)
-    reps = cx.number(meta.get("repetitions", 10), "profile.repetitions", integer=True)
-    sets = cx.number(meta.get("sets", 1), "profile.sets", integer=True)
+    reps = cx.number(meta.get("repetitions", 10), "profile.repetitions", integer=True,
+                     lo=1, hi=COUNT_LIMITS["repetitions"])
+    sets = cx.number(meta.get("sets", 1), "profile.sets", integer=True, lo=1,
+                     hi=COUNT_LIMITS["sets"])
     params = _params(cx, data)
     names = set(STATE_VARIABLES) | {p.name for p in params}
     defines = []

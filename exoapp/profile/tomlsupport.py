@@ -86,13 +86,19 @@ class Ctx:
                 raise self.fail(prefix + shown, f"unknown key ({hint}allowed: "
                                 f"{', '.join(allowed)})", table[k])
 
-    def number(self, v, key: str, *, integer: bool = False) -> float:
+    def number(self, v, key: str, *, integer: bool = False, lo: float | None = None,
+               hi: float | None = None) -> float:
+        """A finite number (``integer``: an int) within [lo, hi] where given."""
+        kind = "an integer" if integer else "a number"
         if isinstance(v, bool) or not isinstance(v, (int, float)) or \
                 (integer and not isinstance(v, int)):
-            kind = "an integer" if integer else "a number"
             raise self.fail(key, f"must be {kind}, got {v!r}", v)
         if not math.isfinite(v):
             raise self.fail(key, f"must be a finite number, got {v!r}", v)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            within = f"in [{lo:g}, {hi:g}]" if lo is not None and hi is not None else \
+                f">= {lo:g}" if lo is not None else f"<= {hi:g}"
+            raise self.fail(key, f"must be {kind} {within}, got {v!r}", v)
         return v if integer else float(v)
 
     def numbers(self, v, key: str, n: int | None = None) -> list[float]:

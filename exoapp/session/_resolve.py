@@ -19,7 +19,7 @@ from typing import Any
 
 from exoapp.errors import ExoError
 from exoapp.profile.registry import ENV_VAR as PROFILE_PATH_VAR
-from exoapp.session._tomlcheck import REQUIRED, Reader
+from exoapp.session._tomlcheck import REQUIRED, Reader, did_you_mean
 
 _DATA = Path(__file__).resolve().parent.parent / "data"
 
@@ -115,7 +115,8 @@ def backend(r: Reader, name: str) -> str:
         return name
     known = available_backends()
     if name not in known and ":" not in name:
-        raise r.fail("backend", f"unknown backend (known: {', '.join(known)})", name)
+        raise r.fail("backend", f"unknown backend ({did_you_mean(name, known)}known: "
+                     f"{', '.join(known)})", name)
     return name
 
 

@@ -14,7 +14,7 @@ from typing import Any, Iterable
 
 from exoapp.errors import ConfigError
 
-__all__ = ["Reader", "REQUIRED", "UNIT_SUFFIXES"]
+__all__ = ["Reader", "REQUIRED", "UNIT_SUFFIXES", "did_you_mean"]
 
 #: pass as ``default`` to make a key required
 REQUIRED: Any = object()
@@ -36,6 +36,17 @@ _HINTS = {
     ("_bar", "_Pa"): "give Pa, absolute (1 bar = 1e5 Pa)", ("_psi", "_Pa"): "give Pa",
     ("_kPa", "_Pa"): "give Pa",
 }
+
+
+def did_you_mean(value: str, allowed: Iterable[str]) -> str:
+    """``"did you mean 'x'? "`` for a near miss of one of ``allowed`` (another case, stray
+    spaces, a typo), else ``""``. Names are matched exactly; this only helps the message."""
+    allowed = tuple(allowed)
+    hit = {a.casefold(): a for a in allowed}.get(value.strip().casefold())
+    if hit is None:
+        close = difflib.get_close_matches(value, allowed, 1)
+        hit = close[0] if close else None
+    return f"did you mean '{hit}'? " if hit else ""
 
 
 def _split_unit(key: str) -> tuple[str, str]:
@@ -79,10 +90,8 @@ class Reader:
                     hint = _HINTS.get((unit, a_unit), f"give {UNIT_SUFFIXES[a_unit]}")
                     raise self.fail(self.join(prefix, k), f"wrong unit: the key says "
                                     f"{UNIT_SUFFIXES[unit]}; use '{a}' ({hint})", v)
-            close = difflib.get_close_matches(k, allowed, 1)
-            hint = f"did you mean '{close[0]}'? " if close else ""
-            raise self.fail(self.join(prefix, k), f"unknown key ({hint}allowed: "
-                            f"{', '.join(allowed)})", v)
+            raise self.fail(self.join(prefix, k), f"unknown key ({did_you_mean(k, allowed)}"
+                            f"allowed: {', '.join(allowed)})", v)
 
     def table(self, data: dict, key: str, prefix: str = "", *, required: bool = False,
               allowed: Iterable[str] | None = None) -> dict:
@@ -113,8 +122,10 @@ class Reader:
             return v
         if not isinstance(v, str) or not v.strip():
             raise self.fail(full, "must be a non-empty string", v)
-        if choices is not None and v not in tuple(choices):
-            raise self.fail(full, f"must be one of {', '.join(map(repr, choices))}", v)
+        if choices is not None and v not in (choices := tuple(choices)):
+            hint = did_you_mean(v, choices)
+            raise self.fail(full, f"must be one of {', '.join(map(repr, choices))}"
+                            f"{'; ' + hint.strip() if hint else ''}", v)
         return v
 
     def boolean(self, data: dict, key: str, prefix: str = "", default: Any = None) -> Any:

@@ -230,6 +230,11 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
 
     r = Reader(source)
     base = Path(source).parent if source != "<protocol>" else Path.cwd()
+    if not data:
+        raise r.fail(None, "empty protocol: the file defines nothing (only blank lines or "
+                     "comments); a protocol needs name, backend, target_muscle, range_rad, "
+                     "knee_velocity_rad_s, [controller], [emg], [timing] and [[sets]] "
+                     "(docs/protocols.md)")
     r.no_unknown(data, _TOP)
     name = r.string(data, "name", default=REQUIRED)
     description = r.string(data, "description", default="")
@@ -327,10 +332,8 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
     if tuple(prof.muscles) != (muscle,):
         raise r.fail(f"{pre}.profile", f"profile targets {', '.join(prof.muscles)}, not the "
                      f"protocol's target_muscle '{muscle}'", ref)
-    try:
-        mode = Mode.parse(r.string(t, "mode", pre, REQUIRED))
-    except ValueError:
-        raise r.fail(f"{pre}.mode", "must be 'direct' or 'indirect'", t["mode"]) from None
+    # exactly as written: Mode.parse would also take "Direct " (it reads recordings)
+    mode = Mode.parse(r.string(t, "mode", pre, REQUIRED, choices=("direct", "indirect")))
     reps = r.integer(t, "repetitions", pre, prof.repetitions, lo=1, hi=1000)
     ptab = r.table(t, "parameters", pre)
     declared = {p.name: p for p in prof.params}

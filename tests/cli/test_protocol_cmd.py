@@ -42,6 +42,21 @@ def test_check_refuses_what_run_refuses_in_one_line(capsys, tmp_path):
     assert "unknown backend" in capsys.readouterr().err
 
 
+def test_check_and_run_say_an_empty_protocol_is_empty(capsys, tmp_path, monkeypatch):
+    """They said "key 'name': missing key" for a file with nothing (or only comments)."""
+    monkeypatch.chdir(tmp_path)
+    f = tmp_path / "todo.toml"
+    f.write_text("# to be written\n")
+    for argv in (["protocol", "check", str(f)], ["protocol", "check", str(f), "--backend",
+                                                 "sim"], ["run", str(f), "--quiet"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert f"{f}: empty protocol: the file defines nothing" in err and "name" in err
+        assert "missing key" not in err
+    assert [p.name for p in tmp_path.iterdir()] == ["todo.toml"]   # nothing written
+
+
 def test_the_docs_minimal_protocol_checks(capsys, tmp_path):
     from pathlib import Path
 

@@ -218,6 +218,39 @@ def test_structure_errors(text, needle):
         parse_toml_profile(text, "bad.toml")
 
 
+@pytest.mark.parametrize("text", ["", "\n\n", "# my profile\n# [profile]\n"])
+def test_an_empty_profile_file_says_it_is_empty(tmp_path, text):
+    """An empty (or comments-only) file said "missing [profile] table", as if only that
+    table were missing."""
+    path = tmp_path / "blank.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ProfileError) as ei:
+        load_toml_profile(path)
+    msg = str(ei.value)
+    assert msg.startswith(f"{path}: empty profile: the file defines nothing"), msg
+    assert "\n" not in msg and "missing" not in msg and "[force]" in msg
+
+
+@pytest.mark.parametrize("line, value, words", [
+    ("repetitions = 0", "0", "key 'profile.repetitions': must be an integer in [1, 1000]"),
+    ("repetitions = 1001", "1001", "key 'profile.repetitions': must be an integer in [1, "),
+    ("repetitions = -3", "-3", "key 'profile.repetitions'"),
+    ("sets = 0", "0", "key 'profile.sets': must be an integer in [1, 100]"),
+    ("sets = 101", "101", "key 'profile.sets': must be an integer in [1, 100]"),
+])
+def test_repetitions_and_sets_out_of_range_name_their_key_line_and_value(line, value,
+                                                                        words):
+    """``repetitions = 0`` was reported at the [profile] header as "key 'profile': ..."."""
+    text = (f'[profile]\nmuscle = "rectus_femoris"\nrom_deg = [-90, -45]\n{line}\n'
+            '[force]\nformula = "100"\n')
+    with pytest.raises(ProfileError) as ei:
+        parse_toml_profile(text, "bad.toml")
+    msg = str(ei.value)
+    assert msg.startswith(f"bad.toml:4: {words}"), msg
+    assert msg.endswith(f"got {value}") and ei.value.key == f"profile.{line.split()[0]}"
+    assert ei.value.line == 4 and ei.value.value == int(value)
+
+
 def test_unreadable_and_non_utf8_files(tmp_path):
     with pytest.raises(ProfileError, match="cannot read"):
         load_toml_profile(tmp_path / "missing.toml")

@@ -145,6 +145,20 @@ def test_missing_sets(tmp_path, demo_data):
     _refused(tmp_path, _with(demo_data, sets=_DEL), "sets", None, "[[sets]]")
 
 
+@pytest.mark.parametrize("text", ["", "\n  \n", "# a protocol, some day\n\n# name = 'x'\n"])
+def test_an_empty_protocol_file_says_it_is_empty(tmp_path, text):
+    """A file with nothing in it (or only comments) was refused as "key 'name': missing
+    key", as if only the name were missing."""
+    path = tmp_path / "empty.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as ei:
+        load_protocol(path)
+    msg = str(ei.value)
+    assert "\n" not in msg and ei.value.file == str(path) and ei.value.key is None
+    assert msg.startswith(f"{path}: empty protocol: the file defines nothing"), msg
+    assert "missing key" not in msg and "[[sets]]" in msg
+
+
 @pytest.mark.parametrize("change,key,value,hint", [
     ({"knee_velocity_rad_s": _DEL, "knee_velocity_deg_s": 20}, "knee_velocity_deg_s", "20",
      "use 'knee_velocity_rad_s'"),
@@ -207,6 +221,28 @@ def test_wrong_type_or_value(tmp_path, demo_data, change, key, value):
      ()),
 ])
 def test_unknown_names_and_bad_plugin_values(tmp_path, demo_data, change, key, value, words):
+    _refused(tmp_path, _with(demo_data, **change), key, value, *words)
+
+
+@pytest.mark.parametrize("change,key,value,words", [
+    ({"sets__0__mode": "Direct "}, "sets[0].mode", "'Direct '",
+     ("must be one of 'direct', 'indirect'", "did you mean 'direct'?")),
+    ({"sets__1__mode": "INDIRECT"}, "sets[1].mode", "'INDIRECT'",
+     ("'direct', 'indirect'", "did you mean 'indirect'?")),
+    ({"sets__0__mode": " direct"}, "sets[0].mode", "' direct'", ("'direct', 'indirect'",)),
+    ({"inverse_method": "Exact"}, "inverse_method", "'Exact'", ("'exact', 'bank'",)),
+    ({"timing__rest_action": "hold "}, "timing.rest_action", "'hold '",
+     ("'zero_force', 'hold'", "did you mean 'hold'?")),
+    ({"backend": "Sim"}, "backend", "'Sim'", ("unknown backend", "did you mean 'sim'?",
+                                              "known: ", "sim")),
+    ({"backend": "sim "}, "backend", "'sim '", ("unknown backend", "known: ")),
+    ({"controller__name": "PI"}, "controller.name", "'PI'", ("unknown controller",
+                                                             "feedforward_pi, pi")),
+])
+def test_enumerated_values_must_match_exactly(tmp_path, demo_data, change, key, value,
+                                              words):
+    """``mode = "Direct "`` was accepted (Mode.parse strips and ignores case): a value of a
+    fixed set is refused unless spelled exactly, naming file, key, value and the choices."""
     _refused(tmp_path, _with(demo_data, **change), key, value, *words)
 
 
