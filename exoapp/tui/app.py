@@ -360,9 +360,12 @@ class ConsoleApp(App):
 
     @property
     def data_dir(self) -> Path:
-        c = self.config
-        base = c.out_dir or getattr(getattr(self.protocol, "recording", None), "directory",
-                                    None) or "sessions"
+        return self.data_dir_for(self.protocol)
+
+    def data_dir_for(self, protocol) -> Path:
+        """The data folder: ``--out``, else the protocol's recording directory."""
+        base = self.config.out_dir or getattr(getattr(protocol, "recording", None),
+                                              "directory", None) or "sessions"
         return Path(base).resolve()
 
     @property

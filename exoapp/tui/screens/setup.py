@@ -1,13 +1,16 @@
 """Set-up screen: subject, protocol, device, backend, controller; errors shown in place.
 
 Enter (or the button) validates in a worker (the protocol file with the chosen overrides,
-feasibility included: :func:`exoapp.tui.link.load_console_protocol`); a one-line error goes
-under the field it names, else the calibration screen opens.
+feasibility included: :func:`exoapp.tui.link.load_console_protocol`; the data folder it
+records into must be creatable and writable); a one-line error goes under the field it
+names, else the calibration screen opens. Editing a field clears its error.
 """
 
 from __future__ import annotations
 
+import os
 import re
+from pathlib import Path
 
 from textual import on, work
 from textual.app import ComposeResult
@@ -20,10 +23,31 @@ from exoapp.tui import messages as M
 
 from exoapp.tui.widgets.titlebar import TitleBar
 
-__all__ = ["SetupScreen", "field_of_error"]
+__all__ = ["SetupScreen", "data_dir_problem", "field_of_error"]
 
 _SUBJECT_RE = re.compile(r"^[A-Za-z0-9_.-]{1,32}$")
-FIELDS = ("subject", "protocol", "device", "backend", "controller")
+FIELDS = ("subject", "protocol", "device", "backend", "controller", "out")
+#: what an edited field's error depends on (the data folder may be the protocol's)
+_CLEARS = {"protocol": ("protocol", "out")}
+
+
+def data_dir_problem(path: Path) -> str | None:
+    """Why the data folder ``path`` cannot be used (None: it can). It, or else the nearest
+    existing folder above it (where it would be made), must be a directory this process
+    can write to. Creates nothing."""
+    cur = Path(path)
+    try:
+        while not cur.exists():
+            if cur.parent == cur:
+                break
+            cur = cur.parent
+        if not cur.is_dir():
+            return f"{cur} is not a folder"
+        if not os.access(cur, os.W_OK | os.X_OK):
+            return "not writable" if cur == path else f"{cur} is not writable"
+    except OSError as e:
+        return f"{type(e).__name__}: {e.strerror or e}"
+    return None
 
 
 def field_of_error(key: str | None, message: str) -> str:
@@ -71,6 +95,8 @@ class SetupScreen(Screen):
             yield from self._field("controller", "Controller", Select(
                 [("as in the protocol", "")] + [(c, c) for c in controllers],
                 value=cfg.controller or "", allow_blank=False, id="controller"))
+            with Vertical(classes="field", id="field-out"):     # no widget: --out
+                yield Label("", id="error-out", classes="field-error")
             yield Static("", id="protocol-info")
             with Horizontal(id="setup-buttons"):
                 yield Button("Check and continue", id="continue", variant="primary")
@@ -106,6 +132,15 @@ class SetupScreen(Screen):
         lab.set_class(bool(text), "shown")
         self.query_one(f"#field-{field}").set_class(bool(text), "invalid")
 
+    @on(Input.Changed)
+    @on(Select.Changed)
+    def _edited(self, event: Input.Changed | Select.Changed) -> None:
+        """The operator changed a field: its error (checked for the old value) goes."""
+        name = event.control.id
+        for f in _CLEARS.get(name, (name,)):
+            if f in FIELDS:
+                self.show_error(f, "")
+
     @on(Input.Submitted)
     @on(Button.Pressed, "#continue")
     def action_submit(self) -> None:
@@ -136,6 +171,15 @@ class SetupScreen(Screen):
                 from exoapp.io.registry import backend_class
 
                 backend_class(p.backend)()      # built only (no device is opened)
+            if p.recording.enabled:
+                out = self.app.data_dir_for(p)
+                why = data_dir_problem(out)
+                if why:
+                    fix = "quit and give another --out" if self.app.config.out_dir \
+                        else "the protocol's recording.directory; or start with --out DIR"
+                    self.post_message(M.ProtocolChecked(
+                        error=f"data folder {out}: {why} ({fix})", field="out"))
+                    return
         except BackendUnavailable as e:
             self.post_message(M.ProtocolChecked(error=str(e), field="backend"))
             return
