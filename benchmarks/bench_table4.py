@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     t_report = time.perf_counter() - t1
     comb = summary.get("combined", {})
     res = {
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, "
+                   f"Python {platform.python_version()}",
         "subjects": a.subjects, "perturb": a.perturb, "wall_batch_s": t_batch,
         "wall_report_s": t_report,
         "outcomes": [r["outcome"] for r in results],
@@ -69,7 +70,8 @@ def main(argv=None) -> int:
         print()
         return 0
     print(f"machine: {res['machine']}")
-    print(f"{a.subjects} subjects ({'perturbed ' + str(a.perturb) if a.perturb else 'true model = controller model'}): "
+    cohort = f"perturbed {a.perturb}" if a.perturb else "true model = controller model"
+    print(f"{a.subjects} subjects ({cohort}): "
           f"batch {t_batch:.1f} s wall (+ report {t_report:.1f} s), outcomes {res['outcomes']}, "
           f"simulated {sum(res['sim_time_s']):.0f} s in all")
     for s in res["sets"]:
@@ -83,15 +85,18 @@ def main(argv=None) -> int:
     if cmp and cmp["n_nominal"]:
         from exoapp.session.perturbation import fmt_factors, fmt_value
         print(f"  (the lines above pool perturbed and nominal subjects) model perturbations: "
-              f"{cmp['n_perturbed']} perturbed subjects (f_max {fmt_factors(cmp['f_max_factors'])}) "
+              f"{cmp['n_perturbed']} perturbed subjects "
+              f"(f_max {fmt_factors(cmp['f_max_factors'])}) "
               f"vs their {cmp['n_nominal']} nominal twins:")
         for r in cmp["sets"]:
             print(f"    set {r['index']:>2} {r['mode']:<8s} RMS error "
-                  f"{fmt_value(r['rms_error_pct_nominal'])} -> {fmt_value(r['rms_error_pct_perturbed'])}, "
+                  f"{fmt_value(r['rms_error_pct_nominal'])} -> "
+                  f"{fmt_value(r['rms_error_pct_perturbed'])}, "
                   f"mean curve {fmt_value(r['curve_rms_error_pct_nominal'])} -> "
                   f"{fmt_value(r['curve_rms_error_pct_perturbed'])}")
         for d in cmp["direct_indirect"]:
-            print(f"    direct/indirect spread {fmt_value(d['force_spread_ratio_nominal'], 3, '')} -> "
+            print("    direct/indirect spread "
+                  f"{fmt_value(d['force_spread_ratio_nominal'], 3, '')} -> "
                   f"{fmt_value(d['force_spread_ratio_perturbed'], 3, '')}")
     print(f"sessions in {out}")
     return 0

@@ -16,8 +16,9 @@ band (:func:`exoapp.model.valve.voltage_for_opening`). The rod velocity in ``D``
 loop's filtered estimate; ``velocity_lead_s`` adds that much of its filtered derivative
 back, so ``D`` lags less when the rod accelerates (the start of each stroke; the loop's
 velocity filter time constant would undo a first-order filter's lag in full, but with the
-tracker's quantized steps a partial lead is best: 20 ms behind a 60 ms filter on Table 4). A first-order lead
-``spool_lead_s * d(effort_ff)/dt`` (default: the valves' spool time constant) undoes the
+tracker's quantized steps a partial lead is best: 20 ms behind a 60 ms filter on Table 4).
+A first-order lead ``spool_lead_s * d(effort_ff)/dt`` (default: the valves' spool time
+constant) undoes the
 spool lag. The PI of :mod:`plugins.pi` (same parameters, same conditional-integration
 anti-windup and output limit, computed on the *total* effort) removes the model error.
 Dither and viscous compensation act on the reference as in ``pi``.

@@ -219,8 +219,8 @@ class ControlLoop:
                 dt = period if (cfg.lockstep or prev_start is None) else start - prev_start
                 # lateness against the earliest deadline not yet served (skips included)
                 lateness = start - deadline + last_skip * period
-                self._tick(self.total_ticks, ticks > 0, base + deadline - t0, base + start - t0, dt, lateness,
-                           last_skip)
+                self._tick(self.total_ticks, ticks > 0, base + deadline - t0,
+                           base + start - t0, dt, lateness, last_skip)
                 skipped += last_skip
                 ticks += 1
                 self.total_ticks += 1

@@ -23,13 +23,13 @@ Configuration keys: ``hardware`` (hardware file or shipped name, default
   (``nidaqmx.system.WatchdogTask`` with AO expiration states at the safe voltages, reset on
   every write; C Series/cDAQ class devices); ``host`` uses a heartbeat thread of the backend
   that writes the safe voltages and latches (writes refused until re-activation) when a
-  non-safe command has been held for ``timeout_s`` without a new write; ``auto`` (default) tries the hardware watchdog and
-  falls back to the host heartbeat (the USB-6229 has no watchdog timer). The AO idle output
-  behaviour is set to 0 V where the device supports it (``ao_idle_output_behavior``; not on
-  M Series, whose outputs hold their last value when a task stops; their power-up state
-  is ~0 V). ``watchdog_report`` says what is in force. A host-side heartbeat cannot act if
-  the whole process dies: the USB-6229 then holds its last voltages -- a rig needs a
-  hardware air dump / kill switch (docs/hardware.md).
+  non-safe command has been held for ``timeout_s`` without a new write; ``auto`` (default)
+  tries the hardware watchdog and falls back to the host heartbeat (the USB-6229 has no
+  watchdog timer). The AO idle output behaviour is set to 0 V where the device supports it
+  (``ao_idle_output_behavior``; not on M Series, whose outputs hold their last value when a
+  task stops; their power-up state is ~0 V). ``watchdog_report`` says what is in force. A
+  host-side heartbeat cannot act if the whole process dies: the USB-6229 then holds its last
+  voltages -- a rig needs a hardware air dump / kill switch (docs/hardware.md).
 * Errors: every ``nidaqmx.errors.DaqError`` becomes a typed exoapp error carrying the DAQmx
   code (``error_code``): input buffer overwritten / FIFO overflow (-200279, -200222,
   -200361) -> :class:`DaqmxIOError`; samples not available in time (-200284, -200221,

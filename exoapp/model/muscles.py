@@ -338,6 +338,7 @@ def _sign_note(muscle: str, arm: MomentArm, rng: tuple[float, float]) -> tuple[s
     if len(wrong) == len(thetas):
         return ("warning", f"{where}: declared {arm.function} but the moment arm has the "
                 f"opposite sign over the whole range (a {arm.joint} {arm.function} needs "
-                f"{need} in the joint-torque convention; e.g. {arm(0.0 if rng[0] <= 0 <= rng[1] else rng[0]):+.4f} m)")
+                f"{need} in the joint-torque convention; "
+                f"e.g. {arm(0.0 if rng[0] <= 0 <= rng[1] else rng[0]):+.4f} m)")
     return ("note", f"{where}: moment arm changes sign inside the joint range: contradicts "
             f"'{arm.function}' on [{min(wrong):.2f}, {max(wrong):.2f}] rad")

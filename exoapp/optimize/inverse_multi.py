@@ -50,7 +50,7 @@ def solve_multi(so: StaticOptimizer, k_act: int, ac, j, target, tau_fixed):
         # several optima can put f_d in the muscle: take the least actuated-joint effort
         lams = [lam0 + n[:, 0] * mu for mu in roots]
         row = ac[k_act]
-        return min(lams, key=lambda l: abs(float(row @ np.clip((ac.T @ l) * h, 0, fmax))))
+        return min(lams, key=lambda lam: abs(float(row @ np.clip((ac.T @ lam) * h, 0, fmax))))
     mu = np.zeros(k - 1)
     r = resid(mu)
     scale = max(1.0, float(np.abs(t_r).max()))

@@ -246,8 +246,8 @@ def _newton(ac: np.ndarray, h: np.ndarray, fmax: np.ndarray, tau_c: np.ndarray,
     lam = np.zeros(k) if lam0 is None else lam0.copy()
     scale = max(1.0, float(np.abs(tau_c).max()))
 
-    def resid(l):
-        f = np.clip((ac.T @ l) * h, 0.0, fmax)
+    def resid(multipliers):
+        f = np.clip((ac.T @ multipliers) * h, 0.0, fmax)
         return ac @ f - tau_c
 
     r = resid(lam)

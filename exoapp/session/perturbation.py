@@ -112,7 +112,8 @@ def markdown(cmp: dict, target: str | None) -> list[str]:
           "| set | profile | mode | RMS error (%) | curve RMS error (%) | "
           "abs. error median (%) |", "|---|---|---|---|---|---|"]
     for r in cmp["sets"]:
-        cells = [f"{fmt_value(r[k + '_nominal'])} / {fmt_value(r[k + '_perturbed'])}" for k in _MEASURES]
+        cells = [f"{fmt_value(r[k + '_nominal'])} / {fmt_value(r[k + '_perturbed'])}"
+                 for k in _MEASURES]
         L.append(f"| {r['index']} | {r['profile'] or ''} | {r['mode']} | "
                  + " | ".join(cells) + " |")
     if not cmp["direct_indirect"]:

@@ -10,7 +10,8 @@ session per (virtual) subject, each with all the sets). Output directory (defaul
   pooled over all sessions ("all subjects", Fig. 30).
 - ``summary.json``: the same numbers, machine-readable: ``{"format": "exoapp-report",
   "version": 1, "sessions": [{"name", "directory", "complete", "problems", "target_muscle",
-  "perturbed", "sets", "ttests", "direct_indirect"}], "combined": {...same keys...}, "figures": [...]}``;
+  "perturbed", "sets", "ttests", "direct_indirect"}], "combined": {...same keys...},
+  "figures": [...]}``;
   ``combined`` equals the only session's numbers for a single session. Keys of a set,
   t-test and direct/indirect entry: see :mod:`exoapp.session.analysis`. ``perturbation``
   (None unless a virtual subject's true model was perturbed): nominal vs perturbed

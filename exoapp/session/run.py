@@ -259,7 +259,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             hook = wrap_hook(hook, engine, supervisor)
         loop = ControlLoop(backend, controller, {"kind": "constant", "force_N": 0.0},
                            supervisor=supervisor, config=cfg,
-                           hook=hook, keep_log=False)   # the recorder keeps the ticks; none read the log
+                           hook=hook, keep_log=False)   # the recorder keeps the ticks
         cap = max_duration_s or expected_duration_s(p) * 3 + 120.0
         try:
             result = loop.run(duration_s=cap)

@@ -9,9 +9,10 @@ Per electrode muscle, the raw (amplified) signal is
 ``n`` unit-variance Gaussian noise with the classic surface-EMG spectrum (Shwedyk et al.
 1977; Hogan & Mann 1980): ``PSD(f) ~ f^2 / ((f^2 + f_l^2)(f^2 + f_h^2)^2)`` with
 ``spectrum_Hz = (f_l, f_h) = (60, 120)`` Hz (power peaking near 70 Hz, median ~100 Hz),
-limited by the amplifier band ``band_Hz`` (20-450 Hz); ``a`` the muscle activation (the activation dynamics and
-the electromechanical delay live in the nervous system: the EMG follows the activation,
-the force follows it ``electromechanical_delay_s`` later), ``w`` white measurement noise of
+limited by the amplifier band ``band_Hz`` (20-450 Hz); ``a`` the muscle activation (the
+activation dynamics and the electromechanical delay live in the nervous system: the EMG
+follows the activation, the force follows it ``electromechanical_delay_s`` later), ``w``
+white measurement noise of
 the amplifier/electrodes, plus optional mains hum. Blocks of ``block_s`` (10 ms) are made
 at once with numpy for the electrode muscles only; the activation is held over a block.
 The band-limited noise is pre-filtered in chunks with carried filter state (continuous

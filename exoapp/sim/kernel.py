@@ -230,7 +230,8 @@ class KneeKernel:
                             else:
                                 s = r ** 0.14285714285714285
                                 s2 = s * s
-                                gs = a_s * sca * _UNCHOKED_K * hp * s2 * s2 * s * sqrt(1.0 - s2) / dp
+                                gs = a_s * sca * _UNCHOKED_K * hp * s2 * s2 * s \
+                                    * sqrt(1.0 - s2) / dp
                     if a_e > 0.0:                       # chamber <-> exhaust
                         if p >= patm:
                             hp, lp = p, patm
@@ -247,7 +248,8 @@ class KneeKernel:
                             else:
                                 s = r ** 0.14285714285714285
                                 s2 = s * s
-                                ge = a_e * sca * _UNCHOKED_K * hp * s2 * s2 * s * sqrt(1.0 - s2) / dp
+                                ge = a_e * sca * _UNCHOKED_K * hp * s2 * s2 * s \
+                                    * sqrt(1.0 - s2) / dp
                     kk = nrt / va
                     gt = gs + ge
                     bk = kk * gt
@@ -290,7 +292,8 @@ class KneeKernel:
                             else:
                                 s = r ** 0.14285714285714285
                                 s2 = s * s
-                                gs = a_s * scb * _UNCHOKED_K * hp * s2 * s2 * s * sqrt(1.0 - s2) / dp
+                                gs = a_s * scb * _UNCHOKED_K * hp * s2 * s2 * s \
+                                    * sqrt(1.0 - s2) / dp
                     if a_e > 0.0:                       # chamber <-> exhaust
                         if p >= patm:
                             hp, lp = p, patm
@@ -307,7 +310,8 @@ class KneeKernel:
                             else:
                                 s = r ** 0.14285714285714285
                                 s2 = s * s
-                                ge = a_e * scb * _UNCHOKED_K * hp * s2 * s2 * s * sqrt(1.0 - s2) / dp
+                                ge = a_e * scb * _UNCHOKED_K * hp * s2 * s2 * s \
+                                    * sqrt(1.0 - s2) / dp
                     kk = nrt / vb
                     gt = gs + ge
                     bk = kk * gt

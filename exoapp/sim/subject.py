@@ -146,8 +146,9 @@ def perturb_model(model: MuscleModel, pert: Perturbations) -> MuscleModel:
                                            arms=new_arms))
     entries = tuple((JOINT_INDEX[a.joint], i, a) for i, m in enumerate(muscles)
                     for a in m.arms)
+    tag = hashlib.sha256(repr(pert).encode()).hexdigest()[:8]
     return dataclasses.replace(model, name=f"{model.name}+perturbed", muscles=tuple(muscles),
-                               digest=f"{model.digest}+" + hashlib.sha256(repr(pert).encode()).hexdigest()[:8],
+                               digest=f"{model.digest}+{tag}",
                                _entries=entries)
 
 

@@ -69,7 +69,8 @@ def test_check(capsys):
                        "--angles", "5", "--speeds", "1")
     line = one_error_line(err)
     assert rc == 3 and "fails its check" in line and "15 of 15 points" in line
-    assert out.count("[device]") == 12 and "... and 3 more (device; --json lists every point)" in out
+    assert out.count("[device]") == 12
+    assert "... and 3 more (device; --json lists every point)" in out
     rc, out, _ = run(capsys, "check", "table4_set1", "--massless", "--no-device", "--json")
     data = json.loads(out)
     assert rc == 0 and data["ok"] and data["device"] is None and data["subject"] is None

@@ -68,6 +68,7 @@ def test_can_fault_mid_session_vents_and_is_recorded(tmp_path, kind):
         backend.close()
     assert res.outcome == "fault"
     s = read_session(res.directory)
-    assert s.manifest["faults"] and s.manifest["faults"][0]["cause"] in ("backend_io", "sensor_stale")
+    faults = s.manifest["faults"]
+    assert faults and faults[0]["cause"] in ("backend_io", "sensor_stale")
     # the box itself vented: its valves are at 0 V at the end
     assert backend.plant.command.valve_a_V == 0.0 and backend.plant.command.valve_b_V == 0.0

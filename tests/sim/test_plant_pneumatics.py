@@ -60,6 +60,7 @@ def test_held_rod_force_is_eq4(sim_rig):
     p = SimPlant(sim_rig, None, PlantConfig(mechanics="clamped", clamp_rod_m=0.1,
                                             emg_muscles=()))
     cyl, patm = sim_rig.cylinder, sim_rig.supply.atmosphere_Pa
+    prev = math.nan
     for k in range(1500):
         p.step(Command.from_effort(4.0 * math.sin(2 * math.pi * 1.3 * p.t)), 1e-3)
         f = p.pressure_a_Pa * cyl.area_a_m2 - p.pressure_b_Pa * cyl.area_b_m2 \

@@ -65,7 +65,8 @@ def test_tracker_rate_latency_and_derived_rod(sim_rig):
         last = s.knee_angle_rad
         knees.append((p.knee_angle_rad, s.knee_angle_rad, s.rod_position_m))
     gaps = np.diff(changes)
-    assert gaps.min() >= 1 / 120.0 - 1.5e-3 and np.median(gaps) == pytest.approx(1 / 120, abs=1.5e-3)
+    assert gaps.min() >= 1 / 120.0 - 1.5e-3
+    assert np.median(gaps) == pytest.approx(1 / 120, abs=1.5e-3)
     k = np.array(knees)
     res = math.radians(0.025)
     assert np.allclose(k[:, 1] / res, np.round(k[:, 1] / res), atol=1e-6)
