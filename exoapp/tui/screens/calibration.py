@@ -23,6 +23,7 @@ from textual.widgets import Button, Checkbox, Footer, Static
 from exoapp.tui import messages as M
 from exoapp.tui.calib_job import KINDS, SHORT, fit_curves, result_objects, summary_lines
 from exoapp.tui.widgets.chart import Chart
+from exoapp.tui.widgets.tickbox import TickBox
 from exoapp.tui.widgets.titlebar import TitleBar
 
 __all__ = ["CalibrationScreen"]
@@ -78,7 +79,7 @@ class CalibrationScreen(Screen):
         chart.border_title = "fit: run a calibration to see it"
         yield chart
         with Horizontal(id="cal-bottom"):
-            yield Checkbox("use this stiction in the session",
+            yield TickBox("use this stiction in the session",
                            value=self.app.use_calibration, id="use-cal",
                            disabled="stiction" not in self.app.calibration)
             yield Static("", id="cal-file")
