@@ -56,7 +56,8 @@ def run(args) -> int:
         res = app.shutdown()          # clean stop whatever ended the app
     if res and res.get("directory"):
         print(f"session {res.get('outcome')}: data in {res['directory']}")
-    return int(app.return_code or 0)
+    # as `exoapp run`: 4 if a session ended in a fault (the last one, or an earlier one)
+    return int(app.return_code or 0) or app.exit_status
 
 
 def _keep_off_loop_cpu() -> None:

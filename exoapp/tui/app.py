@@ -30,11 +30,13 @@ from exoapp.tui import messages as M
 from exoapp.tui.keys import ESTOP_KEYS
 from exoapp.tui.services import (default_calibration, default_report, default_session,
                                  last_reason, prepare_multiprocessing)
-from exoapp.tui.view import TelemetryView
+from exoapp.tui.view import TelemetryView, ended_in_fault
 
 __all__ = ["ConsoleApp", "ConsoleConfig"]
 
 POLL_HZ = 20.0          # telemetry polling and plot refresh (>= 10 Hz)
+#: what ``exoapp tui`` exits with when a session it ran ended in a fault (as ``exoapp run``)
+EXIT_SESSION_FAULT = 4
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,7 @@ class ConsoleApp(App):
         self.session = None
         self.session_result: dict | None = None
         self.view = TelemetryView()
+        self.session_faults = 0           # sessions of this console that ended in a fault
         self.estop_count = 0
         self.estop_pending = False        # raised, not yet reset
         self._ended = False
@@ -302,6 +305,7 @@ class ConsoleApp(App):
                                                    "faults": []}
             for ev in s.events():
                 self.view.event(ev)
+            self.session_faults += ended_in_fault(self.session_result)
             self.view.ended(self.session_result)
             self.post_message(M.SessionEnded(self.session_result))
 
@@ -367,6 +371,13 @@ class ConsoleApp(App):
         base = self.config.out_dir or getattr(getattr(protocol, "recording", None),
                                               "directory", None) or "sessions"
         return Path(base).resolve()
+
+    @property
+    def exit_status(self) -> int:
+        """:data:`EXIT_SESSION_FAULT` if a session of this console ended in a fault (seen
+        ending, or stopped in FAULT by the quit), else 0."""
+        faulted = self.session_faults or ended_in_fault(self.session_result)
+        return EXIT_SESSION_FAULT if faulted else 0
 
     @property
     def mode_label(self) -> str:

@@ -9,6 +9,8 @@ The screen only formats what this gives it, so all of it is testable without a t
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +19,7 @@ from exoapp.control.safety import CAUSES
 from exoapp.session.codes import State
 from exoapp.session.process import TCOL, TELEMETRY_FIELDS
 
-__all__ = ["TelemetryView", "Health", "cause_name", "state_label"]
+__all__ = ["TelemetryView", "Health", "cause_name", "ended_in_fault", "state_label"]
 
 _REASONS = {
     State.DITHER: "dithering the valves (breaks stiction)",
@@ -40,6 +42,14 @@ def cause_name(code: float) -> str | None:
     return CAUSES[c - 1] if c <= len(CAUSES) else "other"
 
 
+def ended_in_fault(result: dict | None) -> bool:
+    """Whether a session's result is an end in a fault: outcome ``fault``, or
+    ``calibration_failed`` with the supervisor's fault on record (the in-session stiction
+    test stopped). A fault reset before a completed or aborted end is history."""
+    out = (result or {}).get("outcome")
+    return out == "fault" or (out == "calibration_failed" and bool(result.get("faults")))
+
+
 def state_label(state: State | None) -> str:
     return "STARTING" if state is None else state.name.replace("_", " ")
 
@@ -58,9 +68,12 @@ class Health:
 class TelemetryView:
     """Rolling window of telemetry plus the derived read-outs (module doc)."""
 
-    def __init__(self, nominal_Hz: float = 1000.0, window_s: float = 10.0) -> None:
+    def __init__(self, nominal_Hz: float = 1000.0, window_s: float = 10.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.nominal_Hz = float(nominal_Hz)
         self.window_s = float(window_s)
+        self._clock = clock
+        self._paced: list[tuple[float, float]] = []    # (wall clock, newest row's t) pushed
         self._cap = max(1024, int(2 * window_s * nominal_Hz) + 1)
         self._buf = np.full((self._cap, _NF), np.nan)
         self._n = 0
@@ -95,6 +108,10 @@ class TelemetryView:
             self._buf[self._n:self._n + n] = rows
             self._n += n
         t_last = self._buf[self._n - 1, 0]
+        now = self._clock()
+        self._paced.append((now, float(t_last)))
+        while len(self._paced) > 2 and self._paced[1][0] < now - 2.0:
+            del self._paced[0]
         first = int(np.searchsorted(self._buf[:self._n, 0], t_last - 1.5 * self.window_s))
         if first > 0 and self._n - first < self._cap // 2:
             self._buf[:self._n - first] = self._buf[first:self._n]
@@ -105,7 +122,7 @@ class TelemetryView:
         in-session stiction test, before any telemetry) shows as the safety state."""
         faults = result.get("faults") or ()
         # a fault reset before a completed (or aborted) end is history, not the state
-        if result.get("outcome") not in ("fault", "calibration_failed"):
+        if not ended_in_fault(result):
             return
         if faults and isinstance(faults[-1], dict):
             self.fault_cause = faults[-1].get("cause") or self.fault_cause
@@ -193,6 +210,14 @@ class TelemetryView:
         return Health(rate, self.nominal_Hz, float(np.percentile(late, 99)),
                       float(np.max(late)), float(np.percentile(tick, 99)),
                       self.late_ticks, self.ui_missed)
+
+    def speed(self) -> float:
+        """Session time per wall-clock second over the last ~2 s of pushes (1 in real
+        time; lockstep runs as fast as it can); NaN before 0.5 s of them."""
+        if len(self._paced) < 2:
+            return math.nan
+        (w0, t0), (w1, t1) = self._paced[0], self._paced[-1]
+        return (t1 - t0) / (w1 - w0) if w1 - w0 >= 0.5 else math.nan
 
     def emg(self) -> tuple[float, float]:
         """(envelope, threshold) of the target muscle, fractions of MVC."""

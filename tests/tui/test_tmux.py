@@ -128,7 +128,7 @@ def test_tracking_estop_reset_and_quit_in_a_terminal(term_factory, tmp_path):
     term.wait("TRACK", timeout=30)
     screen = term.screen()
     for title in ("actuator force (N)", "target muscle force (N)", "knee angle (rad",
-                  "EMG envelope (x MVC)", "late p99", "set 1/2"):
+                  "EMG envelope (x MVC)", "lockstep 500 Hz", "x real time", "set 1/2"):
         assert title in screen, title
     (tmp_path / "session_screen.txt").write_text(screen, encoding="utf-8")
     term.keys("C-e")
@@ -142,3 +142,31 @@ def test_tracking_estop_reset_and_quit_in_a_terminal(term_factory, tmp_path):
     assert "data in" in term.screen()
     s = read_session(_one_session(data))
     assert s.complete
+
+
+def test_quit_after_a_fault_exits_as_exoapp_run_does(term_factory, tmp_path):
+    # e-stop during tracking, then quit without a reset: the session ends in a fault, and
+    # the console exits 4 (README "Exit status"); a reset and quit (above) exits 0
+    data = tmp_path / "data"
+    proto = long_quick_demo(tmp_path)
+    term = term_factory(f"{EXOAPP} tui --lockstep --protocol {proto} --out {data}; "
+                        "echo EXIT=$?; sleep 60", tmp_path)
+    term.wait("exoapp operator console: set-up", timeout=40)
+    term.keys("Enter")
+    term.wait("calibration: device sim_rig", timeout=30)
+    term.keys("c")
+    term.wait("READY", timeout=10)
+    term.keys("s")
+    term.wait("let the subject start", timeout=60)
+    term.keys("s")
+    term.wait("TRACK", timeout=30)
+    term.keys("C-e")
+    term.wait("FAULT (external)", timeout=10)
+    term.keys("C-q")
+    term.wait("Stop and quit", timeout=10)
+    term.keys("y")
+    term.wait("EXIT=", timeout=30)
+    screen = term.screen()
+    assert "EXIT=4" in screen and "session fault: data in" in screen, screen
+    s = read_session(_one_session(data))
+    assert s.complete and s.manifest.get("outcome") == "fault"

@@ -23,7 +23,7 @@ from exoapp.tui.widgets.chart import Chart
 from exoapp.tui.widgets.titlebar import TitleBar
 from exoapp.tui.widgets.gauge import ThresholdGauge
 
-__all__ = ["SessionScreen", "progress_text", "health_text"]
+__all__ = ["SessionScreen", "health_text", "lockstep_text", "progress_text"]
 
 
 def _set(widget: Static, text: str) -> None:
@@ -46,14 +46,35 @@ def progress_text(v: TelemetryView) -> str:
             + (f"rest {rest:.1f} s" if math.isfinite(rest) else "rest -"))
 
 
-def health_text(v: TelemetryView) -> str:
+def health_text(v: TelemetryView, lockstep: bool = False) -> str:
     h = v.health()
+    if lockstep:
+        return lockstep_text(v, h.ui_missed)
     skip = f" ui-skip {h.ui_missed}" if h.ui_missed else ""
     if not math.isfinite(h.rate_Hz):
         return f"-- / {h.nominal_Hz:.0f} Hz\nlate p99 --\noverruns {h.late_ticks}{skip}"
     return (f"{h.rate_Hz:.0f} / {h.nominal_Hz:.0f} Hz\n"
             f"late p99 {h.lateness_p99_ms:.2f} ms\n"
             f"overruns {h.late_ticks}{skip}")
+
+
+def lockstep_text(v: TelemetryView, ui_missed: int = 0) -> str:
+    """The loop panel in lockstep: the loop is not paced by the wall clock (a tick follows
+    the last at once, session time is simulated), so its rate and lateness in session time
+    are the nominal ones by construction; what it says is how fast session time runs. It
+    keeps running while the start is held or the session paused (the leg held or vented):
+    nothing stops session time but the end."""
+    sp = v.speed()
+    pace = "--" if not math.isfinite(sp) else f"{sp:.0f}" if sp >= 10 else f"{sp:.1f}"
+    st = v.state
+    if ui_missed:
+        last = f"ui-skip {ui_missed}"
+    elif (st is State.WAIT_EMG and v.hold) or st in (State.PAUSED, State.FAULT,
+                                                      State.IDLE):
+        last = "sim time runs on"
+    else:
+        last = "not wall-paced"
+    return f"lockstep {v.nominal_Hz:.0f} Hz\n{pace}x real time\n{last}"
 
 
 class SessionScreen(Screen):
@@ -153,7 +174,8 @@ class SessionScreen(Screen):
         for s in State:
             state.set_class(st is s and self.ended is None, f"state-{s.name.lower()}")
         _set(self.query_one("#progress-panel", Static), progress_text(v))
-        _set(self.query_one("#health-panel", Static), health_text(v))
+        _set(self.query_one("#health-panel", Static),
+             health_text(v, lockstep=not c.realtime))
         ok, text = v.safety()
         if ok and app.estop_pending and app.session_running:
             ok, text = False, "E-STOP raised: venting"
