@@ -1,8 +1,15 @@
 """Summary screen: outcome, faults, per-set numbers and figures of the report, where the
-data went and how to export it."""
+data went and how to export it.
+
+Paths are shown short enough for 80 columns: the data folder relative to the current
+folder when it is inside it (else from ``~`` or in full), the report and the figures
+relative to the data folder; the export commands run from the current folder as shown.
+The console prints the data folder's full path when it quits.
+"""
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 
 from textual.app import ComposeResult
@@ -13,7 +20,35 @@ from textual.widgets import DataTable, Footer, Static
 
 from exoapp.tui.widgets.titlebar import TitleBar
 
-__all__ = ["SummaryScreen", "set_rows", "spread_rows"]
+__all__ = ["SummaryScreen", "set_rows", "shown_path", "spread_rows"]
+
+
+def shown_path(path: str | Path, cwd: Path | None = None) -> str:
+    """``path`` relative to ``cwd`` (default: the current folder) when inside it, else
+    from ``~`` when inside the home folder, else as it is."""
+    p = Path(path)
+    for base, prefix in ((cwd or Path.cwd(), ""), (Path.home(), "~/")):
+        try:
+            rel = p.relative_to(base)
+        except ValueError:
+            continue
+        return prefix + str(rel) if str(rel) != "." else (prefix.rstrip("/") or ".")
+    return str(p)
+
+
+def _shell_arg(shown: str) -> str:
+    """``shown`` as a shell argument (a leading ``~/`` left unquoted: the shell expands
+    it)."""
+    if shown.startswith("~/"):
+        return "~/" + shlex.quote(shown[2:])
+    return shlex.quote(shown)
+
+
+def _inside(path: Path, folder: Path) -> str | None:
+    try:
+        return str(path.relative_to(folder))
+    except ValueError:
+        return None
 
 
 def _f(v, fmt: str = ".1f") -> str:
@@ -77,10 +112,13 @@ class SummaryScreen(Screen):
                 lines.append(f"[b]fault[/b]     {escape(text)}")
             if r.get("error"):
                 lines.append(f"[b]error[/b]     {escape(str(r['error']))}")
-            lines.append(f"[b]data[/b]      {escape(str(d or 'nothing recorded'))}")
+            lines.append(f"[b]data[/b]      "
+                         f"{escape(shown_path(d) if d else 'nothing recorded')}")
+            report_md = Path(self.report_dir or ".") / "report.md"
+            in_data = _inside(report_md, Path(d)) if d else None
             if self.report_dir:
-                lines.append(f"[b]report[/b]    {escape(str(Path(self.report_dir) / 'report.md'))}"
-                             f"  (summary.json next to it)")
+                where = f"{in_data} in the data folder" if in_data else shown_path(report_md)
+                lines.append(f"[b]report[/b]    {escape(where)} (summary.json next to it)")
             if self.error:
                 lines.append(f"[b]report[/b]    not written: {escape(str(self.error))}")
             yield Static("\n".join(lines), id="summary-head")
@@ -104,11 +142,14 @@ class SummaryScreen(Screen):
             figs = (self.summary or {}).get("figures") or []
             if figs:
                 base = Path(self.report_dir or ".")
-                yield Static("[b]figures[/b]\n" + "\n".join(f"  {escape(str(base / f))}"
-                                                             for f in figs),
-                             id="figures")
+                rel = _inside(base, Path(d)) if d else None
+                head = "[b]figures[/b] (in the data folder)" if rel is not None else \
+                    f"[b]figures[/b] (in {escape(shown_path(base))})"
+                yield Static(head + "\n" + "\n".join(
+                    f"  {escape(str(Path(rel) / f) if rel is not None else str(f))}"
+                    for f in figs), id="figures")
             if d:
-                e = escape(str(d))
+                e = escape(_shell_arg(shown_path(d)))
                 yield Static("[b]export[/b]\n"
                              f"  exoapp export {e} --format csv\n"
                              f"  exoapp export {e} --format sto\n"
