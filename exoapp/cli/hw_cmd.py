@@ -291,6 +291,7 @@ def _can_box(args) -> int:
     from exoapp.sim.canbox import CanBox, CanBoxConfig
     from exoapp.sim.config import PlantConfig
     from exoapp.sim.plant import SimPlant
+    from exoapp.io.can_config import install_hint
     from exoapp.io.can_protocol import load_protocol
 
     faults = _faults(args.fault)
@@ -300,7 +301,8 @@ def _can_box(args) -> int:
                                            **_bus_options(args)})
         bus = can.Bus(**cfg)
     except (can.CanError, OSError, ImportError, ValueError) as e:
-        raise BackendUnavailable(f"can-box: cannot open the CAN bus: {e}") from e
+        raise BackendUnavailable(f"can-box: cannot open the CAN bus: {e}; "
+                                 f"{install_hint(e)}") from e
     try:
         plant = SimPlant(load_device(args.device), None,
                          PlantConfig(mechanics=args.mechanics, seed=args.seed,

@@ -9,6 +9,7 @@ in ``docs/hardware.md``. python-can is imported only when a bus is opened.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -17,10 +18,13 @@ from exoapp.errors import BackendUnavailable, ConfigError
 from exoapp.io.hwfile import Table
 
 __all__ = ["INSTALL_HINT", "BACKEND_KEYS", "TIMING_KEYS", "CanTiming", "check_options",
-           "load_timing", "open_bus"]
+           "install_hint", "load_timing", "open_bus"]
 
 INSTALL_HINT = ("install python-can (pip install 'exoapp[can]', or 'python-can>=4.4') and "
                 "the driver of your CAN adapter")
+# Python modules a python-can interface needs beyond python-can itself: module ->
+# (interface, the pip requirement that brings it; exoapp's 'can' extra includes it)
+_INTERFACE_MODULES = {"msgpack": ("udp_multicast", "python-can[multicast]>=4.4,<5")}
 BACKEND_KEYS = ("hardware", "bus", "python_can_config", "python_can_context", "timing",
                 "lockstep_box")
 TIMING_KEYS = ("heartbeat_period_s", "heartbeat_timeout_s", "connect_timeout_s",
@@ -39,6 +43,26 @@ class CanTiming:
     read_wait_s: float
     send_timeout_s: float
     on_error_passive: str
+
+
+def install_hint(error: BaseException | None = None) -> str:
+    """What to install for ``error`` (an exception opening a bus, or None for python-can
+    itself missing): the Python module it names as missing and the command that brings it,
+    else the driver of the CAN adapter (python-can imported, so it is not the one missing)."""
+    if error is None:
+        return INSTALL_HINT
+    text = str(error)
+    for module, (iface, req) in _INTERFACE_MODULES.items():
+        if (isinstance(error, ImportError) and (error.name or "").split(".")[0] == module
+                or re.search(rf"\b{module}\b.*not installed|no module named '{module}",
+                             text, re.I)):
+            return (f"interface '{iface}' needs the Python module {module!r}: pip install "
+                    f"'exoapp[can]' (or '{req}')")
+    if isinstance(error, ImportError) and error.name and error.name.split(".")[0] != "can":
+        return (f"the Python module {error.name.split('.')[0]!r} is missing: install the "
+                f"package that provides it")
+    return ("python-can is installed: check the interface and channel, and install the "
+            "driver of your CAN adapter")
 
 
 def check_options(config: Mapping[str, Any]) -> None:
@@ -93,11 +117,11 @@ def open_bus(bt: Table, config: Mapping[str, Any]):
             f"backend 'can': no usable CAN interface configured ({e}); set "
             f"bus.interface and bus.channel in {bt.file} or in the backend options, or "
             f"python-can's configuration (~/.canrc, CAN_INTERFACE/CAN_CHANNEL); "
-            f"{INSTALL_HINT}") from e
+            f"{install_hint(e)}") from e
     label = f"interface {cfg.get('interface')!r} channel {cfg.get('channel')!r}"
     try:
         bus = can.Bus(**cfg)
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as e:
         raise BackendUnavailable(f"backend 'can': cannot open {label}: "
-                                 f"{type(e).__name__}: {e}; {INSTALL_HINT}") from e
+                                 f"{type(e).__name__}: {e}; {install_hint(e)}") from e
     return bus, True, label

@@ -167,7 +167,9 @@ def test_no_interface_or_bad_interface_is_unavailable_with_hint(monkeypatch):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setattr(can, "rc", {})
     monkeypatch.setattr(can.util, "load_file_config", lambda *a, **k: {})
-    with pytest.raises(BackendUnavailable, match="no usable CAN interface.*pip install"):
+    # python-can is installed (imported): the hint is the adapter's driver, not python-can
+    with pytest.raises(BackendUnavailable,
+                       match="no usable CAN interface.*driver of your CAN adapter"):
         open_backend("can")
     with pytest.raises(BackendUnavailable, match="no usable CAN interface"):
         open_backend("can", {"bus": {"interface": "warp_drive", "channel": "x"}})

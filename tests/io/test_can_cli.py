@@ -137,3 +137,36 @@ def test_a_signal_during_hw_check_move_vents_the_valves(tmp_path, sig, rc):
     assert p.returncode == rc, err
     assert last == "0.0 0.0 safe", last                    # vented on the way out
     assert "valves vented" in err and "Traceback" not in err
+
+
+def test_the_can_extra_brings_what_udp_multicast_needs():
+    # can-box --interface udp_multicast (README, docs/hardware.md) needs msgpack, which
+    # python-can has only through its 'multicast' extra
+    import tomllib
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    assert any(r.replace(" ", "").startswith("python-can[multicast]") for r in extras["can"])
+
+
+@pytest.mark.parametrize("argv", [
+    ["can-box", "--interface", "udp_multicast", "--duration", "0.01"],
+    ["hw", "check", "--backend", "can", "--interface", "udp_multicast", "--samples", "1"],
+])
+def test_udp_multicast_without_msgpack_names_msgpack_and_the_extra(capsys, monkeypatch, argv):
+    # python-can installed, msgpack not: the hint named python-can as the one to install
+    from can.interfaces.udp_multicast import utils
+    monkeypatch.setattr(utils, "msgpack", None)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert "msgpack" in err and "pip install 'exoapp[can]'" in err, err
+    assert "python-can[multicast]" in err and "install python-can" not in err, err
+
+
+def test_a_bus_that_cannot_open_otherwise_does_not_ask_for_python_can():
+    from exoapp.io.can_config import install_hint
+    hint = install_hint(OSError("[Errno 19] No such device: vcan0"))
+    assert "install python-can" not in hint and "driver of your CAN adapter" in hint
+    assert "'serial'" in install_hint(ModuleNotFoundError("No module named 'serial'",
+                                                          name="serial"))
+    assert "install python-can" in install_hint(None)
