@@ -2,7 +2,8 @@
 
 The model lives in a TOML file (default: ``exoapp/data/models/thesis.toml``, the thesis'
 Tables 1 and 3 verbatim). :func:`load_model` validates it and reports the file, muscle and
-field at fault.
+field at fault; a moment arm beyond :data:`MAX_MOMENT_ARM_M` anywhere in the joint's range
+is refused (with a "looks like cm?" hint where /100 would make it plausible).
 
 **Joint-torque sign convention (owned here).** ``tau = A(q) f`` with the sign of the
 thesis' Table 3: positive = hip extension, knee flexion, ankle plantarflexion (clockwise,
@@ -54,6 +55,15 @@ FORMS: dict[str, tuple[str, ...]] = {
     "expsin": ("amplitude", "rate", "offset"),
     "offset_linear": ("slope", "shift", "offset"),
 }
+#: the parameters of each form that are lengths (m, m/rad, m/rad^2; scaled by a unit slip)
+_LENGTHS: dict[str, tuple[str, ...]] = {"const": ("value",), "expsin": ("amplitude", "offset"),
+                                        "offset_linear": ("slope", "offset")}
+
+#: |moment arm| (m) beyond which no human leg muscle's moment arm is plausible, anywhere in
+#: the joint range (loading refuses it: a length typed in cm or mm). Knee and ankle arms are
+#: a few cm; the hip's quadratic fits reach further at a seated posture (the thesis' rectus
+#: femoris: 0.19 m at 1.75 rad), hence its wider bound.
+MAX_MOMENT_ARM_M: dict[str, float] = {"hip": 0.25, "knee": 0.15, "ankle": 0.15}
 
 
 class ModelWarning(UserWarning):
@@ -276,6 +286,7 @@ def _build(data: dict, src: str, digest: str) -> MuscleModel:
         for jn in JOINTS:
             if jn in mt:
                 arm = _arm(mt[jn], src, f"{pre}.{jn}", jn)
+                _check_magnitude(mname, arm, ranges[jn], src, f"{pre}.{jn}")
                 arms.append(arm)
                 note = _sign_note(mname, arm, ranges[jn])
                 if note:
@@ -319,6 +330,50 @@ def _arm(t, src: str, key: str, joint: str) -> MomentArm:
             params.append(_num(t[p], src, f"{key}.{p}"))
         params = tuple(params)
     return MomentArm(joint, function, form, params)
+
+
+def _peak(arm: MomentArm, rng: tuple[float, float]) -> tuple[float, float]:
+    """(theta, r) where |r(theta)| is largest on the joint range (sampled)."""
+    thetas = np.linspace(rng[0], rng[1], 201)
+    vals = [arm(float(t)) for t in thetas]
+    i = int(np.argmax(np.abs(vals)))
+    return float(thetas[i]), vals[i]
+
+
+def _check_magnitude(muscle: str, arm: MomentArm, rng: tuple[float, float], src: str,
+                     key: str) -> None:
+    """Refuse a moment arm beyond :data:`MAX_MOMENT_ARM_M` anywhere in the joint range,
+    naming the length parameter at fault and, where /100 (/1000) would make the arm
+    plausible, that it looks like cm (mm)."""
+    bound = MAX_MOMENT_ARM_M[arm.joint]
+    at, peak = _peak(arm, rng)
+    if abs(peak) <= bound:
+        return
+    names = (tuple(f"coeffs[{i}]" for i in range(len(arm.params))) if arm.form == "poly"
+             else FORMS[arm.form])
+    lengths = [i for i, n in enumerate(names)
+               if arm.form == "poly" or n in _LENGTHS[arm.form]]
+    big = [i for i in lengths if abs(arm.params[i]) > bound]
+    culprit = big if len(big) == 1 else lengths
+    field_key, value = key, peak
+    if len(big) == 1:
+        what = f"{names[big[0]]} = {arm.params[big[0]]:g} looks"
+        field_key = f"{key}.{'coeffs' if arm.form == 'poly' else names[big[0]]}"
+        value = arm.params[big[0]]
+    else:
+        what = "its lengths look"
+    hint = ""
+    for scale, unit in ((100, "cm"), (1000, "mm")):
+        fixed = MomentArm(arm.joint, arm.function, arm.form, tuple(
+            p / scale if i in culprit else p for i, p in enumerate(arm.params)))
+        if abs(_peak(fixed, rng)[1]) <= bound:
+            hint = (f"; {what} like {unit}? (/ {scale}: the arm peaks at "
+                    f"{_peak(fixed, rng)[1]:+.4g} m)")
+            break
+    raise ModelError(f"{muscle}'s {arm.joint} moment arm reaches {peak:+.4g} m (at "
+                     f"{at:.3g} rad): beyond +-{bound:g} m, not a plausible human "
+                     f"{arm.joint} moment arm (m){hint}", file=src, key=field_key,
+                     value=value)
 
 
 def _sign_note(muscle: str, arm: MomentArm, rng: tuple[float, float]) -> tuple[str, str] | None:

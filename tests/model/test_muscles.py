@@ -109,3 +109,40 @@ def test_posture_checks(model):
         model.check_posture([0, 0.5, 0])
     with pytest.raises(InputError, match="finite"):
         model.check_posture([0, float("nan"), 0])
+
+
+@pytest.mark.parametrize("arm, key, unit", [
+    # the rectus femoris' knee offset -0.0284 m typed in cm: "OK", then -2973 N m capacity
+    ('form = "expsin", amplitude = -0.058, rate = -2.0, offset = -2.84',
+     "muscles.vasti.knee.offset", "cm"),
+    ('form = "const", value = -30.0', "muscles.vasti.knee.value", "mm"),
+    ('form = "poly", coeffs = [-3.0, -1.0, -0.5]', "muscles.vasti.knee", "cm"),
+    ('form = "const", value = -500.0', "muscles.vasti.knee.value", None),
+])
+def test_an_implausible_moment_arm_is_refused_with_a_unit_hint(tmp_path, arm, key, unit):
+    p = _write(tmp_path, BASE.replace('form = "const", value = -0.03', arm))
+    with pytest.raises(ModelError) as e:
+        load_model(p)
+    msg = str(e.value)
+    assert str(p) in msg and f"key '{key}" in msg and "\n" not in msg
+    assert "vasti" in msg and "knee moment arm" in msg and "0.15 m" in msg
+    if unit:
+        assert f"like {unit}?" in msg
+    else:
+        assert "looks like" not in msg and "look like" not in msg
+
+
+def test_every_shipped_model_is_within_the_moment_arm_bounds(tmp_path):
+    from exoapp.model.muscles import MAX_MOMENT_ARM_M
+    for name in builtin_models():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelWarning)
+            m = load_model(name)
+        for mu in m.muscles:
+            for a in mu.arms:
+                lo, hi = m.joint_ranges_rad[a.joint]
+                assert max(abs(a(t)) for t in np.linspace(lo, hi, 50)) <= \
+                    MAX_MOMENT_ARM_M[a.joint]
+    # a plausible large arm still loads
+    ok = BASE.replace('value = -0.03', 'value = -0.14')
+    assert load_model(_write(tmp_path, ok)).muscles[0].arms[0].params == (-0.14,)
