@@ -50,8 +50,11 @@ def main(argv=None) -> int:
     ok = True
     t0 = time.perf_counter()
     for ctrl, f in CASES:
-        r = run_tracking(f, 0.2, 0.8, controller=ctrl, device=args.device,
-                         realtime=args.realtime)
+        # the default reference: 20-80 % of supply, the high end lowered to 90 % of the
+        # device's force limit where that is lower (thesis_rig)
+        r = run_tracking(f, controller=ctrl, device=args.device, realtime=args.realtime)
+        if r.note and ctrl == CASES[0][0] and f == CASES[0][1]:
+            print(f"note: {r.note}")
         req = requirement(ctrl, f)
         good = passes(ctrl, f, r)
         ok &= good

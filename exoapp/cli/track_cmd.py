@@ -24,10 +24,12 @@ def register(sub) -> None:
     p.add_argument("--freq", type=positive_float, default=1.0,
                    help=f"frequency (Hz, default 1; from {_MIN_FREQ_HZ:g} Hz to --rate / "
                         f"{_TICKS_PER_CYCLE}, at least {_TICKS_PER_CYCLE} ticks a cycle)")
-    p.add_argument("--low", type=finite_float, default=0.2,
+    p.add_argument("--low", type=finite_float, default=None,
                    help="low end, fraction of the supply force (default 0.2)")
-    p.add_argument("--high", type=finite_float, default=0.8,
-                   help="high end, fraction of the supply force (default 0.8)")
+    p.add_argument("--high", type=finite_float, default=None,
+                   help="high end, fraction of the supply force (default 0.8, or 90%% of "
+                        "the device's force limit where that is lower; a given end beyond "
+                        "the limit is refused)")
     p.add_argument("--controller", default="pi", help="controller plugin (default: pi)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter override (repeatable; JSON values)")
@@ -55,10 +57,12 @@ def _params(items: list[str]) -> dict:
 
 
 def _track(args) -> int:
-    from exoapp.control.tracking import run_tracking
+    from exoapp.control.tracking import DEFAULT_HIGH, DEFAULT_LOW, run_tracking
 
-    if not 0.0 <= args.low < args.high <= 1.0:
-        raise InputError(f"--low {args.low:g} --high {args.high:g}: need 0 <= --low < --high "
+    low = DEFAULT_LOW if args.low is None else args.low
+    high = DEFAULT_HIGH if args.high is None else args.high
+    if not 0.0 <= low < high <= 1.0:
+        raise InputError(f"--low {low:g} --high {high:g}: need 0 <= --low < --high "
                          f"<= 1 (fractions of the supply force, not percent)")
     f_max = args.rate / _TICKS_PER_CYCLE
     if not _MIN_FREQ_HZ <= args.freq <= f_max:
@@ -72,8 +76,11 @@ def _track(args) -> int:
     if args.json:
         print_json({k: getattr(res, k) for k in res.__dataclass_fields__})
     else:
+        if res.note:
+            print(f"note: {res.note}")
         print(f"force tracking, {args.controller}, {res.freq_Hz:g} Hz sine "
-              f"{res.low_N:.1f} .. {res.high_N:.1f} N ({args.low:g}-{args.high:g} of supply)")
+              f"{res.low_N:.1f} .. {res.high_N:.1f} N ({res.low:.3g}-{res.high:.3g} of "
+              f"supply)")
         print(f"amplitude ratio {res.amplitude_ratio:.3f} ({res.gain_dB:+.2f} dB)")
         print(f"phase lag       {res.phase_lag_deg:.1f} deg")
         print(f"RMS error       {res.rms_error_N:.2f} N ({res.rms_error_pct:.1f}% of span)")

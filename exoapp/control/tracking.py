@@ -2,7 +2,9 @@
 
 :func:`run_tracking` clamps the simulated rod (``mechanics = "clamped"``) or uses any
 backend given, tracks a sinusoid between ``low`` and ``high`` fractions of the supply force
-(the force of chamber A at supply pressure with B vented) and returns amplitude ratio,
+(the force of chamber A at supply pressure with B vented; default 0.2 .. 0.8, the high end
+lowered to 90 % of the device's force limit where 0.8 x supply exceeds it, and a given end
+beyond the limit refused before anything moves) and returns amplitude ratio,
 phase lag and RMS error over whole periods after a settling time. Amplitude and phase come
 from a least-squares fit of ``a sin + b cos + c`` at the reference frequency to reference
 and measurement alike.
@@ -22,10 +24,15 @@ from exoapp.control.plant import resolve_device, supply_force_N
 from exoapp.control.record import COL
 from exoapp.control.reference import SineReference
 from exoapp.control.safety import SafetyLimits, SafetySupervisor
-from exoapp.errors import ConfigError, SafetyFault
+from exoapp.errors import ConfigError, InputError, SafetyFault
 from exoapp.io.registry import open_backend
 
-__all__ = ["TrackingResult", "sine_metrics", "run_tracking"]
+__all__ = ["TrackingResult", "reference_range", "sine_metrics", "run_tracking"]
+
+#: the default reference, fractions of the supply force (thesis Fig. 9), and the share of
+#: the device's force limit the default high end keeps to (the PI loop overshoots ~10 %)
+DEFAULT_LOW, DEFAULT_HIGH = 0.2, 0.8
+_LIMIT_SHARE = 0.9
 
 
 @dataclass(frozen=True)
@@ -41,6 +48,9 @@ class TrackingResult:
     rms_error_pct: float          # of the reference's peak-to-peak span
     ticks: int
     fault: str | None
+    low: float = DEFAULT_LOW      # the reference's ends, fractions of the supply force
+    high: float = DEFAULT_HIGH
+    note: str | None = None       # the default high end lowered to the force limit
 
     def row(self) -> str:
         return (f"{self.controller:15s} {self.freq_Hz:6.2f} {self.amplitude_ratio:8.3f} "
@@ -64,21 +74,50 @@ def sine_metrics(t: np.ndarray, ref: np.ndarray, meas: np.ndarray,
     return am / ar, lag, float(np.sqrt(np.mean((ref - meas) ** 2)))
 
 
-def run_tracking(freq_Hz: float = 1.0, low: float = 0.2, high: float = 0.8, *,
+def reference_range(dev, low: float | None = None,
+                    high: float | None = None) -> tuple[float, float, str | None]:
+    """(low, high, note): the reference's ends as fractions of ``dev``'s supply force.
+
+    None takes the default (:data:`DEFAULT_LOW`, :data:`DEFAULT_HIGH`); the default high end
+    is lowered to 90 % of the device's force limit where it would exceed it (``note`` says
+    so); an end given beyond the limit is refused (:class:`InputError`)."""
+    fs = supply_force_N(dev)
+    lim = dev.limits.max_force_N
+    lo = DEFAULT_LOW if low is None else low
+    hi, note = (DEFAULT_HIGH if high is None else high), None
+    if high is None and hi * fs > _LIMIT_SHARE * lim:
+        hi = _LIMIT_SHARE * lim / fs
+        note = (f"reference high end lowered from {DEFAULT_HIGH:g} ({DEFAULT_HIGH * fs:.1f} N) "
+                f"to {hi:.3f} x supply ({hi * fs:.1f} N, 90 % of device '{dev.name}' force "
+                f"limit {lim:g} N)")
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ConfigError(f"need 0 <= low < high <= 1 (fractions of the supply force), got "
+                          f"low={lo:g}, high={hi:.3g}" + (f" ({note})" if note else ""),
+                          key="low", value=lo)
+    for name, frac in (("high", hi), ("low", lo)):
+        if frac * fs > lim:
+            raise InputError(
+                f"reference {name} end {frac:g} x supply {fs:.1f} N = {frac * fs:.1f} N is "
+                f"beyond device '{dev.name}' force limit {lim:g} N (limits.max_force_N): "
+                f"use {name} <= {lim / fs:.3f} (--{name})")
+    return lo, hi, note
+
+
+def run_tracking(freq_Hz: float = 1.0, low: float | None = None,
+                 high: float | None = None, *,
                  controller: str = "pi", controller_params: dict[str, Any] | None = None,
                  backend: str = "sim", backend_config: dict[str, Any] | None = None,
                  device: str | None = None, duration_s: float | None = None,
                  settle_s: float = 2.0, realtime: bool = False,
                  rate_hz: float = 1000.0) -> TrackingResult:
-    """Track ``low..high`` x supply force at ``freq_Hz`` (see the module doc).
+    """Track ``low..high`` x supply force at ``freq_Hz`` (see the module doc; None ends:
+    :func:`reference_range`).
 
     ``duration_s`` None = settling plus 4 periods (at least 4 s of analysis at low
     frequency). Safety limits come from the device.
     """
-    if not 0.0 <= low < high <= 1.0:
-        raise ConfigError(f"need 0 <= low < high <= 1 (fractions of the supply force), got "
-                          f"low={low!r}, high={high!r}", key="low", value=low)
     dev = resolve_device(device)
+    low, high, note = reference_range(dev, low, high)
     fs = supply_force_N(dev)
     cfg = dict(backend_config or {})
     if backend == "sim":
@@ -124,4 +163,5 @@ def run_tracking(freq_Hz: float = 1.0, low: float = 0.2, high: float = 0.8, *,
                           high_N=high * fs, amplitude_ratio=ratio,
                           gain_dB=20 * math.log10(ratio) if ratio > 0 else -math.inf,
                           phase_lag_deg=lag, rms_error_N=rms, rms_error_pct=100 * rms / span,
-                          ticks=res.ticks, fault=str(res.fault) if res.fault else None)
+                          ticks=res.ticks, fault=str(res.fault) if res.fault else None,
+                          low=low, high=high, note=note)
