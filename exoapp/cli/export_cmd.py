@@ -16,9 +16,10 @@ def register(sub) -> None:
     p.add_argument("session", metavar="SESSION", help="session directory")
     p.add_argument("--format", choices=("csv", "sto"), required=True)
     p.add_argument("--out", metavar="PATH", default=None,
-                   help="csv: the file, or a directory for samples.csv in it (default "
-                        "SESSION/samples.csv); sto: a directory "
-                        "(default SESSION) or, with --which forces|angles, a .sto file")
+                   help="csv: the file, or a directory for samples.csv in it (an existing "
+                        "one, or a path ending in '/', made; default SESSION/samples.csv); "
+                        "sto: a directory (default SESSION) or, with --which "
+                        "forces|angles, a .sto file")
     p.add_argument("--which", choices=("forces", "angles", "both"), default="both",
                    help="sto: muscle forces, joint angles or both (default both)")
     p.add_argument("--source", choices=("predicted", "true"), default="predicted",
@@ -57,35 +58,38 @@ def _run(args) -> int:
 
 
 def _write(args, s) -> list[dict]:
-    from exoapp.session.export import export_csv, export_sto
+    from exoapp.session.export import (CSV_NAME, STO_NAMES, export_csv, export_sto,
+                                       into_directory)
 
     written = []
     out_suffix = Path(args.out).suffix.lower() if args.out else ""
+    # a path ending in a separator or an existing directory: the files go into it (made)
+    as_dir = args.out is None or into_directory(args.out)
+    d = Path(args.out) if args.out else s.directory
     if args.format == "csv":
-        out = Path(args.out) if args.out else s.directory / "samples.csv"
-        if out.is_dir():
-            out = out / "samples.csv"
-        elif out_suffix == ".sto":
+        out = d / CSV_NAME if as_dir else Path(args.out)
+        if not as_dir and out_suffix == ".sto":
             raise InputError(f"--out {args.out}: a CSV export to a .sto name; use "
                              "--format sto, or a .csv name")
         _refuse_existing(args, [out])
+        if as_dir:
+            d.mkdir(parents=True, exist_ok=True)
         written.append({"path": str(out), "rows": export_csv(s, out,
                                                              track_only=args.track_only)})
     else:
         kinds = ("forces", "angles") if args.which == "both" else (args.which,)
-        names = {"forces": "muscle_forces.sto", "angles": "angles.sto"}
-        if out_suffix not in ("", ".sto") and not Path(args.out).is_dir():
+        as_dir = as_dir or out_suffix == ""
+        if not as_dir and out_suffix != ".sto":
             raise InputError(f"--out {args.out}: an sto export writes .sto files; give a "
                              "directory, or a .sto file with --which forces|angles")
-        if out_suffix == ".sto":
+        if not as_dir:
             if len(kinds) != 1:
                 raise InputError(f"--out {args.out}: one .sto file holds one table; give "
                                  "--which forces or --which angles, or a directory")
             targets = {kinds[0]: Path(args.out)}
             _refuse_existing(args, targets.values())
         else:
-            d = Path(args.out) if args.out else s.directory
-            targets = {k: d / names[k] for k in kinds}
+            targets = {k: d / STO_NAMES[k] for k in kinds}
             _refuse_existing(args, targets.values())
             d.mkdir(parents=True, exist_ok=True)
         for k, path in targets.items():

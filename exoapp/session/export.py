@@ -37,6 +37,7 @@ rows, so by default rows with a NaN in an exported column are left out too
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -45,9 +46,29 @@ from exoapp.errors import InputError
 from exoapp.session.codes import State
 from exoapp.session.samples import SessionData, read_session
 
-__all__ = ["export_csv", "export_sto", "sto_table"]
+__all__ = ["CSV_NAME", "STO_NAMES", "export_csv", "export_sto", "into_directory",
+           "sto_table"]
 
 ANGLE_NAMES = ("hip_flexion", "knee_angle", "ankle_angle")
+#: the file names an export into a directory writes
+CSV_NAME = "samples.csv"
+STO_NAMES = {"forces": "muscle_forces.sto", "angles": "angles.sto"}
+
+
+def into_directory(path) -> bool:
+    """Whether an output path names a directory to write into: it ends in a path
+    separator (``newdir/``, made if missing) or is an existing directory."""
+    text = os.fspath(path)
+    return text.endswith(("/", os.sep)) or Path(text).is_dir()
+
+
+def _target(out_path, name: str) -> Path:
+    """``out_path``, or ``name`` inside it where it names a directory (made)."""
+    if into_directory(out_path):
+        d = Path(out_path)
+        d.mkdir(parents=True, exist_ok=True)
+        return d / name
+    return Path(out_path)
 
 
 def _session(session) -> SessionData:
@@ -55,10 +76,11 @@ def _session(session) -> SessionData:
 
 
 def export_csv(session_dir, out_path, *, track_only: bool = False) -> int:
-    """Write every recorded column to ``out_path`` (CSV). Returns the number of rows."""
+    """Write every recorded column to ``out_path`` (CSV; a directory: :data:`CSV_NAME` in
+    it, see :func:`into_directory`). Returns the number of rows."""
     s = _session(session_dir)
     data = s.data[_track_mask(s)] if track_only else s.data
-    out = Path(out_path)
+    out = _target(out_path, CSV_NAME)
     with open(out, "w", encoding="utf-8", newline="\n") as f:
         f.write(",".join(s.columns) + "\n")
         if len(data):
@@ -109,13 +131,14 @@ def export_sto(session_dir, out_path, which: str = "forces", *, source: str = "p
                drop_nan: bool = True, name: str | None = None) -> int:
     """Write an OpenSim storage file of muscle forces or joint angles; returns the rows.
 
-    See the module doc for the format, names, signs and which rows are left out.
+    See the module doc for the format, names, signs and which rows are left out. A
+    directory ``out_path`` (:func:`into_directory`) gets the :data:`STO_NAMES` file.
     """
     s = _session(session_dir)
     labels, t, values, _ = sto_table(s, which, source=source, side=side,
                                      track_only=track_only, drop_nan=drop_nan)
     title = name or f"exoapp_{s.name}_{'muscle_forces' if which == 'forces' else 'angles'}"
-    out = Path(out_path)
+    out = _target(out_path, STO_NAMES.get(which, f"{which}.sto"))
     with open(out, "w", encoding="utf-8", newline="\n") as f:
         f.write(f"{title}\nversion=1\nnRows={len(t)}\nnColumns={len(labels) + 1}\n"
                 "inDegrees=no\nendheader\n")

@@ -153,6 +153,27 @@ def test_cli_export(session, tmp_path, capsys):
     assert mine.read_text() != "my own data\n"
 
 
+def test_an_out_path_ending_in_a_separator_is_a_directory_to_write_into(session, tmp_path,
+                                                                         capsys):
+    # 'export S --format csv --out newdir/' wrote a FILE named newdir
+    out = str(tmp_path / "newdir") + "/"
+    assert main(["export", str(session), "--format", "csv", "--out", out]) == 0
+    said = capsys.readouterr().out
+    assert (tmp_path / "newdir").is_dir() and (tmp_path / "newdir" / "samples.csv").is_file()
+    assert f"wrote {tmp_path / 'newdir' / 'samples.csv'} (" in said
+    # sto: a '.sto/' name is a directory too, with --which one table
+    out = str(tmp_path / "tables.sto") + "/"
+    assert main(["export", str(session), "--format", "sto", "--which", "angles",
+                 "--out", out]) == 0
+    assert (tmp_path / "tables.sto" / "angles.sto").is_file()
+    capsys.readouterr()
+    # the library functions alike
+    n = export_csv(session, str(tmp_path / "lib") + "/")
+    assert n > 0 and (tmp_path / "lib" / "samples.csv").is_file()
+    export_sto(session, tmp_path / "lib", "forces")
+    assert (tmp_path / "lib" / "muscle_forces.sto").is_file()
+
+
 def _damaged_copy(session, dest, what):
     import shutil
 
