@@ -254,7 +254,8 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     subs = [s for s, _ in cohort]
     out = Path(out_dir)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        if p.recording.enabled:         # not recording: nothing is made
+            out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise InputError(f"cannot create the output directory {out}: "
                          f"{e.strerror or e}") from None

@@ -115,6 +115,26 @@ def test_run_without_recording_says_there_is_no_report(tmp_path, capsys):
     assert main(["run", str(proto), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "(not recorded)" in out and "report: none" in out and "recording.enabled" in out
+    # nothing is made when nothing is recorded (an empty sessions/DATE_quick_demo/ was)
+    assert not (tmp_path / "o").exists()
+
+
+def test_run_without_recording_leaves_no_empty_sessions_directory(tmp_path, capsys,
+                                                                  monkeypatch):
+    from pathlib import Path
+
+    from exoapp.session.protocol import load_protocol
+
+    text = Path(load_protocol("quick_demo").source).read_text(encoding="utf-8")
+    proto = tmp_path / "proto" / "unrecorded.toml"
+    proto.parent.mkdir()
+    proto.write_text(text.replace("enabled = true", "enabled = false"))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["run", str(proto), "--quiet"]) == 0
+    assert "(not recorded)" in capsys.readouterr().out
+    assert list(work.iterdir()) == [] and list(proto.parent.iterdir()) == [proto]
 
 
 def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, capsys):
