@@ -271,6 +271,8 @@ def _check(args) -> int:
         print_json({"profile": rep.profile, "origin": rep.origin, "ok": rep.ok,
                     "model": rep.model, "subject": rep.subject, "device": rep.device,
                     "points_checked": rep.points_checked, "notes": list(rep.notes),
+                    "peak_forces_N": dict(rep.peak_forces_N),
+                    "peak_actuator_torque_Nm": rep.peak_actuator_torque_Nm,
                     "failures": [{"kind": f.kind, "reason": f.reason, "knee_rad": f.knee_rad,
                                   "knee_velocity_rad_s": f.knee_velocity_rad_s,
                                   "repetition": f.repetition, "set_index": f.set_index}

@@ -8,9 +8,10 @@ directions and (if it may depend on them) every repetition and set, and at each 
 3. can the inverse solver find an actuator torque that makes the static optimization put
    exactly that force in the muscle (status ``ok``, not ``unattainable``)?
 4. with a device: is that torque within the device's capacity through the linkage, i.e. is
-   the cylinder force ``F = -tau / B(knee)`` within the pneumatic push/pull capacity at the
-   supply pressure (the chamber pressure it needs is reported) and within
-   ``limits.max_force_N``; is the range of motion inside the device's?
+   the cylinder force ``F = -tau / B(knee)`` within the usable push/pull: the lesser of the
+   pneumatic capacity at the supply pressure (the chamber pressure it needs is reported)
+   and ``limits.max_force_N`` (the failure says which limits); is the range of motion
+   inside the device's?
 5. is the force smooth (a step would jerk the leg)? At rest, the force may change by at
    most ``max_slope_N_per_deg`` between neighbouring angles; in motion, by at most
    ``max_rate_N_per_s`` over the time between them (so a ramp in ``t`` counts too).
@@ -85,8 +86,11 @@ class CheckReport:
     failures: tuple[CheckPoint, ...]
     notes: tuple[str, ...] = ()
     peak_force_N: float = 0.0
-    peak_actuator_torque_Nm: float = 0.0
+    #: None where no point was solved (several target muscles, or none attainable)
+    peak_actuator_torque_Nm: float | None = 0.0
     peak_cylinder_force_N: float | None = None
+    #: (muscle, largest desired force N) of each target muscle, over every evaluated point
+    peak_forces_N: tuple[tuple[str, float], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -112,8 +116,13 @@ class CheckReport:
                f"model {self.model}; subject {self.subject or 'massless leg'}; "
                f"device {self.device or 'not checked'}",
                f"checked {self.points_checked} points; peak desired force "
-               f"{self.peak_force_N:.1f} N; peak actuator torque "
-               f"{self.peak_actuator_torque_Nm:+.1f} N m"
+               + (", ".join(f"{mu} {f:.1f} N" for mu, f in self.peak_forces_N)
+                  if len(self.peak_forces_N) > 1 else f"{self.peak_force_N:.1f} N")
+               + ("; actuator torque not solved ("
+                  + ("the inverse solver takes one target muscle)"
+                     if len(self.peak_forces_N) > 1 else "no point solved)")
+                  if self.peak_actuator_torque_Nm is None
+                  else f"; peak actuator torque {self.peak_actuator_torque_Nm:+.1f} N m")
                + (f"; peak cylinder force {self.peak_cylinder_force_N:+.1f} N"
                   if self.peak_cylinder_force_N is not None else "")]
         out += [f"note: {n}" for n in self.notes]
@@ -216,7 +225,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
     try:
         pvals = profile.param_values(params)
     except ProfileError as e:
-        return _report(profile, su, 0, [_fail("declaration", str(e))], notes, [])
+        return _report(profile, su, 0, [_fail("declaration", str(e))], notes, [], {})
     known = set(m.names)
     fatal = False
     for mu in profile.muscles:
@@ -245,7 +254,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
                                   f"'{dev.name}' [{math.degrees(dlo):.1f}, "
                                   f"{math.degrees(dhi):.1f}] deg"))
     if fatal:
-        return _report(profile, su, 0, failures, notes, [])
+        return _report(profile, su, 0, failures, notes, [], {})
     uses = profile.uses()
     varies = uses is None or bool(uses & {"rep", "set"})
     reps = range(profile.repetitions) if varies else (0,)
@@ -255,6 +264,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
     step_deg = math.degrees(hi - lo) / max(n_angles - 1, 1)
     count = 0
     peaks: list[tuple[float, float, float | None]] = []
+    wanted: dict[str, float] = {}       # each muscle's largest desired force
     for motion in _states(profile, n_angles, n_speeds, reps, sets):
         prev: float | None = None
         for s in motion:
@@ -267,6 +277,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
                 continue
             over = False
             for mu, f in want.forces_N:
+                wanted[mu] = max(wanted.get(mu, -math.inf), f)
                 fmax = m.muscles[m.index(mu)].f_max_N
                 if f > fmax:
                     over = True
@@ -285,7 +296,7 @@ def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAU
                 failures += here
                 if peak is not None:
                     peaks.append(peak)
-    return _report(profile, su, count, failures, notes, peaks)
+    return _report(profile, su, count, failures, notes, peaks, wanted)
 
 
 def _jump(df: float, step_deg: float, s: ProfileState, slope: float, rate: float) -> str:
@@ -339,25 +350,31 @@ def _point(su: _Setup, s: ProfileState, mu: str, f: float):
     else:
         cap, p_need, side = dev.max_push_force_N(), sup.atmosphere_Pa + force / c.area_a_m2, "A"
     what = "pull" if force < 0 else "push"
-    if abs(force) > cap:
+    lim = dev.limits.max_force_N
+    # the usable force is the lesser of the cylinder's capacity and the device's limit
+    pneumatic = (f"chamber {side} would need {p_need / 1e5:.2f} bar abs, the supply gives "
+                 f"{sup.pressure_Pa / 1e5:.2f} bar")
+    if abs(force) > min(cap, lim):
+        if lim <= cap:
+            why = (f"limited by the device's force limit (limits.max_force_N; the cylinder's "
+                   f"{what} capacity at supply is {cap:.0f} N"
+                   + (f": {pneumatic})" if abs(force) > cap else ")"))
+        else:
+            why = (f"limited by the cylinder's {what} capacity at supply: {pneumatic} "
+                   f"(limits.max_force_N {lim:.0f} N)")
         out.append(_fail("device", f"needs a {what} of {abs(force):.0f} N (torque {tau:+.1f} "
-                         f"N m): chamber {side} would need {p_need / 1e5:.2f} bar abs, the "
-                         f"supply gives {sup.pressure_Pa / 1e5:.2f} bar ({what} capacity "
-                         f"{cap:.0f} N)", s, **kw))
-    elif abs(force) > dev.limits.max_force_N:
-        out.append(_fail("device", f"needs a {what} of {abs(force):.0f} N (torque {tau:+.1f} "
-                         f"N m): above the device limit {dev.limits.max_force_N:.0f} N "
-                         f"(limits.max_force_N)", s, **kw))
+                         f"N m): usable {what} {min(cap, lim):.0f} N, {why}", s, **kw))
     elif p_need > dev.limits.max_pressure_Pa:
         out.append(_fail("device", f"chamber {side} would need {p_need / 1e5:.2f} bar abs: "
                          f"above limits.max_pressure_Pa", s, **kw))
     return out, (f, tau, force)
 
 
-def _report(profile, su, count, failures, notes, peaks) -> CheckReport:
-    pf = max((p[0] for p in peaks), default=0.0)
-    pt = max((p[1] for p in peaks), key=abs, default=0.0)
+def _report(profile, su, count, failures, notes, peaks, wanted) -> CheckReport:
+    per = tuple((mu, wanted[mu]) for mu in profile.muscles if mu in wanted)
+    pf = max((f for _, f in per), default=0.0)
+    pt = max((p[1] for p in peaks), key=abs, default=None)
     pc = max((p[2] for p in peaks if p[2] is not None), key=abs, default=None)
     return CheckReport(profile.name, profile.origin, su.model.name, su.subject_name,
                        su.device.name if su.device is not None else None, count,
-                       tuple(failures), tuple(notes), pf, pt, pc)
+                       tuple(failures), tuple(notes), pf, pt, pc, per)

@@ -177,3 +177,41 @@ def test_bank_source(model):
         bank_source("table4_set6", "vasti", model)
     with pytest.raises(ProfileError, match="repetitions or sets"):
         bank_source("example_table", "rectus_femoris", model)
+
+
+def test_the_device_failure_names_the_lesser_of_capacity_and_force_limit():
+    # thesis_rig: the cylinder could pull 314 N, its load cell caps it at 222 N: the check
+    # said "pull capacity 314 N" and never named the 222 N limit (README: 35 N m = 222 N)
+    bad = check_profile(load_profile("table4_set1"), device="thesis_rig", n_angles=3,
+                        n_speeds=1)
+    r = bad.failures[0].reason
+    assert "usable pull 222 N" in r and "limits.max_force_N" in r, r
+    assert "314 N" in r and "bar abs" in r, r
+    # where the cylinder is the lesser, it is the one named
+    import dataclasses
+
+    from exoapp.model.device import load_device
+    dev = load_device("thesis_rig")
+    sen = dataclasses.replace(dev.sensors, load_cell=dataclasses.replace(
+        dev.sensors.load_cell, range_N=1000.0))
+    wide = dataclasses.replace(dev, sensors=sen,
+                               limits=dataclasses.replace(dev.limits, max_force_N=900.0))
+    r = check_profile(load_profile("table4_set1"), device=wide, n_angles=3,
+                      n_speeds=1).failures[0].reason
+    assert "usable pull 314 N" in r and "cylinder's pull capacity" in r, r
+    assert "limits.max_force_N 900 N" in r, r
+
+
+def test_a_two_muscle_check_reports_each_muscle_peak_not_zero():
+    # it printed "peak desired force 0.0 N; peak actuator torque +0.0 N m": nothing is
+    # solved for two target muscles, and the peaks came from the solved points only
+    r = check_profile(load_profile("example_two_muscle"), n_angles=5, n_speeds=1)
+    assert dict(r.peak_forces_N) == {"rectus_femoris": pytest.approx(300.0),
+                                     "vasti": pytest.approx(3000.0)}
+    assert r.peak_force_N == pytest.approx(3000.0) and r.peak_actuator_torque_Nm is None
+    head = r.lines()[2]
+    assert "rectus_femoris 300.0 N, vasti 3000.0 N" in head, head
+    assert "actuator torque not solved" in head and "+0.0 N m" not in head, head
+    one = check_profile(load_profile("table4_set1"), device=None, n_angles=3, n_speeds=1)
+    assert one.peak_forces_N == (("rectus_femoris", pytest.approx(200.0)),)
+    assert "peak desired force 200.0 N; peak actuator torque +" in one.lines()[2]
