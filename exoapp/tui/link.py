@@ -17,6 +17,11 @@ operator at a console needs and the headless child does not give:
   entered; the loop only appends to an unbounded queue (never blocks).
 * **Orphan guard**: if the console's process dies (killed terminal), the session aborts by
   itself within a second: valves vented, data kept.
+* **Lockstep waits at wall speed**: with ``realtime=False`` the loop runs as fast as it
+  can, but while the session waits on the operator (the start held in WAIT EMG, PAUSED,
+  FAULT, IDLE) the child sleeps so that session time runs no faster than the wall clock.
+  Otherwise a held start raced through simulated minutes (the leg held, the EMG recorded)
+  and hit the session's time cap within a few minutes of wall time.
 
 See the module doc of :mod:`exoapp.session.process` for the data paths.
 """
@@ -27,6 +32,7 @@ import hashlib
 import multiprocessing as mp
 import os
 import queue
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,16 +106,41 @@ def _path_or_name(ref: str) -> str:
     return str(p.resolve()) if p.is_file() else ref
 
 
+_OPERATOR_WAITS = (State.PAUSED, State.FAULT, State.IDLE)
+
+
 class _OperatorHook(UiHook):
     """The headless child's tick hook (e-stop flag, operator queue, telemetry row) with
     the console's behaviour (module doc)."""
 
-    def __init__(self, inner, engine, supervisor, ring, inbox, estop, auto_start, outbox):
+    def __init__(self, inner, engine, supervisor, ring, inbox, estop, auto_start, outbox,
+                 pace_waits: bool = False):
         super().__init__(inner, engine, supervisor, ring, inbox, estop, auto_start)
         engine.stop_at_end = False          # a fault waits for the operator (module doc)
         self.auto_start, self.outbox = auto_start, outbox
         self._sent = 0
         self._ppid = os.getppid()
+        self.pace_waits = pace_waits        # lockstep: wait on the operator at wall speed
+        self._anchor: tuple[float, float] | None = None   # (session t, wall t) of the wait
+
+    def waiting_on_operator(self) -> bool:
+        """The session waits for the operator: the start held, paused, faulted, idle."""
+        st = self.e.state
+        return (st is State.WAIT_EMG and self.hold) or st in _OPERATOR_WAITS
+
+    def _pace(self, t: float) -> None:
+        """Lockstep only: while waiting on the operator, sleep so that session time ``t``
+        runs no faster than the wall clock (module doc)."""
+        if not self.waiting_on_operator():
+            self._anchor = None
+            return
+        now = time.perf_counter()
+        if self._anchor is None:
+            self._anchor = (t, now)
+            return
+        ahead = (t - self._anchor[0]) - (now - self._anchor[1])
+        if ahead > 0.002:                   # sleep in steps of a few ticks, not per tick
+            time.sleep(ahead)
 
     def before(self, t, s, v):
         if self.estop.is_set() and not self.sup.latched:
@@ -174,6 +205,8 @@ class _OperatorHook(UiHook):
             why = next((r.reason for r in reversed(hist) if r.dest is State.ABORTED),
                        "operator")
             self._end("aborted", f"abort: {why}")
+        if self.pace_waits:
+            self._pace(t)
 
     def _emit(self, event: dict) -> None:
         try:
@@ -194,8 +227,9 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                                             device=spec.device, controller=spec.controller,
                                             calibration=spec.calibration,
                                             check_feasibility=False),
-              lambda inner, engine, sup, ring: _OperatorHook(inner, engine, sup, ring, inbox,
-                                                             estop, spec.auto_start, outbox),
+              lambda inner, engine, sup, ring: _OperatorHook(
+                  inner, engine, sup, ring, inbox, estop, spec.auto_start, outbox,
+                  pace_waits=not spec.realtime),
               max_duration_s=lambda p: (expected_duration_s(p) * 3 + 120.0
                                         + spec.operator_slack_s),
               abort_calibration=calibration_abort(estop, stop_request))

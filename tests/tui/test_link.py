@@ -242,3 +242,31 @@ def test_a_lost_result_message_is_read_back_from_the_manifest(tmp_path):
         assert s.result(0)["outcome"] == "crashed"
     finally:
         s.ring.close()
+
+
+def test_lockstep_waits_on_the_operator_at_wall_speed(tmp_path):
+    # the start held in WAIT EMG: session time must not race ahead of the wall clock (it
+    # ran at the loop's full lockstep speed, ~13x, and hit the time cap in minutes)
+    from exoapp.session.process import TCOL
+    from exoapp.tui.link import ConsoleSession, ConsoleSpec
+
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path),
+                                   realtime=False)).start()
+    try:
+        _wait_running(s)
+        t0 = time.monotonic()
+        while not any(e.get("dest") == "wait_emg" for e in s.events()) \
+                and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        sim0, wall0 = s.ring.latest()[TCOL["t_s"]], time.monotonic()
+        time.sleep(2.0)
+        sim1, wall1 = s.ring.latest()[TCOL["t_s"]], time.monotonic()
+        state = s.ring.latest()[TCOL["state"]]
+        res = s.stop(reason="test over")
+    finally:
+        s.close()
+    from exoapp.session.codes import State
+    assert State(int(state)) is State.WAIT_EMG           # still held: nobody pressed s
+    assert 0.5 < (sim1 - sim0) / (wall1 - wall0) < 1.2, (sim1 - sim0, wall1 - wall0)
+    assert res["outcome"] == "aborted"

@@ -1,6 +1,6 @@
 """The loop panel in lockstep (``exoapp tui --lockstep``): no wall-clock pacing, so no
 rate or lateness that would look like real time; how fast session time runs instead, and
-that it runs on while the start is held or the session paused."""
+that it runs at wall speed while the session waits on the operator."""
 
 from __future__ import annotations
 
@@ -50,11 +50,11 @@ def test_lockstep_panel_text():
     assert "500 / 500 Hz" in health_text(v)              # real time: as before
     v.hold = True
     _feed(v, clock, State.WAIT_EMG, 10.0, 5.0, 0.5)
-    assert lockstep_text(v).endswith("sim time runs on")   # the start held: time runs
+    assert lockstep_text(v).endswith("waits at 1x")   # the start held: wall speed
     v.hold = False
     assert lockstep_text(v).endswith("not wall-paced")
     _feed(v, clock, State.PAUSED, 15.0, 5.0, 0.5)
-    assert lockstep_text(v).endswith("sim time runs on")
+    assert lockstep_text(v).endswith("waits at 1x")
     assert lockstep_text(v, ui_missed=3).endswith("ui-skip 3")
     assert all(len(line) <= 16 for line in lockstep_text(v).splitlines())   # 80 columns
 
@@ -70,7 +70,7 @@ async def test_the_session_screen_says_lockstep_in_the_loop_panel(make_app):
             await pilot.pause(0.05)
         text = str(app.screen.query_one("#health-panel").render())
         assert "lockstep 500 Hz" in text and "x real time" in text
-        assert "sim time runs on" in text                    # holding the start
+        assert "waits at 1x" in text                    # holding the start
         assert "/ 500 Hz" not in text and "late p99" not in text
         panel = app.screen.query_one("#health-panel")
         assert all(len(x) <= panel.content_size.width for x in text.splitlines())

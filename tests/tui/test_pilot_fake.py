@@ -46,14 +46,23 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         assert fake.sent[-1] == "skip_rest"
         await pilot.press("r")                      # no fault: refused
         assert fake.sent[-1] == "skip_rest"
-        fake.feed(rows(State.FAULT, 31.0, 0.2, fault_code=14))
+        swing = rows(State.FAULT, 31.0, 1.0, fault_code=14)   # vented: the leg swings
+        t = swing[:, TCOL["t_s"]]
+        swing[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)
+        fake.feed(swing)
         fake.transition("fault", "rest", "fault", "external: operator emergency stop",
                         31.0, cause="external")
         await _settle(pilot)
         assert "FAULT (external)" in str(scr.query_one("#safety-panel").render())
+        await pilot.press("r")                      # a reset now would fault again
+        assert fake.sent[-1] == "skip_rest"
+        assert any("still swinging" in n.message and "r again" in n.message
+                   for n in app._notifications)
+        fake.feed(rows(State.FAULT, 32.0, 1.2, fault_code=14))   # settled
+        await _settle(pilot)
         await pilot.press("r")
         assert fake.sent[-1] == "reset"
-        idle = rows(State.IDLE, 31.2, 1.2)          # the relaxed leg still swings
+        idle = rows(State.IDLE, 33.2, 1.2)          # the relaxed leg swings again
         t = idle[:, TCOL["t_s"]]
         idle[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)
         fake.feed(idle)
@@ -61,7 +70,7 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         await pilot.press("s")                      # a restart now would fault again
         assert fake.sent[-1] == "reset"
         assert any("still swinging" in n.message for n in app._notifications)
-        fake.feed(rows(State.IDLE, 32.4, 1.2))      # settled
+        fake.feed(rows(State.IDLE, 34.4, 1.2))      # settled
         await _settle(pilot)
         await pilot.press("s")                      # restart the set after the reset
         assert fake.sent[-1] == "start"

@@ -88,9 +88,12 @@ async def test_whole_session_on_the_simulator(tmp_path):
         await pilot.pause(1.0)
         rate = (chart.updates - n0) / (time.monotonic() - t0)
         assert rate >= 2, f"plots refreshed {rate:.1f} times a second"
-        # operator reset -> IDLE
-        await pilot.press("r")
-        await wait_for(pilot, lambda: st() is State.IDLE, 10, "IDLE after the reset")
+        # operator reset -> IDLE (refused while the vented leg still swings: press again)
+        t_r = time.monotonic()
+        while st() is not State.IDLE:
+            assert time.monotonic() - t_r < 20, f"no IDLE after the reset: {st()!r}"
+            await pilot.press("r")
+            await pilot.pause(0.5)
         assert app.view.safety()[0]
         # abort (asks first) -> the session ends -> report -> summary
         await pilot.press("a")

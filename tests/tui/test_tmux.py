@@ -133,8 +133,11 @@ def test_tracking_estop_reset_and_quit_in_a_terminal(term_factory, tmp_path):
     (tmp_path / "session_screen.txt").write_text(screen, encoding="utf-8")
     term.keys("C-e")
     term.wait("FAULT (external)", timeout=10)
-    term.keys("r")
-    term.wait("fault reset. s: restart the set", timeout=10)
+    t0 = time.monotonic()          # r is refused while the vented leg still swings
+    while "fault reset. s: restart the set" not in term.screen():
+        assert time.monotonic() - t0 < 20, term.screen()
+        term.keys("r")
+        time.sleep(1.0)
     term.keys("C-q")
     term.wait("Stop and quit", timeout=10)
     term.keys("y")

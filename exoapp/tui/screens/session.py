@@ -61,9 +61,9 @@ def health_text(v: TelemetryView, lockstep: bool = False) -> str:
 def lockstep_text(v: TelemetryView, ui_missed: int = 0) -> str:
     """The loop panel in lockstep: the loop is not paced by the wall clock (a tick follows
     the last at once, session time is simulated), so its rate and lateness in session time
-    are the nominal ones by construction; what it says is how fast session time runs. It
-    keeps running while the start is held or the session paused (the leg held or vented):
-    nothing stops session time but the end."""
+    are the nominal ones by construction; what it says is how fast session time runs. While
+    the session waits on the operator (the start held, paused, faulted, idle) the child
+    runs session time at wall speed (:mod:`exoapp.tui.link`): "waits at 1x"."""
     sp = v.speed()
     pace = "--" if not math.isfinite(sp) else f"{sp:.0f}" if sp >= 10 else f"{sp:.1f}"
     st = v.state
@@ -71,7 +71,7 @@ def lockstep_text(v: TelemetryView, ui_missed: int = 0) -> str:
         last = f"ui-skip {ui_missed}"
     elif (st is State.WAIT_EMG and v.hold) or st in (State.PAUSED, State.FAULT,
                                                       State.IDLE):
-        last = "sim time runs on"
+        last = "waits at 1x"
     else:
         last = "not wall-paced"
     return f"lockstep {v.nominal_Hz:.0f} Hz\n{pace}x real time\n{last}"
@@ -217,12 +217,9 @@ class SessionScreen(Screen):
         if st is State.WAIT_EMG and v.hold:
             app.send("start")
         elif st is State.IDLE:
-            # after a fault reset the relaxed leg may still swing on the vented device (a
-            # pause or a dropped load kicks it out): a restart then faults again at once
-            moved = v.knee_motion_rad(1.0)
-            if moved > SETTLED_KNEE_MOTION_RAD:
-                return self._refuse(f"the leg is still swinging ({math.degrees(moved):.0f} "
-                                    f"deg in the last second): s again once it settles")
+            swinging = self._leg_swinging("s")
+            if swinging:
+                return self._refuse(swinging)
             app.send("start")
         elif st is None:
             self._refuse("the session is starting (stiction test, dither)")
@@ -245,8 +242,21 @@ class SessionScreen(Screen):
         else:
             self._refuse("not resting")
 
+    def _leg_swinging(self, key: str) -> str | None:
+        """Why ``key`` (reset, restart) must wait, or None: after a fault the relaxed leg
+        may still swing on the vented device (an e-stop or a dropped load kicks it out);
+        a reset or a restart then faults again at once on the velocity limit."""
+        moved = self.app.view.knee_motion_rad(1.0)
+        if moved > SETTLED_KNEE_MOTION_RAD:
+            return (f"the leg is still swinging ({math.degrees(moved):.0f} deg in the last "
+                    f"second): {key} again once it settles")
+        return None
+
     def action_reset(self) -> None:
         if self.app.view.state is State.FAULT:
+            swinging = self._leg_swinging("r")
+            if swinging:
+                return self._refuse(swinging)
             self.app.send("reset")
             self.notify("fault reset sent: s restarts the interrupted set", timeout=4)
         else:
