@@ -17,9 +17,12 @@ def register(sub) -> None:
     p.add_argument("path", metavar="SESSION_OR_DIR",
                    help="a session directory or a directory of session directories")
     p.add_argument("--out", metavar="DIR", default=None,
-                   help="report directory (default SESSION_OR_DIR/report)")
+                   help="report directory (default SESSION_OR_DIR/report; not a session "
+                        "directory)")
     p.add_argument("--pairs", default=None, metavar="A-B[,A-B]",
-                   help="set pairs to t-test (default 1-5,1-3,3-5 as thesis Sec. 9.1)")
+                   help="set numbers to t-test (default: the thesis' Table 4 pairs 1-5, "
+                        "1-3, 3-5 by profile table4_set1/3/5, else this protocol's sets "
+                        "1-5, 1-3, 3-5 by position)")
     p.add_argument("--bins", type=int, default=15,
                    help="knee-angle bins over the range of motion (default 15)")
     p.add_argument("--welch", action="store_true",
@@ -92,7 +95,8 @@ def _run(args) -> int:
         pairs = None if args.pairs is None else parse_pairs(args.pairs)
         summary = write_report(args.path, args.out, pairs=pairs,
                                bins=args.bins, equal_var=not args.welch,
-                               figures=not args.no_figures, pairs_label="--pairs")
+                               figures=not args.no_figures, pairs_label="--pairs",
+                               out_label="--out")
     except OSError as e:
         raise InputError(f"cannot write the report: {e}") from e
     for sess in summary["sessions"]:        # damage read past: said on stderr, not only
@@ -103,21 +107,37 @@ def _run(args) -> int:
         print_json(summary)
         return 0
     out = args.out or f"{args.path}/report"
-    for s in summary["combined"]["sets"]:
-        print(f"set {s['index']}: achieved {_f(s['force_achieved_mean_N'])} ± "
-              f"{_f(s['force_achieved_sd_N'])} N (desired {_f(s['force_desired_mean_N'])}),"
-              f" RMS error {_f(s['rms_error_pct'])}%, EMG {_f(s['emg_mean'])} ± "
-              f"{_f(s['emg_sd'])}")
-    for t in summary["combined"]["ttests"]:
-        if t.get("p") is not None:
-            print(f"sets {t['a']} vs {t['b']} ({t['measure']}): p = {t['p']:.3g}")
-    for d in summary["combined"]["direct_indirect"]:
-        print(f"direct/indirect ({d['profile']}): force spread ratio "
-              f"{_f(d['force_spread_ratio'])}, EMG spread ratio {_f(d['emg_spread_ratio'])}")
-    if not summary["combined"]["sets"]:
+    from exoapp.session.outcome import outcome_text
+    from exoapp.session.report_md import pair_label
+
+    for sess in summary["sessions"]:
+        if sess["outcome"] != "completed" or sess["sets_not_run"] or sess["faults"]:
+            print(f"session {sess['name']}: {outcome_text(sess)}")
+    groups = summary["groups"]
+    for g in groups:
+        comb = g["combined"]
+        if len(groups) > 1:
+            print(f"protocol {g['protocol']} ({len(g['sessions'])} session(s)):")
+        for s in comb["sets"]:
+            print(f"set {s['index']} ({s['profile'] or 'profile n/a'}, {s['mode']}): achieved "
+                  f"{_f(s['force_achieved_mean_N'])} ± {_f(s['force_achieved_sd_N'])} N "
+                  f"(desired {_f(s['force_desired_mean_N'])}), RMS error "
+                  f"{_f(s['rms_error_pct'])}%, EMG {_f(s['emg_mean'])} ± {_f(s['emg_sd'])}")
+        for t in comb["ttests"]:
+            if t.get("p") is not None:
+                print(f"t-test {pair_label(t)} ({t['measure']}): p = {t['p']:.3g}")
+        for d in comb["direct_indirect"]:
+            print(f"direct/indirect ({d['profile']}): force spread ratio "
+                  f"{_f(d['force_spread_ratio'])}, EMG spread ratio "
+                  f"{_f(d['emg_spread_ratio'])}")
+    if not any(g["combined"]["sets"] for g in groups):
         print(f"exoapp: warning: no tracking samples in {args.path} (a session that never "
               f"tracked, or samples.bin empty or cut short): the report has no numbers",
               file=sys.stderr)
+    if len(groups) > 1:
+        print(f"{len(summary['sessions'])} sessions of {len(groups)} different protocols: "
+              f"reported (and pooled) per protocol")
+    print("extension strokes only; the eccentric/flexion phase is not scored")
     print(f"report written to {out}")
     return 0
 

@@ -1,17 +1,8 @@
 """Statistics of recorded sessions, as in thesis Sec. 9.1 (the numbers behind the report).
 
-Which samples: the tracking samples (``state == State.TRACK``) of each set within the
-set's range of motion (its ``range_rad`` in the manifest's protocol, else -pi/2..-pi/4; the
-knee angle as the controller estimated it); if a set has extending samples
-(``direction == +1``) only those count, the knee extension from -pi/2 to -pi/4 being the
-exercise (the return to flexion is not); a repetition that never finished (no
-``rep_done`` transition on record for it: the session stopped, faulted or was killed
-during it) is left out and counted (``unfinished_reps_left_out``). Which signals, for the target
-muscle ``m`` (manifest ``target_muscle``, else ``protocol.target_muscle``, else the only
-EMG muscle, else ``rectus_femoris``): desired force ``desired_muscle_force_N``; achieved
-force ``f_true_<m>`` (the virtual subject's) where recorded and finite, else the
-controller model's prediction ``predicted_muscle_force_N``; EMG ``emg_env_<m>``
-(normalized to MVC).
+Which samples and signals, and which sets of different sessions are pooled:
+:mod:`exoapp.session.extract` (the extension strokes of the tracking phase only; the
+eccentric/flexion phase is not scored).
 
 Per set: mean and SD (ddof=1) of the achieved force and of the EMG over all its samples,
 the RMS error of achieved vs desired force over every sample (``rms_error_pct``, in % of
@@ -28,7 +19,13 @@ the unit is one repetition (its mean EMG, or mean achieved force), because sampl
 a repetition are strongly autocorrelated and would give meaningless p-values. The
 alternative follows the desired forces: H1 is that the set with the lower mean desired
 force has the lower mean ("less" for a vs b when a's desired force is lower), two-sided
-if they are equal. ``confidence = 1 - p`` (the thesis reports 99%, 86%, 94%).
+if they are equal. ``confidence = 1 - p`` (the thesis reports 99%, 86%, 94%). Which
+pairs (``pairs=None``, ``pairs_basis`` in the result): the thesis' Table 4 comparisons
+1 vs 5, 1 vs 3 and 3 vs 5 are between the *profiles* ``table4_set1``/``3``/``5`` (direct
+mode), so they are found by profile wherever those sets sit in the protocol
+("thesis_profiles"); only when no such pair ran, the protocol's own sets 1 vs 5, 1 vs 3,
+3 vs 5 by position ("position", whatever their profiles). Explicit ``pairs`` are set
+numbers ("explicit"). Every test names both sets' number and profile.
 
 Direct vs indirect (Fig. 33-34): for each profile run in both modes, the spread (SD of
 the samples about the set mean, over the range of motion) of the achieved force and of
@@ -42,177 +39,19 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
 
-from exoapp.session.codes import Direction, Mode, State
-from exoapp.session.samples import SessionData
+from exoapp.session.extract import KNEE_RANGE_RAD, SetData, extract_sets, target_muscle
 
 __all__ = ["SetData", "target_muscle", "extract_sets", "set_stats", "ttest",
-           "direct_indirect", "analyze", "DEFAULT_PAIRS", "KNEE_RANGE_RAD"]
+           "direct_indirect", "analyze", "DEFAULT_PAIRS", "KNEE_RANGE_RAD",
+           "THESIS_PROFILES", "profile_name"]
 
 DEFAULT_PAIRS = ((1, 5), (1, 3), (3, 5))
-KNEE_RANGE_RAD = (-math.pi / 2, -math.pi / 4)
-
-
-@dataclass
-class SetData:
-    """The tracking samples of one set (of one session, or pooled over sessions)."""
-
-    index: int
-    profile: str | None
-    mode: str                     # "direct" or "indirect"
-    angle: np.ndarray             # knee angle, rad
-    desired: np.ndarray           # N
-    achieved: np.ndarray          # N
-    emg: np.ndarray               # normalized to MVC (NaN if not recorded)
-    rep: np.ndarray               # repetition key (int; unique across pooled sessions)
-    achieved_source: str = "predicted"
-    range_rad: tuple[float, float] = KNEE_RANGE_RAD
-    #: repetitions left out because they never finished (no ``rep_done`` on record: the
-    #: session was stopped, faulted or killed during them)
-    unfinished_reps: int = 0
-
-    @staticmethod
-    def pool_sessions(sessions) -> list["SetData"]:
-        """Each set index's data pooled over sessions (lists of SetData), in set order."""
-        by: dict[int, list] = {}
-        for sets in sessions:
-            for d in sets:
-                by.setdefault(d.index, []).append(d)
-        return [SetData.pool(v) for _, v in sorted(by.items())]
-
-    @staticmethod
-    def pool(parts: list["SetData"]) -> "SetData":
-        reps, offset = [], 0
-        for p in parts:
-            reps.append(p.rep + offset)
-            offset += int(p.rep.max()) + 1 if p.rep.size else 0
-        cat = np.concatenate
-        srcs = {p.achieved_source for p in parts}
-        return SetData(parts[0].index, parts[0].profile, parts[0].mode,
-                       cat([p.angle for p in parts]), cat([p.desired for p in parts]),
-                       cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
-                       cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
-                       parts[0].range_rad, sum(p.unfinished_reps for p in parts))
-
-
-def target_muscle(s: SessionData) -> str:
-    """The session's target muscle (see the module doc for where it comes from)."""
-    m = s.manifest.get("target_muscle")
-    proto = s.manifest.get("protocol")
-    if not m and isinstance(proto, dict):
-        m = proto.get("target_muscle")
-    if m:
-        return str(m)
-    emg = s.names_with_prefix("emg_env_")
-    return emg[0] if len(emg) == 1 else "rectus_femoris"
-
-
-def _set_meta(s: SessionData) -> dict[int, dict]:
-    out = {}
-    for e in s.manifest.get("sets") or []:
-        if isinstance(e, dict) and "index" in e:
-            try:
-                out[int(e["index"])] = e
-            except (TypeError, ValueError):
-                continue
-    return out
-
-
-def _reps_done(s: SessionData) -> dict[int, int] | None:
-    """Set number (1-based, as the samples count) -> repetitions finished (its
-    ``rep_done`` transitions); None when the session has no events to tell."""
-    events = s.events or []
-    if not any(isinstance(e, dict) and e.get("kind") == "transition" for e in events):
-        return None
-    out: dict[int, int] = {}
-    for e in events:
-        if isinstance(e, dict) and e.get("kind") == "transition" \
-                and e.get("trigger") == "rep_done":
-            try:
-                k = int(e.get("set_index")) + 1
-            except (TypeError, ValueError):
-                continue
-            out[k] = out.get(k, 0) + 1
-    return out
-
-
-def _set_ranges(s: SessionData) -> dict[int, tuple[float, float]]:
-    """Set number (1-based, as recorded) -> the set's range of motion from the manifest."""
-    proto = s.manifest.get("protocol")
-    out: dict[int, tuple[float, float]] = {}
-    if not isinstance(proto, dict):
-        return out
-    default = proto.get("range_rad")
-    for k, e in enumerate(proto.get("sets") or []):
-        r = e.get("range_rad", default) if isinstance(e, dict) else default
-        try:
-            lo, hi = float(r[0]), float(r[1])
-        except (TypeError, ValueError, IndexError):
-            continue
-        if math.isfinite(lo) and math.isfinite(hi) and lo < hi:
-            out[k + 1] = (lo, hi)
-    return out
-
-
-def extract_sets(s: SessionData, target: str | None = None,
-                 direction: int | None = int(Direction.EXTENDING)) -> list[SetData]:
-    """The tracking samples of each set of session ``s``, by set index."""
-    m = target or target_muscle(s)
-    track = s.column("state") == int(State.TRACK)
-    if direction is not None and s.has_column("direction"):
-        d = s.column("direction") == direction
-        if np.any(track & d):
-            track &= d
-    meta = _set_meta(s)
-    ranges = _set_ranges(s)
-    done = _reps_done(s)
-    set_col = s.column("set_index")
-    knee = s.column("knee_angle_rad")
-    out = []
-    for idx in np.unique(set_col[track & np.isfinite(set_col)]):
-        lo, hi = ranges.get(int(idx), KNEE_RANGE_RAD)
-        sel = track & (set_col == idx) & (knee >= lo - 1e-9) & (knee <= hi + 1e-9)
-        desired = s.column("desired_muscle_force_N")[sel]
-        achieved, source = None, "predicted"
-        if s.has_column(f"f_true_{m}"):
-            a = s.column(f"f_true_{m}")[sel]
-            if np.any(np.isfinite(a)):
-                achieved, source = a, "true"
-        if achieved is None:
-            achieved = s.column("predicted_muscle_force_N")[sel]
-        emg = (s.column(f"emg_env_{m}")[sel] if s.has_column(f"emg_env_{m}")
-               else np.full(int(sel.sum()), np.nan))
-        rep = (s.column("rep_index")[sel] if s.has_column("rep_index")
-               else np.zeros(int(sel.sum())))
-        rep = np.nan_to_num(rep, nan=-1).astype(int)
-        unfinished = 0
-        if done is not None and rep.size:   # repetitions that never finished: left out
-            keep = rep < done.get(int(idx), 0)
-            unfinished = int(np.unique(rep[~keep]).size)
-            if unfinished:
-                knee_s, desired, achieved, emg, rep = (
-                    knee[sel][keep], desired[keep], achieved[keep], emg[keep], rep[keep])
-            else:
-                knee_s = knee[sel]
-        else:
-            knee_s = knee[sel]
-        rep = rep - rep.min() if rep.size else rep
-        info = meta.get(int(idx), {})
-        if "mode" in info:
-            mode = Mode.parse(info["mode"]).name.lower()
-        elif s.has_column("mode"):
-            mode = Mode(int(round(float(np.nanmedian(s.column("mode")[sel]))))).name.lower()
-        else:
-            mode = "direct"
-        profile = info.get("profile")
-        out.append(SetData(int(idx), None if profile is None else str(profile), mode,
-                           knee_s, desired, achieved, emg, rep, source,
-                           (float(lo), float(hi)), unfinished))
-    return out
+#: Table 4's set number -> the shipped profile of it (the thesis' t-tests compare these)
+THESIS_PROFILES = {k: f"table4_set{k}" for k in range(1, 10)}
 
 
 def _f(x) -> float | None:
@@ -261,6 +100,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
     curve_rms = float(np.sqrt(np.mean(curve_err ** 2))) if curve_err.size else math.nan
     return {
         "index": d.index, "profile": d.profile, "mode": d.mode,
+        "parameters": dict(d.parameters), "range_rad": [float(v) for v in d.range_rad],
         "achieved_source": d.achieved_source,
         "n_samples": int(d.angle.size), "n_reps": int(np.unique(d.rep).size),
         "unfinished_reps_left_out": int(d.unfinished_reps),
@@ -288,7 +128,8 @@ def ttest(a: SetData, b: SetData, measure: str = "emg", equal_var: bool = True) 
     vb = _rep_means(b.emg if measure == "emg" else b.achieved, b.rep)
     da, db = np.nanmean(a.desired), np.nanmean(b.desired)
     alt = "less" if da < db else "greater" if da > db else "two-sided"
-    out = {"a": a.index, "b": b.index, "measure": measure, "unit": "repetition",
+    out = {"a": a.index, "b": b.index, "profile_a": a.profile, "profile_b": b.profile,
+           "measure": measure, "unit": "repetition",
            "alternative": alt, "equal_var": equal_var, "n_a": int(va.size),
            "n_b": int(vb.size), "mean_a": _f(va.mean()) if va.size else None,
            "mean_b": _f(vb.mean()) if vb.size else None,
@@ -313,25 +154,33 @@ def _ratio(a: float, b: float) -> float | None:
     return _f(a / b) if b and math.isfinite(a) and math.isfinite(b) else None
 
 
-def direct_indirect(sets: list[SetData], set_summaries: dict[int, dict]) -> list[dict]:
-    """Spread of force and EMG in direct vs indirect mode, per profile run in both."""
+def direct_indirect(sets: list[SetData], set_summaries: list[dict]) -> list[dict]:
+    """Spread of force and EMG in direct vs indirect mode, per profile run in both (the
+    same profile: its parameters and range of motion agree too). ``set_summaries``: the
+    :func:`set_stats` of each of ``sets``, in the same order."""
     out = []
-    profiles = sorted({d.profile for d in sets if d.profile is not None})
-    for prof in profiles:
-        dirs = [d for d in sets if d.profile == prof and d.mode == "direct"]
-        inds = [d for d in sets if d.profile == prof and d.mode == "indirect"]
+    groups: dict[tuple, list] = {}
+    for d, st in zip(sets, set_summaries):
+        if d.profile is not None:
+            k = d.key
+            groups.setdefault((k[1], k[3], k[4]), []).append((d, st))
+    for (prof, _params, _rng), members in sorted(groups.items()):
+        dirs = [(d, st) for d, st in members if d.mode == "direct"]
+        inds = [(d, st) for d, st in members if d.mode == "indirect"]
         if not dirs or not inds:
             continue
-        fd, fi = _spread(dirs, "achieved"), _spread(inds, "achieved")
-        ed, ei = _spread(dirs, "emg"), _spread(inds, "emg")
-        cd = [set_summaries[d.index]["force_curve_sd_N"] for d in dirs]
-        ci = [set_summaries[d.index]["force_curve_sd_N"] for d in inds]
+        fd, fi = _spread([d for d, _ in dirs], "achieved"), \
+            _spread([d for d, _ in inds], "achieved")
+        ed, ei = _spread([d for d, _ in dirs], "emg"), _spread([d for d, _ in inds], "emg")
+        cd = [st["force_curve_sd_N"] for _, st in dirs]
+        ci = [st["force_curve_sd_N"] for _, st in inds]
         cd_m = float(np.mean([c for c in cd if c is not None] or [math.nan]))
         ci_m = float(np.mean([c for c in ci if c is not None] or [math.nan]))
         er = _ratio(ed, ei)
         out.append({
-            "profile": prof, "direct_sets": [d.index for d in dirs],
-            "indirect_sets": [d.index for d in inds],
+            "profile": prof, "parameters": dict(dirs[0][0].parameters),
+            "direct_sets": [d.index for d, _ in dirs],
+            "indirect_sets": [d.index for d, _ in inds],
             "force_sd_direct_N": _f(fd), "force_sd_indirect_N": _f(fi),
             "force_spread_ratio": _ratio(fd, fi),
             "force_curve_sd_direct_N": _f(cd_m), "force_curve_sd_indirect_N": _f(ci_m),
@@ -342,21 +191,76 @@ def direct_indirect(sets: list[SetData], set_summaries: dict[int, dict]) -> list
     return out
 
 
+def profile_name(profile) -> str | None:
+    """A set's profile as a name: a file given in the protocol (``profiles/x.toml``) as its
+    stem (``x``)."""
+    if profile is None:
+        return None
+    name = str(profile).replace("\\", "/").rsplit("/", 1)[-1]
+    for ext in (".toml", ".py"):
+        name = name.removesuffix(ext)
+    return name
+
+
+def _thesis_sets(sets: list[SetData]) -> dict[int, SetData]:
+    """Table 4's set number -> the (first) direct set of its profile that ran."""
+    out: dict[int, SetData] = {}
+    for d in sorted(sets, key=lambda d: d.index):
+        if d.mode != "direct":
+            continue
+        for k, name in THESIS_PROFILES.items():
+            if profile_name(d.profile) == name and k not in out:
+                out[k] = d
+    return out
+
+
+def choose_pairs(sets: list[SetData], pairs=None):
+    """The t-test pairs: ``(basis, [(a, b, thesis_pair or None) | (a_index, b_index,
+    note)])``, see the module doc. A pair whose set did not run, or whose number names two
+    different sets (sessions of different protocols pooled), comes back with a note."""
+    by_index: dict[int, list[SetData]] = {}
+    for d in sets:
+        by_index.setdefault(d.index, []).append(d)
+    if pairs is None:
+        th = _thesis_sets(sets)
+        chosen = [(th[a], th[b], (a, b)) for a, b in DEFAULT_PAIRS if a in th and b in th]
+        if chosen:
+            return "thesis_profiles", chosen
+        return "position", [(by_index[a][0], by_index[b][0], None) for a, b in DEFAULT_PAIRS
+                            if len(by_index.get(a, ())) == 1 and len(by_index.get(b, ())) == 1]
+    out = []
+    for a, b in pairs:
+        missing = [i for i in (a, b) if i not in by_index]
+        two = [i for i in (a, b) if len(by_index.get(i, ())) > 1]
+        if missing:
+            out.append((a, b, f"set {missing[0]} was not run"))
+        elif two:
+            out.append((a, b, f"set {two[0]} is not one set here (sessions of different "
+                              f"protocols)"))
+        else:
+            out.append((by_index[a][0], by_index[b][0], None))
+    return "explicit", out
+
+
 def analyze(sets: list[SetData], pairs=None, bins: int = 15,
             equal_var: bool = True) -> dict:
     """Per-set statistics, t-tests for ``pairs`` (EMG and force) and direct/indirect.
-    ``pairs=None``: the thesis' :data:`DEFAULT_PAIRS`, those whose sets both ran; a pair
-    asked for explicitly whose set did not run gets a note."""
-    by_index = {d.index: d for d in sets}
-    summaries = {d.index: set_stats(d, bins) for d in sets}
+    ``pairs=None``: the thesis' :data:`DEFAULT_PAIRS`, those whose sets both ran, by
+    profile where it can (:func:`choose_pairs`); a pair asked for explicitly whose set did
+    not run gets a note."""
+    summaries = [set_stats(d, bins) for d in sets]
+    basis, chosen = choose_pairs(sets, pairs)
     tests = []
-    default = pairs is None
-    for a, b in DEFAULT_PAIRS if default else pairs:
-        if a in by_index and b in by_index:
+    for a, b, extra in chosen:
+        if isinstance(a, SetData):
             for measure in ("emg", "force"):
-                tests.append(ttest(by_index[a], by_index[b], measure, equal_var))
-        elif not default:
-            tests.append({"a": a, "b": b, "measure": "emg", "p": None,
-                          "note": f"set {a if a not in by_index else b} was not run"})
-    return {"sets": [summaries[i] for i in sorted(summaries)], "ttests": tests,
+                t = ttest(a, b, measure, equal_var)
+                t["basis"] = basis
+                if extra is not None:
+                    t["thesis_pair"] = list(extra)
+                tests.append(t)
+        else:
+            tests.append({"a": a, "b": b, "measure": "emg", "p": None, "basis": basis,
+                          "note": extra})
+    return {"sets": summaries, "ttests": tests, "pairs_basis": basis,
             "direct_indirect": direct_indirect(sets, summaries)}

@@ -15,6 +15,7 @@ sessions without a virtual subject (hardware) are left out.
 
 from __future__ import annotations
 
+import json
 import math
 
 __all__ = ["compare", "fmt_factors", "fmt_value", "is_perturbed", "markdown"]
@@ -45,7 +46,7 @@ def _factor_range(manifests, key: str, muscle: str | None):
 def compare(groups: dict, analyze, target: str | None) -> dict | None:
     """``groups``: {"nominal": [(manifest, sets)], "perturbed": [(manifest, sets)]};
     ``analyze``: :func:`exoapp.session.analysis.analyze`. None when nothing is perturbed."""
-    from exoapp.session.analysis import SetData
+    from exoapp.session.extract import SetData
 
     pert = groups.get("perturbed") or []
     if not pert:
@@ -65,21 +66,28 @@ def compare(groups: dict, analyze, target: str | None) -> dict | None:
            "target_f_max_factors": _factor_range(pm, "f_max_scale", target),
            "target_moment_arm_factors": _factor_range(pm, "moment_arm_scale", target),
            "sets": [], "direct_indirect": []}
-    nsets = {e["index"]: e for e in (res_n or {}).get("sets", [])}
+    nsets = {_same(e): e for e in (res_n or {}).get("sets", [])}
     for e in res_p["sets"]:
         row = {"index": e["index"], "profile": e["profile"], "mode": e["mode"]}
-        n = nsets.get(e["index"])
+        n = nsets.get(_same(e))
         for k in _MEASURES:
             row[f"{k}_perturbed"] = e.get(k)
             row[f"{k}_nominal"] = n.get(k) if n else None
         out["sets"].append(row)
-    ndi = {d["profile"]: d for d in (res_n or {}).get("direct_indirect", [])}
+    ndi = {_same(d): d for d in (res_n or {}).get("direct_indirect", [])}
     for d in res_p["direct_indirect"]:
-        n = ndi.get(d["profile"])
+        n = ndi.get(_same(d))
         out["direct_indirect"].append({
             "profile": d["profile"], "force_spread_ratio_perturbed": d["force_spread_ratio"],
             "force_spread_ratio_nominal": n["force_spread_ratio"] if n else None})
     return out
+
+
+def _same(e: dict) -> tuple:
+    """What pairs a perturbed set (or direct/indirect entry) with its nominal one."""
+    return (e.get("index"), e.get("profile"), e.get("mode"),
+            json.dumps(e.get("parameters") or {}, sort_keys=True, default=str),
+            json.dumps(e.get("range_rad")))
 
 
 def fmt_value(v, nd=1, unit=" %"):

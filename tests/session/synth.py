@@ -32,8 +32,12 @@ class SetSpec:
 
 def write_session(directory, specs: list[SetSpec], *, true_forces: bool = True,
                   dt: float = 0.01, manifest_sets: bool = True,
-                  protocol: dict | None = None, subject: dict | None = None) -> dict:
-    """Record the sets; returns {set index: dict of the arrays analysed}."""
+                  protocol: dict | None = None, subject: dict | None = None,
+                  outcome: str = "completed", faults=(),
+                  planned: list[dict] | None = None) -> dict:
+    """Record the sets; returns {set index: dict of the arrays analysed}. ``planned``:
+    the manifest's ``sets`` (default: the specs, with ``extra["parameters"]``);
+    ``outcome``, ``faults``: how the recorder is closed."""
     cols = session_columns(MUSCLES, ["rectus_femoris"])
     ci = {c: i for i, c in enumerate(cols)}
     man = {"target_muscle": "rectus_femoris", "protocol": protocol or {"name": "synthetic"},
@@ -41,8 +45,9 @@ def write_session(directory, specs: list[SetSpec], *, true_forces: bool = True,
     if subject is not None:
         man["subject"] = subject
     if manifest_sets:
-        man["sets"] = [{"index": s.index, "profile": s.profile, "mode": s.mode}
-                       for s in specs]
+        man["sets"] = planned if planned is not None else [
+            {"index": s.index, "profile": s.profile, "mode": s.mode,
+             "parameters": s.extra.get("parameters", {})} for s in specs]
     rec = Recorder(directory, cols, man)
     t = 0.0
     truth = {}
@@ -91,7 +96,7 @@ def write_session(directory, specs: list[SetSpec], *, true_forces: bool = True,
                              (("angle", ang), ("desired", des), ("achieved", ach),
                               ("emg", emg), ("rep", rep_i))}
     put(State.DONE, 0, 0, Direction.STILL, Mode.DIRECT, -math.pi / 2, 0, 0, 0.0)
-    rec.close("completed")
+    rec.close(outcome, faults=list(faults))
     return truth
 
 

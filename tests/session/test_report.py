@@ -149,7 +149,8 @@ def test_files_written(single):
     out = root / "out"
     assert json.loads((out / "summary.json").read_text()) == summary
     md = (out / "report.md").read_text()
-    assert "| 1 | constant_200 | direct | 10 |" in md and "1 vs 5" in md
+    assert "| 1 | constant_200 | direct | 10 |" in md
+    assert "| set 1 (constant_200) vs set 5 (constant_550) | emg |" in md
     for name in ("force_by_set", "emg_by_angle", "emg_by_set", "direct_indirect"):
         p = out / f"{name}.png"
         assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -323,4 +324,4 @@ def test_report_refuses_pairs_of_sets_that_did_not_run(pairs, words, tmp_path, c
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err and not (d / "report").exists()
     assert main(["report", str(d), "--pairs", "2-1", "--no-figures"]) == 0
-    assert "sets 2 vs 1" in capsys.readouterr().out
+    assert "t-test set 2 (constant_200) vs set 1 (constant_200)" in capsys.readouterr().out
