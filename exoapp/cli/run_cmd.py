@@ -85,8 +85,12 @@ def run(args) -> int:
     for r in results:
         flag = "" if r["outcome"] == "completed" else "  <--"
         bad += r["outcome"] != "completed"
-        print(f"{r['subject']}: {r['outcome']:<12s} {r['sim_time_s']:7.1f} s simulated in "
-              f"{r['wall_s']:6.1f} s  {r['directory'] or '(not recorded)'}{flag}")
+        # one time base: the session's (its events', samples' and faults' t); the stiction
+        # test before it is said apart
+        cal = r.get("calibration_s") or 0.0
+        print(f"{r['subject']}: {r['outcome']:<12s} {r['sim_time_s']:7.1f} s session"
+              + (f" + {cal:.1f} s calibration" if cal else "")
+              + f" in {r['wall_s']:6.1f} s  {r['directory'] or '(not recorded)'}{flag}")
         for f in r["faults"]:
             print(f"    fault: {f.get('reason') or f.get('cause')}")
     if not args.no_report and not proto.recording.enabled:

@@ -119,7 +119,7 @@ class _AbortWatch:
     def before(self, t, s, v):
         why = self.abort()
         if why and not self.sup.latched:
-            self.sup.trip("external", str(why), t, s.seq)
+            self.sup.trip("external", str(why), s.t_s, s.seq, loop_t_s=t)
         return 0.0, 0.0, None
 
     def after(self, *args) -> None:
@@ -127,10 +127,10 @@ class _AbortWatch:
 
 
 def _run(backend: Backend, controller: Controller, duration_s: float, device,
-         realtime: bool, stop=None, abort: Callable[[], str | None] | None = None
-         ) -> np.ndarray:
+         realtime: bool, stop=None, abort: Callable[[], str | None] | None = None,
+         durations: list[float] | None = None) -> np.ndarray:
     limits = SafetyLimits.for_device(device, max_rod_velocity_m_s=None)
-    sup = SafetySupervisor(limits)
+    sup = SafetySupervisor(limits, time_base="calibration")
     # the sweeps' position loop damps on the rod velocity: filtered over several periods
     # of a 120 Hz tracker (a 10 ms filter passes its quantized steps into the force)
     loop = ControlLoop(backend, controller, ConstantReference(0.0), supervisor=sup,
@@ -140,6 +140,8 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
     if stop is not None:
         controller.loop = loop
     res = loop.run(duration_s=duration_s)
+    if durations is not None:            # the loop time the test took (a caller's clock)
+        durations.append(res.duration_s)
     if res.fault is not None:
         if res.stopped_by == "signal":
             raise CalibrationInterrupted(f"calibration interrupted: {res.fault}")
@@ -210,18 +212,21 @@ class _SawTooth(Controller):
 def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None = None,
                        teeth: int = 6, threshold_m: float = 0.002, rest_s: float = 0.5,
                        max_N: float | None = None, realtime: bool = False,
-                       abort: Callable[[], str | None] | None = None) -> StictionResult:
+                       abort: Callable[[], str | None] | None = None,
+                       durations: list[float] | None = None) -> StictionResult:
     """Saw-tooth breakaway test (module doc). ``rate_N_s`` default: 2% of the supply force
     per second; ``max_N`` default 30% of it. ``abort()``, asked every tick, returns a
     reason to stop (an operator's emergency stop): the test ends vented with a
-    :class:`CalibrationError`."""
+    :class:`CalibrationError`. ``durations``, a list, gets the test's loop time (s)
+    appended, also when it stops on a fault."""
     dev = resolve_device(device)
     fs = dev.max_push_force_N()
     rate = rate_N_s or 0.02 * fs
     fmax = max_N or 0.3 * fs
     ctrl = _SawTooth(dev, rate, fmax, rest_s, threshold_m, teeth)
     per_tooth = fmax / rate + rest_s
-    _run(backend, ctrl, teeth * per_tooth * 1.5 + 1.0, dev, realtime, stop=True, abort=abort)
+    _run(backend, ctrl, teeth * per_tooth * 1.5 + 1.0, dev, realtime, stop=True, abort=abort,
+         durations=durations)
     # classify by the tooth's direction, not the force's sign: with an external load (a
     # leg on the rod) a pull tooth can break away at a positive piston force
     ev = np.array([ctrl.onset_force(hist, x0) for _, hist, x0 in ctrl.events])

@@ -305,7 +305,8 @@ class ControlLoop:
         timing = not cfg.lockstep
         # tick 0 is the warm-up (first plant step, caches): not judged for lateness
         out = sup.filter(s, cmd, lateness_s=lateness if (timing and judge_timing) else 0.0,
-                         plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err)
+                         plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err,
+                         loop_t_s=t)
         b.write(out)
         if cmd is not None:
             cmd = loggable(cmd)     # a refused return value must not break the record

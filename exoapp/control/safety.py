@@ -132,21 +132,30 @@ class SafetyLimits:
 
 @dataclass(frozen=True)
 class Fault:
+    """A latched fault. ``t_s``/``seq``: the sample's time on the backend's clock (the
+    simulator's runs on through calibration and sessions) and number; ``loop_t_s``: the
+    control loop's time of the tick, named ``time_base`` (a session's loop time is the
+    session time of its events and samples). NaN / -1 where there was no tick."""
+
     cause: str
     message: str
     t_s: float
     seq: int
+    loop_t_s: float = math.nan
+    time_base: str = "loop"
 
     def as_error(self) -> SafetyFault:
         return SafetyFault(self.cause, self.message)
 
     def __str__(self) -> str:
-        # t_s is the sample's time on the backend's clock (the simulator's runs on through
-        # calibration and sessions), not a session's time
-        # a fault latched outside a tick (operator, signal, backend) has no sample
-        if self.seq < 0 or not math.isfinite(self.t_s):
-            return f"{self.cause}: {self.message}"
-        return f"{self.cause}: {self.message} (sample {self.seq}, backend t={self.t_s:.4f} s)"
+        # the loop's time first (the time base of the session's events and samples), the
+        # backend's clock labelled as such; a fault latched outside a tick has neither
+        where = []
+        if math.isfinite(self.loop_t_s):
+            where.append(f"{self.time_base} t={self.loop_t_s:.3f} s")
+        if self.seq >= 0 and math.isfinite(self.t_s):
+            where.append(f"sample {self.seq} at backend clock t={self.t_s:.4f} s")
+        return f"{self.cause}: {self.message}" + (f" ({'; '.join(where)})" if where else "")
 
 
 _REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
@@ -190,9 +199,12 @@ def _plain(cmd: Command) -> Command:
 class SafetySupervisor:
     """Latching safety filter (see the module doc)."""
 
-    def __init__(self, limits: SafetyLimits | None = None, linkage=None) -> None:
+    def __init__(self, limits: SafetyLimits | None = None, linkage=None,
+                 time_base: str = "loop") -> None:
         self.limits = limits or SafetyLimits()
         self.linkage = linkage
+        #: what a fault calls the loop's time (a session's supervisor: "session")
+        self.time_base = time_base
         self.fault: Fault | None = None
         self.history: list[Fault] = []
         self._clear_memory()
@@ -218,10 +230,12 @@ class SafetySupervisor:
     def latched(self) -> bool:
         return self.fault is not None
 
-    def trip(self, cause: str, message: str, t_s: float = math.nan, seq: int = -1) -> Fault:
-        """Latch a fault (first cause wins until reset); returns the latched fault."""
+    def trip(self, cause: str, message: str, t_s: float = math.nan, seq: int = -1,
+             loop_t_s: float = math.nan) -> Fault:
+        """Latch a fault (first cause wins until reset); returns the latched fault.
+        ``t_s``/``seq``: the sample's (backend clock); ``loop_t_s``: the loop's time."""
         if self.fault is None:
-            self.fault = Fault(cause, message, t_s, seq)
+            self.fault = Fault(cause, message, t_s, seq, loop_t_s, self.time_base)
             self.history.append(self.fault)
         return self.fault
 
@@ -233,9 +247,10 @@ class SafetySupervisor:
 
     def filter(self, sample: Sample, command: Command | None, *, lateness_s: float = 0.0,
                plugin_elapsed_s: float = 0.0,
-               plugin_error: BaseException | None = None) -> Command:
+               plugin_error: BaseException | None = None,
+               loop_t_s: float = math.nan) -> Command:
         """The command to write this tick: ``command`` if everything is in bounds, else the
-        safe command (and a latched fault)."""
+        safe command (and a latched fault, at the loop's time ``loop_t_s``)."""
         if isinstance(command, Command) and not _is_plain(command):
             # what goes on is a plain Command of plain floats built here: a plugin's
             # subclass (its own clamped(), say) or odd number types never reach the bus
@@ -245,7 +260,7 @@ class SafetySupervisor:
                 command, plugin_error = None, plugin_error or e
         problem = self._check(sample, command, lateness_s, plugin_elapsed_s, plugin_error)
         if problem is not None:
-            self.trip(problem[0], problem[1], sample.t_s, sample.seq)
+            self.trip(problem[0], problem[1], sample.t_s, sample.seq, loop_t_s)
         if self.fault is not None:
             return SAFE_COMMAND
         return command  # type: ignore[return-value]

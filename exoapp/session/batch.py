@@ -314,7 +314,7 @@ def _collect(futs, names: list[str]) -> list[dict[str, Any]]:
         raise failed[0][1]
     for i, e in failed:
         results[i] = {"directory": None, "outcome": "error", "sim_time_s": 0.0,
-                      "wall_s": 0.0, "subject": names[i],
+                      "wall_s": 0.0, "subject": names[i], "calibration_s": 0.0,
                       "faults": ({"cause": "error", "reason": f"{type(e).__name__}: {e}"},)}
     return [r for r in results if r is not None]
 

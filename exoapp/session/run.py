@@ -40,9 +40,10 @@ class SessionResult:
     directory: str | None
     outcome: str                 # completed | aborted | fault | interrupted | calibration_failed
     faults: tuple[dict, ...]
-    sim_time_s: float
+    sim_time_s: float            # session time: the session loop's, after the calibration
     wall_s: float
     subject: str
+    calibration_s: float = 0.0   # the stiction test's loop time, before the session time
 
 
 def build_subject(protocol, base=None):
@@ -166,10 +167,11 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                                      max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
                                      max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
                                      velocity_filter_s=supervisor_velocity_filter_s(device))
-    supervisor = SafetySupervisor(limits, linkage=device.linkage)
+    supervisor = SafetySupervisor(limits, linkage=device.linkage, time_base="session")
     recorder = None
     outcome, faults, sim_t = "aborted", (), 0.0
     directory = None
+    cal_s: list[float] = []      # the stiction test's loop time (not session time)
     try:
         t_sim = 0.0
         engine_kw = dict(model=model, leg=leg, device=device, inverse=inverse,
@@ -217,7 +219,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2,
                                          threshold_m=0.006,
                                          max_N=min(400.0, 0.5 * p.limits.max_force_N),
-                                         realtime=realtime, abort=abort_calibration)
+                                         realtime=realtime, abort=abort_calibration,
+                                         durations=cal_s)
                 ctx.stiction_N = res.stiction_N
                 if recorder is not None:
                     recorder.update_manifest(calibration={"stiction_N": res.stiction_N,
@@ -246,7 +249,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                     if f is not None:
                         faults = ({"t_s": t_sim, "cause": f.cause, "reason": str(f)},)
                 return SessionResult(str(directory) if directory else None, outcome,
-                                     faults, t_sim, time.perf_counter() - wall0, name)
+                                     faults, t_sim, time.perf_counter() - wall0, name,
+                                     sum(cal_s))
         controller = load_controller(p.controller.name, **controller_gains(p, ctx.stiction_N))
         if on_engine is not None:
             on_engine(engine)
@@ -270,7 +274,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             outcome = "fault"
             faults = tuple(engine.faults) or ({"cause": cause, "reason": str(e)},)
             return SessionResult(str(directory) if directory else None, outcome, faults,
-                                 t_sim + engine.ctx.now_s, time.perf_counter() - wall0, name)
+                                 t_sim + engine.ctx.now_s, time.perf_counter() - wall0, name,
+                                 sum(cal_s))
         sim_t = t_sim + result.duration_s
         if result.stopped_by == "signal":
             outcome = "interrupted"
@@ -284,7 +289,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         if supervisor.fault is not None and not faults:
             faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
         return SessionResult(str(directory) if directory else None, outcome, faults, sim_t,
-                             time.perf_counter() - wall0, name)
+                             time.perf_counter() - wall0, name, sum(cal_s))
     except KeyboardInterrupt:   # outside a loop: vented (each loop's exit, close())
         outcome = "interrupted"
         raise
