@@ -248,6 +248,10 @@ class Profile:
     sets: int = 1
     kind: str = "python"
     origin: str = ""
+    #: sha256 (hex) of the source the profile was loaded from: its TOML file, its Python
+    #: file, or (an entry point's) the module file of its class; set by the loaders
+    #: (:mod:`exoapp.profile.registry`), None if unknown
+    source_sha256: str | None = None
 
     def __init__(self) -> None:
         self._validate_declaration()

@@ -37,20 +37,24 @@ def state_at(profile: Profile, knee_rad: float, knee_velocity_rad_s: float,
 
 
 def profile_digest(profile: Profile, params=None) -> str:
-    """Stable digest of what defines the profile: its source file (or class source), name
-    and parameter values."""
+    """Stable digest of what defines the profile: its source (the sha256 of the file it was
+    loaded from, :attr:`~exoapp.profile.api.Profile.source_sha256`; else of its file now,
+    or of its class source), name and parameter values."""
     from exoapp.optimize.bank import digest_of
 
-    src = b""
-    origin = Path(str(profile.origin).split(":")[0])
-    if origin.is_file():
-        src = origin.read_bytes()
-    else:
-        try:
-            src = inspect.getsource(type(profile)).encode()
-        except (OSError, TypeError):
-            src = profile.name.encode()
-    return digest_of({"profile": profile.name, "source_sha256": hashlib.sha256(src).hexdigest(),
+    sha = profile.source_sha256
+    if sha is None:
+        src = b""
+        origin = Path(str(profile.origin).split(":")[0])
+        if origin.is_file():
+            src = origin.read_bytes()
+        else:
+            try:
+                src = inspect.getsource(type(profile)).encode()
+            except (OSError, TypeError):
+                src = profile.name.encode()
+        sha = hashlib.sha256(src).hexdigest()
+    return digest_of({"profile": profile.name, "source_sha256": sha,
                       "params": dict(profile.param_values(params))})
 
 

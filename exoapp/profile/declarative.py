@@ -40,6 +40,7 @@ repetition), ``rep`` and ``set`` (from 0), ``s`` (0..1 over the range of motion)
 from __future__ import annotations
 
 import difflib
+import hashlib
 import math
 import re
 import tomllib
@@ -150,7 +151,9 @@ def load_toml_profile(path: str | Path, muscle_names: Iterable[str] | None = Non
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ProfileError(f"not UTF-8 text (byte {e.start})", file=str(p)) from None
-    return parse_toml_profile(text, str(p), muscle_names, default_name=p.stem)
+    prof = parse_toml_profile(text, str(p), muscle_names, default_name=p.stem)
+    prof.source_sha256 = hashlib.sha256(raw).hexdigest()   # the bytes parsed
+    return prof
 
 
 def parse_toml_profile(text: str, source: str = "<profile>",

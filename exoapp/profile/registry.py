@@ -328,5 +328,23 @@ def _profiles_of(obj, origin: str) -> list[Profile]:
             raise ProfileError(f"{item!r} is not a Profile subclass or instance", file=origin)
         if not prof.origin or prof.origin == type(prof).__module__:
             prof.origin = origin
+        if prof.source_sha256 is None:
+            prof.source_sha256 = _source_sha256(origin, type(prof))
         out.append(prof)
     return out
+
+
+def _source_sha256(origin: str, cls) -> str | None:
+    """sha256 of a Python profile's source: the file it was loaded from (``origin``), else
+    (an entry point) the module file its class is defined in; None if there is none."""
+    path = Path(origin) if origin and not origin.startswith("entry point ") else None
+    if path is None or not path.is_file():
+        try:
+            src = inspect.getsourcefile(cls)
+        except (TypeError, OSError):
+            src = None
+        path = Path(src) if src else None
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest() if path is not None else None
+    except OSError:
+        return None

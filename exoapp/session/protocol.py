@@ -84,6 +84,7 @@ class SetSpec:
     index: int
     profile: str
     profile_origin: str
+    profile_sha256: str | None     # of the profile's file (a built-in's module file)
     label: str
     mode: Mode
     repetitions: int
@@ -371,6 +372,7 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
                          f"[{srng[0]:.4g}, {srng[1]:.4g}] rad", ref_knee)
     return SetSpec(
         index=i, profile=prof.name, profile_origin=str(prof.origin),
+        profile_sha256=prof.source_sha256,
         label=r.string(t, "label", pre, f"set {i + 1}: {prof.name} ({mode.name.lower()})"),
         mode=mode, repetitions=reps, parameters=params,
         rest_s=r.number(t, "rest_s", pre, rest, lo=0.0, hi=3600.0, unit="s"),
