@@ -58,6 +58,12 @@ def _check(args) -> int:
           f"{math.degrees(hi):.1f} deg) at {p.knee_velocity_rad_s:g} rad/s")
     print(f"  controller {p.controller.name} ({gains}); loop {p.loop_rate_Hz:g} Hz; "
           f"inverse {p.inverse_method}")
+    if p.bank is not None:      # built at the session's start (docs/protocols.md)
+        vels = p.bank.velocities_rad_s
+        grid = ", ".join(f"{v:g}" for v in vels) + " rad/s" if vels else (
+            f"multiples of half the set's velocity to +-{p.limits.max_knee_velocity_rad_s:g} rad/s")
+        print(f"  force bank: each set's range, velocities {grid}; lookup "
+              f"{'nearest velocity' if p.bank.lookup == 'nearest' else 'interpolated'}")
     print(f"  EMG threshold {p.emg.threshold_frac_mvc:g} x MVC for {p.emg.hold_s:g} s; "
           f"dither {p.dither_s:g} s; rest action {p.rest_action}")
     lim = p.limits

@@ -20,7 +20,8 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
   threshold (fraction of MVC) for the hold time, tracking starts. A missing (NaN) or
   implausible (above ``emg_max_frac`` x MVC, or stuck flat) EMG is a fault, not a trigger.
 * ``TRACK``: the cylinder force of :mod:`exoapp.session.planner` (direct mode: the
-  profile's force through the exact inverse; indirect mode, Sec. 9.1: the knee muscle
+  profile's force through the exact inverse, or the force bank with ``banks``, one
+  :class:`~exoapp.session._bank.SetBank` a set; indirect mode, Sec. 9.1: the knee muscle
   torque held at the value the direct method starts from) at the knee estimate (the
   tracker's latency and hold undone, :class:`~exoapp.control.estimate.KneeEstimator`)
   one control period ahead: the force planned now acts during the next tick (each ms of
@@ -67,7 +68,7 @@ class SessionEngine:
                  emg_processor=None, posture=(SEATED_HIP_RAD, 0.0),
                  hold_stiffness_N_m=5.0e3, hold_damping_N_s_m=800.0, engage_ramp_s=1.5,
                  hold_filter_s=0.02, blend_s=0.4, unload_s=0.5,
-                 emg_max_frac=3.0, rep_timeout_s=60.0, stop_at_end=True):
+                 emg_max_frac=3.0, rep_timeout_s=60.0, stop_at_end=True, banks=None):
         self.p = protocol
         self.model, self.device = model, device
         self.link = device.linkage
@@ -120,7 +121,8 @@ class SessionEngine:
         lim = device.limits
         self.planner = ForcePlanner(protocol, model=model, leg=leg, linkage=self.link,
                                     inverse=inverse, posture=posture,
-                                    knee_limits_rad=(lim.knee_min_rad, lim.knee_max_rad))
+                                    knee_limits_rad=(lim.knee_min_rad, lim.knee_max_rad),
+                                    banks=banks)
         self.subject_name = getattr(self.plant.subject, "name", "?") \
             if self.plant is not None and self.plant.subject is not None else "?"
 

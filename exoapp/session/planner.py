@@ -23,6 +23,11 @@ Owned here (the session engine calls it; docs/conventions.md has the signs):
   (:meth:`ForcePlanner.restart`; not between repetitions, where the knee may still be
   coming back). The plan's desired force stays the profile's (what is
   recorded and reported); the planned and predicted force is the limited one.
+* The force bank (``inverse_method = "bank"``, :mod:`exoapp.session._bank`): direct mode
+  takes the cylinder force from the set's bank at the knee (held within the set's range)
+  and velocity instead of the exact inverse; the predicted muscle forces are the forward
+  static optimization's for that force. A tick whose target the way back's limit lowered
+  is solved exactly (the bank holds the profile's force only; ``bank_limited_ticks``).
 * A declarative profile of the knee angle alone is evaluated at ``TABLE_POINTS`` angles when
   the planner is built and interpolated linearly per tick (exact for the constant and linear
   Table 4 sets; 80 ms of evaluation would be an overrun inside a tick); any other profile
@@ -60,8 +65,10 @@ class ForcePlanner:
     """Cylinder force for a set at a knee state (see the module doc)."""
 
     def __init__(self, protocol, *, model, leg, linkage, inverse, posture,
-                 knee_limits_rad: tuple[float, float] | None = None) -> None:
+                 knee_limits_rad: tuple[float, float] | None = None, banks=None) -> None:
         self.p = protocol
+        self.banks = dict(banks or {})     # set index -> session._bank.SetBank
+        self.bank_limited_ticks = 0
         self.leg, self.link, self.inv = leg, linkage, inverse
         self.hip, self.ankle = float(posture[0]), float(posture[1])
         self.j = model.index(protocol.target_muscle)
@@ -125,6 +132,14 @@ class ForcePlanner:
             tau = -p_act - tau_m
         else:
             f_plan = f_a if now_s is None else self._limit(cs, f_a, now_s, direction)
+            bank = self.banks.get(cs.index)
+            if bank is not None and not f_plan < f_a:
+                force = bank.force(kp, v)
+                tau = self.link.torque_from_force(kp, force)
+                preds = self.inv.forces_for_torque(q, -p_act - tau)
+                return Plan(force, tau, f_d, preds[self.j], preds)
+            if bank is not None:      # a target the bank does not hold: solved exactly
+                self.bank_limited_ticks += 1
             tau, preds = self.inv.tick_forces(self.j, f_plan, q, p_act)
         return Plan(self.link.force_from_torque(kp, tau), tau, f_d, preds[self.j], preds)
 

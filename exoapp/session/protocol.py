@@ -13,7 +13,8 @@ Schema (SI units in the key names; unknown keys are errors; ``*`` = required)::
     range_rad* = [-1.5707963267948966, -0.7853981633974483]  # knee [low, high]
     knee_velocity_rad_s* = 0.35         # intended speed: virtual subject, velocity limit
     loop_rate_Hz = 1000                 # 100 .. 5000
-    inverse_method = "exact"            # "exact" | "bank"
+    inverse_method = "exact"            # "exact" | "bank" (the thesis' force bank)
+    [bank]         velocities_rad_s, lookup = "nearest" | "interp" (bank only; session/_bank.py)
     profile_dirs = ["my_profiles"]      # extra profile directories (relative to this file)
     [backend_options]     # passed to the backend's configure() (it checks its own keys)
     [controller]*  name* = "pi"  [controller.gains]  (the plugin's Params fields)
@@ -56,6 +57,7 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from exoapp.errors import ConfigError
+from exoapp.session import _bank
 from exoapp.session._tomlcheck import REQUIRED, Reader
 from exoapp.session.codes import Mode
 from exoapp.session.states import SessionContext
@@ -69,7 +71,7 @@ PROTOCOLS_DIR = Path(__file__).resolve().parent.parent.parent / "protocols"
 _TOP = ("name", "description", "subject", "model", "device", "calibration", "backend",
         "backend_options", "target_muscle", "constrained_joints", "range_rad",
         "knee_velocity_rad_s", "loop_rate_Hz", "inverse_method", "profile_dirs", "controller",
-        "emg", "timing", "limits", "recording", "sets")
+        "emg", "timing", "limits", "recording", "sets", "bank")
 _SET = ("profile", "label", "mode", "repetitions", "parameters", "rest_s",
         "knee_velocity_rad_s", "range_rad", "threshold_frac_mvc", "indirect_reference_rad")
 _DEG_HINT = "looks like deg/s: give rad/s (45 deg/s = 0.785 rad/s)"
@@ -160,6 +162,7 @@ class Protocol:
     recording: RecordingSpec
     sets: tuple[SetSpec, ...]
     notes: tuple[str, ...] = ()
+    bank: Any = None           # session._bank.BankSpec with inverse_method = "bank"
 
     @property
     def total_repetitions(self) -> int:
@@ -274,6 +277,7 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
         raise r.fail("calibration", f"stiction {stiction:g} N in {cal_path} exceeds "
                      f"limits.max_force_N = {limits.max_force_N:g} N", stiction)
     recording = R.recording(r, data, model, muscle)
+    bank = _bank.check(r, data, inverse, sets, limits, joints)
     if check_feasibility:
         R.feasibility(r, sets, model, subject, device, limits, joints)
     return Protocol(
@@ -284,7 +288,7 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
         range_rad=rng, knee_velocity_rad_s=vel, loop_rate_Hz=rate, inverse_method=inverse,
         profile_dirs=dirs, controller=controller, emg=emg, dither_s=dither, rest_s=rest,
         rest_action=rest_action, limits=limits, recording=recording, sets=sets,
-        notes=tuple(notes))
+        notes=tuple(notes), bank=bank)
 
 
 def _threshold(r: Reader, t: dict, prefix: str, default: Any) -> Any:

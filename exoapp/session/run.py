@@ -102,6 +102,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     from exoapp.model.subject import load_subject
     from exoapp.optimize.bank import digest_of
     from exoapp.optimize.inverse import InverseSolver
+    from exoapp.session._bank import manifest_record, session_banks
     from exoapp.session.columns import session_columns
     from exoapp.session.engine import SEATED_HIP_RAD, SessionEngine
     from exoapp.session.protocol import protocol_to_dict
@@ -118,6 +119,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     device = load_device(p.device)
     inverse = InverseSolver(model, leg, constrained_joints=p.constrained_joints)
     posture = (SEATED_HIP_RAD, 0.0)
+    # inverse_method = "bank": every set's bank, built before anything is opened
+    banks = session_banks(p, model=model, leg=leg, device=device, inverse=inverse,
+                          posture=posture, subject_digest=digest_of(body.to_dict()))
     vsubj = None
     own_backend = backend is None
     if own_backend:
@@ -175,7 +179,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     try:
         t_sim = 0.0
         engine_kw = dict(model=model, leg=leg, device=device, inverse=inverse,
-                         backend=backend, emg_processor=procs, posture=posture)
+                         backend=backend, emg_processor=procs, posture=posture, banks=banks)
         if record if record is not None else p.recording.enabled:
             base = Path(out_dir or p.recording.directory)
             stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -195,6 +199,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 "backend": p.backend, "seed": int(seed), "subject": _subject_info(vsubj),
                 "emg_mvc_V": {m: pr.mvc_V for m, pr in procs.items()},
                 "loop_rate_Hz": rate, "realtime": bool(realtime),
+                "inverse": manifest_record(p, banks),
             }
             cols = session_columns(model.names, tuple(backend.emg_muscles))
             # lockstep has no real time to keep: it waits for a slow writer, and only a
@@ -277,6 +282,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                                  t_sim + engine.ctx.now_s, time.perf_counter() - wall0, name,
                                  sum(cal_s))
         sim_t = t_sim + result.duration_s
+        if recorder is not None and banks:   # the ticks the rate limit lowered
+            recorder.update_manifest(inverse=manifest_record(p, banks, engine.planner))
         if result.stopped_by == "signal":
             outcome = "interrupted"
         elif result.stopped_by == "session":
