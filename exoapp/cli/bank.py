@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import (add_body_args, add_device_arg, check_output_file, load_body,
-                                load_device_arg, nonneg_float, print_json)
+from exoapp.cli._common import (add_body_args, add_device_arg, check_output_file, finite_float,
+                                load_body, load_device_arg, nonneg_float, print_json)
 from exoapp.errors import InputError
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 
 #: the fastest plausible knee velocity of a bank's grid (rad/s): 2 pi, the bound the muscle
 #: profiles use for their own max_velocity_rad_s (1e9 rad/s is a typo)
@@ -27,6 +28,11 @@ def register(sub) -> None:
                    help="knee velocities (rad/s, comma separated, |v| <= 2 pi)")
     b.add_argument("--knee-range", default=f"{-math.pi / 2},{-math.pi / 4}",
                    help="knee range low,high (rad)")
+    b.add_argument("--hip", type=finite_float, default=SEATED_HIP_RAD,
+                   help="held hip angle (rad; default pi/2: seated, the posture every "
+                        "session runs in; 0 = standing)")
+    b.add_argument("--ankle", type=finite_float, default=SEATED_ANKLE_RAD,
+                   help="held ankle angle (rad, default 0)")
     b.add_argument("--out", required=True,
                    help="bank file to write (JSON); refused if it exists, unless --overwrite")
     b.add_argument("--overwrite", action="store_true",
@@ -96,18 +102,21 @@ def _build(args) -> int:
     fn, pname, pdigest = _profile_source(args, model)
     solver = InverseSolver(model, leg, constrained_joints=args.joints)
     key = BankKey(model.digest, digest_of(leg.subject.to_dict()), device_hash(device), pdigest)
+    model.check_posture((args.hip, 0.5 * (kr[0] + kr[1]), args.ankle))
     bank = build_bank(solver, device.linkage, args.muscle, fn, key, tuple(kr), vels,
-                      profile_name=pname)
+                      hip=args.hip, ankle=args.ankle, profile_name=pname)
     if args.profile is not None:
         _warn_if_beyond_f_max(fn, kr, vels, args.muscle, float(model.f_max[j]))
     try:
         save_bank(bank, args.out)
     except OSError as e:
         raise InputError(f"--out {args.out}: cannot write: {e.strerror or e}") from e
-    if args.json:
-        print_json(bank.to_json())
+    if args.json:   # the bank file does not record the posture: said here
+        print_json({**bank.to_json(), "posture_rad": {"hip": args.hip, "ankle": args.ankle}})
     else:
         _print(bank)
+        seated = " (seated, as a session)" if abs(args.hip - SEATED_HIP_RAD) < 1e-6 else ""
+        print(f"posture: hip {args.hip:.4f} rad{seated}, ankle {args.ankle:.4f} rad")
         print(f"written to {args.out}")
     return 0
 

@@ -5,16 +5,20 @@ from __future__ import annotations
 import math
 
 from exoapp.cli._common import add_body_args, finite_float, load_body, print_json
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 
 
 def register(sub) -> None:
     p = sub.add_parser("model", help="inspect or validate a musculoskeletal model")
     s = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     show = s.add_parser("show", help="moment-arm table and torque capacities at a posture")
-    show.add_argument("--hip", type=finite_float, default=0.0, help="hip angle (rad)")
+    show.add_argument("--hip", type=finite_float, default=SEATED_HIP_RAD,
+                      help="hip angle (rad; default pi/2: seated, as every session; 0 = "
+                           "standing)")
     show.add_argument("--knee", type=finite_float, default=-math.pi / 2,
                       help="knee angle (rad, default -pi/2)")
-    show.add_argument("--ankle", type=finite_float, default=0.0, help="ankle angle (rad)")
+    show.add_argument("--ankle", type=finite_float, default=SEATED_ANKLE_RAD,
+                      help="ankle angle (rad, default 0)")
     show.add_argument("--json", action="store_true")
     add_body_args(show)
     show.set_defaults(func=_show)
@@ -45,7 +49,9 @@ def _show(args) -> int:
             "warnings": list(model.warnings), "notes": list(model.notes)})
         return 0
     print(f"model {model.name}: {model.description}")
-    print(f"posture (rad): hip {q[0]:.4f}, knee {q[1]:.4f}, ankle {q[2]:.4f}")
+    seated = " (seated, as a session)" if abs(q[0] - SEATED_HIP_RAD) < 1e-6 else (
+        " (standing)" if q[0] == 0.0 else "")
+    print(f"posture (rad): hip {q[0]:.4f}{seated}, knee {q[1]:.4f}, ankle {q[2]:.4f}")
     print("moment arms (m; + = hip extension / knee flexion / ankle plantarflexion)")
     print(f"  {'muscle':28s} {'f_max N':>8s} {'hip':>9s} {'knee':>9s} {'ankle':>9s}")
     for i, m in enumerate(model.muscles):

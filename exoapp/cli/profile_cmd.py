@@ -9,6 +9,7 @@ from pathlib import Path
 from exoapp.cli._common import (add_body_args, add_device_arg, bounded_float, bounded_int,
                                 check_output_file, finite_float, print_json)
 from exoapp.errors import InputError
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 
 _TOML_TEMPLATE = '''\
 # Muscle profile "{name}" for exoapp -- the guide is docs/profiles.md.
@@ -110,9 +111,10 @@ def register(sub) -> None:
         c.add_argument("name", help="profile name or file (.toml, .py, FILE.py:NAME)")
         c.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                        help="override a declared parameter (repeatable)")
-        c.add_argument("--hip", type=finite_float, default=0.0,
-                       help="held hip angle (rad, default 0)")
-        c.add_argument("--ankle", type=finite_float, default=0.0,
+        c.add_argument("--hip", type=finite_float, default=SEATED_HIP_RAD,
+                       help="held hip angle (rad; default pi/2: seated, the posture every "
+                            "session runs in; 0 = standing)")
+        c.add_argument("--ankle", type=finite_float, default=SEATED_ANKLE_RAD,
                        help="held ankle angle (rad, default 0)")
         c.add_argument("--massless", action="store_true",
                        help="ignore the leg's gravity and inertia (no subject)")
@@ -270,6 +272,7 @@ def _check(args) -> int:
     if args.json:
         print_json({"profile": rep.profile, "origin": rep.origin, "ok": rep.ok,
                     "model": rep.model, "subject": rep.subject, "device": rep.device,
+                    "posture_rad": {"hip": rep.posture_rad[0], "ankle": rep.posture_rad[1]},
                     "points_checked": rep.points_checked, "notes": list(rep.notes),
                     "peak_forces_N": dict(rep.peak_forces_N),
                     "peak_actuator_torque_Nm": rep.peak_actuator_torque_Nm,
@@ -287,6 +290,7 @@ def _check(args) -> int:
 
 
 def _preview(args) -> int:
+    from exoapp.profile.check import posture_text
     from exoapp.profile.preview import preview_data
 
     prof = _load(args)
@@ -303,7 +307,8 @@ def _preview(args) -> int:
         print(f"preview of {data.profile} written to {path}")
         return 0
     print(f"preview of {data.profile}: model {data.model}, "
-          f"{data.subject or 'massless leg'}, device {data.device or 'none'}")
+          f"{data.subject or 'massless leg'}, device {data.device or 'none'}; "
+          f"{posture_text(data.posture_rad)}")
     for c in data.curves:
         print(f"{c.label}:")
         print(f"  {'knee deg':>9s} {'desired N':>10s} {'torque N m':>11s} {'cyl. N':>9s}")

@@ -10,6 +10,7 @@ from exoapp.cli._common import (add_body_args, add_device_arg, finite_float, joi
                                 nonneg_float,
                                 load_body, load_device_arg, print_json)
 from exoapp.errors import ExoError, InputError
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 
 
 def register(sub) -> None:
@@ -18,19 +19,23 @@ def register(sub) -> None:
         description="Compute the actuator torque (and cylinder force) that makes the "
                     "static optimization put the desired force into the target muscle. "
                     "Angles in rad (knee 0 = straight, -pi/2 = bent 90 deg); torques in "
-                    "N m, positive = hip extension / knee flexion / ankle plantarflexion.")
+                    "N m, positive = hip extension / knee flexion / ankle plantarflexion. "
+                    "The posture defaults to the sessions': seated, hip pi/2.")
     p.add_argument("--muscle", help="target muscle, e.g. rectus_femoris")
     p.add_argument("--force", type=nonneg_float, help="desired muscle force (N, >= 0)")
-    p.add_argument("--hip", type=finite_float, default=0.0, help="hip angle (rad)")
+    p.add_argument("--hip", type=finite_float, default=SEATED_HIP_RAD,
+                   help="hip angle (rad; default pi/2: seated, as every session; 0 = "
+                        "standing)")
     p.add_argument("--knee", type=finite_float, help="knee angle (rad)")
-    p.add_argument("--ankle", type=finite_float, default=0.0, help="ankle angle (rad)")
+    p.add_argument("--ankle", type=finite_float, default=SEATED_ANKLE_RAD,
+                   help="ankle angle (rad, default 0)")
     p.add_argument("--knee-velocity", type=finite_float, default=0.0,
                    help="knee angular velocity (rad/s)")
     p.add_argument("--method", choices=("exact", "iterative"), default="exact")
     p.add_argument("--actuated", default="knee", help="actuated joint (default: knee)")
     p.add_argument("--batch", metavar="FILE.csv",
-                   help="CSV with columns muscle,force,hip,knee,ankle,knee_velocity; "
-                        "writes one JSON object per line")
+                   help="CSV with columns muscle,force,hip,knee,ankle,knee_velocity (an "
+                        "empty hip is seated, pi/2); writes one JSON object per line")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     add_body_args(p)
     add_device_arg(p)
@@ -52,7 +57,7 @@ def run(args) -> int:
         raise InputError(f"missing {', '.join(missing)} (or give --batch FILE.csv)")
     res = solver.solve(args.muscle, args.force, [args.hip, args.knee, args.ankle],
                        [0.0, args.knee_velocity, 0.0], method=args.method)
-    out = result_dict(res, model, device, args.knee)
+    out = result_dict(res, model, device, args.knee, (args.hip, args.knee, args.ankle))
     if args.json:
         print_json(out)
     else:
@@ -61,7 +66,7 @@ def run(args) -> int:
     return 0 if res.status == "ok" and not beyond else 3
 
 
-def result_dict(res, model, device, knee: float) -> dict:
+def result_dict(res, model, device, knee: float, posture) -> dict:
     force, rng, beyond = None, None, None
     if device is not None:
         force = float(device.linkage.force_from_torque(knee, res.actuator_torque_Nm))
@@ -80,6 +85,7 @@ def result_dict(res, model, device, knee: float) -> dict:
                      "force_N": force, "device_range_N": rng,
                      "beyond_device": beyond},
         "muscle_forces_N": {n: float(f) for n, f in zip(model.names, res.forces_N)},
+        "posture_rad": joint_dict(posture),
     }
 
 
@@ -87,6 +93,11 @@ def _print_human(o: dict) -> None:
     a = o["actuator"]
     print(f"target    {o['muscle']}: desired {o['desired_force_N']:.2f} N, "
           f"achieved {o['achieved_force_N']:.2f} N  [{o['status']}]")
+    q = o["posture_rad"]
+    seated = " (seated, as a session)" if abs(q["hip"] - SEATED_HIP_RAD) < 1e-6 else (
+        " (standing)" if q["hip"] == 0.0 else "")
+    print(f"posture   hip {q['hip']:.4f}{seated}, knee {q['knee']:.4f}, ankle "
+          f"{q['ankle']:.4f} rad")
     print(f"joints    constrained: {', '.join(o['constrained_joints'])}; "
           f"method: {o['method']}")
     for key, label in (("muscle_torque_Nm", "muscle"), ("passive_torque_Nm", "passive")):
@@ -123,7 +134,7 @@ def _batch(args, solver, device) -> int:
         for col in COLUMNS[1:]:
             raw = (row.get(col) or "").strip()
             if raw == "" and col in ("hip", "ankle", "knee_velocity"):
-                vals[col] = 0.0
+                vals[col] = SEATED_HIP_RAD if col == "hip" else 0.0
                 continue
             try:
                 v = float(raw)
@@ -141,7 +152,8 @@ def _batch(args, solver, device) -> int:
                                [0.0, v["knee_velocity"], 0.0], method=args.method)
         except ExoError as e:
             raise InputError(f"{path}:{line}: {e}") from e
-        out = result_dict(res, solver.model, device, v["knee"])
+        out = result_dict(res, solver.model, device, v["knee"],
+                          (v["hip"], v["knee"], v["ankle"]))
         out["line"] = line
         bad += res.status != "ok"
         print_json(out)

@@ -80,10 +80,15 @@ import numpy as np
 
 from exoapp.model.subject import Subject
 
-__all__ = ["LegModel", "STANDARD_GRAVITY"]
+__all__ = ["LegModel", "STANDARD_GRAVITY", "SEATED_HIP_RAD", "SEATED_ANKLE_RAD"]
 
 #: Standard acceleration of gravity (m/s^2).
 STANDARD_GRAVITY = 9.80665
+#: the rig's posture, in which every session runs (its hip and ankle held): seated, the hip
+#: flexed 90 deg, the ankle neutral; the standalone commands (solve, profile check, bank
+#: build, model show) and the profile check default to it too
+SEATED_HIP_RAD = math.pi / 2
+SEATED_ANKLE_RAD = 0.0
 
 Vec = Sequence[float] | np.ndarray
 

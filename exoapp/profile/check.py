@@ -20,8 +20,10 @@ A profile targeting several muscles is validated (it loads and evaluates) but re
 inverse solver takes one target muscle. The session calls :func:`check_profile` and refuses
 a profile whose report is not ``ok`` (:meth:`CheckReport.raise_for_failure`).
 
-Posture: the thesis experiment holds hip and ankle (defaults hip = 0, ankle = 0 rad) and
-only the knee row constrains the muscles; the leg's gravity and velocity torques come from
+Posture: the experiment holds hip and ankle, by default as every session does: seated,
+hip flexed 90 deg (:data:`exoapp.model.leg.SEATED_HIP_RAD`), ankle 0 rad (standing, hip 0,
+the leg's gravity torque differs: about 16 N m at knee -1.5 rad); only the knee row
+constrains the muscles; the leg's gravity and velocity torques come from
 the subject (``subject=None``: massless leg). Sampled states: knee on ``n_angles`` points of
 the range of motion; speed 0 (direction 0) and ``n_speeds`` speeds up to the profile's
 ``max_velocity_rad_s`` in both directions; a repetition extends from the low end of the range
@@ -39,9 +41,19 @@ from typing import Mapping
 import numpy as np
 
 from exoapp.errors import ExoError, ProfileError
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 from exoapp.profile.api import Profile, ProfileState
 
-__all__ = ["CheckPoint", "CheckReport", "check_profile", "DEFAULT"]
+__all__ = ["CheckPoint", "CheckReport", "check_profile", "DEFAULT", "posture_text"]
+
+
+def posture_text(posture_rad) -> str:
+    """The held (hip, ankle) as the reports say it: ``posture hip 90.0 deg (seated, as a
+    session), ankle 0.0 deg``."""
+    hip, ankle = (float(x) for x in posture_rad)
+    tag = " (seated, as a session)" if abs(hip - SEATED_HIP_RAD) < 1e-6 else \
+        (" (standing)" if hip == 0.0 else "")
+    return f"posture hip {math.degrees(hip):.1f} deg{tag}, ankle {math.degrees(ankle):.1f} deg"
 
 #: "use the default" (default subject, default device) as opposed to None = "none"
 DEFAULT = "default"
@@ -91,6 +103,8 @@ class CheckReport:
     peak_cylinder_force_N: float | None = None
     #: (muscle, largest desired force N) of each target muscle, over every evaluated point
     peak_forces_N: tuple[tuple[str, float], ...] = ()
+    #: the held (hip, ankle) of the check (rad)
+    posture_rad: tuple[float, float] = (SEATED_HIP_RAD, SEATED_ANKLE_RAD)
 
     @property
     def ok(self) -> bool:
@@ -114,7 +128,7 @@ class CheckReport:
         all; ``--json`` has every one), the rest counted."""
         out = [f"profile {self.profile} ({self.origin})",
                f"model {self.model}; subject {self.subject or 'massless leg'}; "
-               f"device {self.device or 'not checked'}",
+               f"device {self.device or 'not checked'}; {posture_text(self.posture_rad)}",
                f"checked {self.points_checked} points; peak desired force "
                + (", ".join(f"{mu} {f:.1f} N" for mu, f in self.peak_forces_N)
                   if len(self.peak_forces_N) > 1 else f"{self.peak_force_N:.1f} N")
@@ -207,8 +221,9 @@ def _fail(kind: str, reason: str, s: ProfileState | None = None, **kw) -> CheckP
 
 
 def check_profile(profile: Profile, *, model=None, subject=DEFAULT, device=DEFAULT,
-                  params: Mapping[str, float] | None = None, hip_rad: float = 0.0,
-                  ankle_rad: float = 0.0, constrained_joints=("knee",), n_angles: int = 31,
+                  params: Mapping[str, float] | None = None,
+                  hip_rad: float = SEATED_HIP_RAD, ankle_rad: float = SEATED_ANKLE_RAD,
+                  constrained_joints=("knee",), n_angles: int = 31,
                   n_speeds: int = 4, max_slope_N_per_deg: float = 50.0,
                   max_rate_N_per_s: float = 1000.0) -> CheckReport:
     """Check ``profile`` at every sampled state (module docstring); never raises for a
@@ -377,4 +392,4 @@ def _report(profile, su, count, failures, notes, peaks, wanted) -> CheckReport:
     pc = max((p[2] for p in peaks if p[2] is not None), key=abs, default=None)
     return CheckReport(profile.name, profile.origin, su.model.name, su.subject_name,
                        su.device.name if su.device is not None else None, count,
-                       tuple(failures), tuple(notes), pf, pt, pc, per)
+                       tuple(failures), tuple(notes), pf, pt, pc, per, su.q_rest)

@@ -20,6 +20,7 @@ from typing import Mapping
 import numpy as np
 
 from exoapp.errors import InputError, ProfileError
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 from exoapp.profile.api import Profile, ProfileState
 from exoapp.profile.check import DEFAULT, CheckReport, _point, _setup, check_profile
 
@@ -50,12 +51,13 @@ class PreviewData:
     device: str | None
     torque_capacity_Nm: tuple[tuple[float, float], ...] | None
     cylinder_range_N: tuple[float, float] | None = None   # (pull < 0, push > 0)
+    posture_rad: tuple[float, float] = (SEATED_HIP_RAD, SEATED_ANKLE_RAD)  # held hip, ankle
 
 
 def preview_data(profile: Profile, *, velocities_rad_s=None, repetition: int = 0,
                  set_index: int = 0, n: int = 61, model=None, subject=DEFAULT,
                  device=DEFAULT, params: Mapping[str, float] | None = None,
-                 hip_rad: float = 0.0, ankle_rad: float = 0.0,
+                 hip_rad: float = SEATED_HIP_RAD, ankle_rad: float = SEATED_ANKLE_RAD,
                  constrained_joints=("knee",)) -> PreviewData:
     """The curves of thesis Fig. 17-18 for ``profile`` (default velocities: 0 and +/- the
     profile's maximum)."""
@@ -109,7 +111,8 @@ def preview_data(profile: Profile, *, velocities_rad_s=None, repetition: int = 0
         rng = su.device.force_range_N()
     return PreviewData(profile.name, profile.title or profile.name, tuple(knees),
                        tuple(curves), su.model.name, su.subject_name,
-                       su.device.name if su.device is not None else None, cap, rng)
+                       su.device.name if su.device is not None else None, cap, rng,
+                       su.q_rest)
 
 
 # -- dry run of a session -------------------------------------------------------------------
@@ -133,7 +136,7 @@ class DryRun:
 def dry_run(profile: Profile, *, velocity_rad_s: float | None = None, dt_s: float = 0.02,
             repetitions: int | None = None, sets: int | None = None, model=None,
             subject=DEFAULT, device=DEFAULT, params: Mapping[str, float] | None = None,
-            hip_rad: float = 0.0, ankle_rad: float = 0.0,
+            hip_rad: float = SEATED_HIP_RAD, ankle_rad: float = SEATED_ANKLE_RAD,
             constrained_joints=("knee",)) -> DryRun:
     """Run the profile through its sets and repetitions as a session would (after the same
     :func:`check_profile` gate: a failing profile raises :class:`ProfileError`)."""

@@ -273,7 +273,9 @@ def recording(r: Reader, data: dict, mdl, muscle: str):
 
 def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
     """Every set's profile (with its parameters) passes check_profile on this model,
-    subject and device, the device capped at the protocol's force limit."""
+    subject and device, the device capped at the protocol's force limit, in the posture
+    the session runs in (seated: :data:`exoapp.model.leg.SEATED_HIP_RAD`, ankle 0)."""
+    from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
     from exoapp.profile.check import check_profile
 
     if lim.max_force_N < dev.limits.max_force_N:
@@ -284,7 +286,8 @@ def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
         k = (s.profile, tuple(sorted(s.parameters.items())))
         if k not in done:
             done[k] = check_profile(s.profile_impl, model=mdl, subject=subj, device=dev,
-                                    params=dict(s.parameters), constrained_joints=joint_set)
+                                    params=dict(s.parameters), constrained_joints=joint_set,
+                                    hip_rad=SEATED_HIP_RAD, ankle_rad=SEATED_ANKLE_RAD)
         rep = done[k]
         if not rep.ok:
             raise r.fail(f"sets[{s.index}].profile", f"not feasible on device '{dev.name}' "

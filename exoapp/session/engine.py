@@ -50,13 +50,12 @@ from typing import Any
 from exoapp.control.estimate import KneeEstimator
 from exoapp.control.safety import cause_code
 from exoapp.io.channels import SAFE_COMMAND
+from exoapp.model.leg import SEATED_HIP_RAD    # the rig's seated posture (re-exported)
 from exoapp.session.codes import Mode, State
 from exoapp.session.columns import session_columns
 from exoapp.session.planner import ForcePlanner
 from exoapp.session.states import SessionMachine
 
-#: the rig's posture (hip, ankle) when the protocol does not say: seated, hip flexed 90 deg
-SEATED_HIP_RAD = math.pi / 2
 EDGE_TOL_RAD = 0.04          # how close to the start counts as "back"
 REACH_FRACTION = 0.8         # a repetition reaches at least this fraction of the range
 

@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass, field
 
 from exoapp.errors import ConfigError
-from exoapp.model.leg import STANDARD_GRAVITY
+from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD, STANDARD_GRAVITY
 
 __all__ = ["PlantConfig", "MECHANICS_MODES", "FRICTION_OPTIONS", "POSITION_OPTIONS",
            "SEATED_POSTURE_RAD"]
@@ -44,7 +44,7 @@ FRICTION_OPTIONS = ("device", "viscous", "none")
 #: linkage) or the rod position (knee angle channel NaN)
 POSITION_OPTIONS = ("knee", "rod")
 #: seated (thesis rig): hip flexed 90 deg, knee bent 90 deg, ankle neutral
-SEATED_POSTURE_RAD = (math.pi / 2, -math.pi / 2, 0.0)
+SEATED_POSTURE_RAD = (SEATED_HIP_RAD, -math.pi / 2, SEATED_ANKLE_RAD)
 
 
 def _fail(key: str, value: object, why: str) -> ConfigError:
