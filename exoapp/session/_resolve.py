@@ -225,6 +225,19 @@ def reset_discovery_cache() -> None:
     _DISCOVERY.clear()
 
 
+#: the floor of the default knee velocity limit (rad/s; docs/protocols.md "The velocity limit")
+MIN_DEFAULT_KNEE_VELOCITY_RAD_S = 3.0
+
+
+def default_knee_velocity_limit(fastest_rad_s: float) -> float:
+    """The supervisor's knee velocity limit when ``[limits]`` does not set it: twice the
+    fastest set, at least :data:`MIN_DEFAULT_KNEE_VELOCITY_RAD_S`. It is a runaway check,
+    not a speed check: the unloaded phases move the leg at up to ~1 rad/s, a person
+    extends at up to 3 rad/s when a load drops, and the velocity read from a 120 Hz
+    tracker scatters by +-0.5 rad/s; twice a slow set (0.7-1.2 rad/s) faulted on those."""
+    return max(MIN_DEFAULT_KNEE_VELOCITY_RAD_S, 2.0 * fastest_rad_s)
+
+
 def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     from exoapp.session.protocol import LimitsSpec
 
@@ -245,8 +258,8 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
             sup.pressure_Pa else ""
         raise r.fail("limits.max_pressure_Pa", f"below the supply {sup.pressure_Pa:g} Pa: "
                      f"every chamber fill would trip the supervisor{hint}", p)
-    v = r.number(t, "max_knee_velocity_rad_s", "limits", 2.0 * fastest_rad_s, lo=0.0,
-                 lo_open=True, hi=4 * math.pi, unit="rad/s")
+    v = r.number(t, "max_knee_velocity_rad_s", "limits", default_knee_velocity_limit(
+        fastest_rad_s), lo=0.0, lo_open=True, hi=4 * math.pi, unit="rad/s")
     if v < fastest_rad_s:
         raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
                      f"{fastest_rad_s:.4g} rad/s", v)

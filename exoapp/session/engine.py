@@ -9,7 +9,10 @@ never sees the valves: every command still goes through the safety supervisor.
 
 What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
 
-* ``DITHER``: zero force (the controller's dither keeps the rod from sticking).
+* ``DITHER``: no force on a still leg, the hold's damping on a moving one (``-D xdot``;
+  the controller's dither keeps the rod from sticking). At plain zero force the unloaded
+  leg swung up (seal stick-slip, the chamber feedforward, a barely damped 2 Hz hold of the
+  subject): 1.4 rad/s after the default 1 s of dither, 4 rad/s after 3 s.
 * ``WAIT_EMG``: the machine holds the leg where it is while the subject engages the target
   muscle: the start load (the force that gives the set's desired muscle force at the start
   posture) ramped in over ``engage_ramp_s``, plus an impedance about the rod position at
@@ -377,13 +380,16 @@ class SessionEngine:
                                                                 / (0.5 * self.unload_s))
             self.F_des = self._hold_force(self._F_enter * max(0.0, fade))
             return self.F_des
+        if st is State.DITHER:     # the hold's damping only: its rest point is the leg
+            self.F_des = self._hold_force(0.0, spring=False)
+            return self.F_des
         self.F_des = 0.0
         return 0.0
 
-    def _hold_force(self, feedforward_N: float) -> float:
+    def _hold_force(self, feedforward_N: float, spring: bool = True) -> float:
         """Feedforward plus the hold impedance about ``_x_hold``, within the force limit."""
         x, v = self._xf, self._xv
-        if not math.isfinite(self._x_hold):
+        if not math.isfinite(self._x_hold) or not spring:
             self._x_hold = x
         F = feedforward_N + self.hold_k * (self._x_hold - x) \
             - self.hold_d * (v if math.isfinite(v) else 0.0)

@@ -36,11 +36,13 @@ knee muscle torque constant at the value that gives the profile's force at
 ``indirect_reference_rad``. ``rest_s`` is the rest *after* each set. ``[limits]`` default
 to the device's and may only be lower: force <= ``limits.max_force_N``, pressure <= its
 ``max_pressure_Pa`` (and >= the supply, else every fill would trip the supervisor); the
-velocity limit defaults to twice the fastest set. Ranges of motion must lie in the model's
-and the device's knee range and in the profile's own range of motion; set velocities at or
-below the profile's ``max_velocity_rad_s``. With ``check_feasibility`` each set's profile
-also passes :func:`exoapp.profile.check.check_profile` on this model, subject and device
-(with the protocol's force limit). Every error is one line naming the file, the dotted key
+velocity limit defaults to twice the fastest set, at least 3 rad/s
+(:func:`exoapp.session._resolve.default_knee_velocity_limit`). Ranges of motion must lie in
+the model's and the device's knee range and in the profile's own range of motion; set
+velocities at or below the profile's ``max_velocity_rad_s``. With ``check_feasibility``
+each set's profile also passes :func:`exoapp.profile.check.check_profile` on this model,
+subject and device (with the protocol's force limit) at the session's seated posture.
+Every error is one line naming the file, the dotted key
 (``sets[2].parameters.base_N``) and the value.
 """
 

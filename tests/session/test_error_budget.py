@@ -60,12 +60,14 @@ def test_what_if_ideal_actuator_and_rod_encoder(tmp_path):
 
 def test_inertia_oracle_through_the_real_cylinder_is_planned_and_costs_accuracy():
     """Without --ideal-actuator the oracle's inertia torque goes into the plan for the real
-    cylinder (README "Known limits": it destabilizes the leg-cylinder loop)."""
+    cylinder (README "Known limits": it destabilizes the leg-cylinder loop). Two
+    repetitions: the first stroke starts at the range's start, inside the scored range, and
+    its start transient alone weighed as much as the oracle's cost in one."""
     from exoapp.session.protocol import load_protocol
 
     mod = _module()
     p = load_protocol("thesis_table4")
-    base = mod._run_set(p, 2, reps=1, seed=0)
-    r = mod._run_set(p, 2, reps=1, seed=0, oracle=0.8)
+    base = mod._run_set(p, 2, reps=2, seed=0)
+    r = mod._run_set(p, 2, reps=2, seed=0, oracle=0.8)
     assert r["n"] > 0 and base["outcome"] == "completed"
     assert r["outcome"] != "completed" or r["rms_error_pct"] > 1.5 * base["rms_error_pct"]
