@@ -150,7 +150,8 @@ def register(sub) -> None:
     new.add_argument("--muscle", default="rectus_femoris", help="target muscle")
     new.add_argument("--python", action="store_true", help="a Python profile, not TOML")
     new.add_argument("--dir", default=".", help="where to write it (default: here)")
-    new.add_argument("--force", action="store_true", help="overwrite an existing file")
+    new.add_argument("--force", action="store_true",
+                     help="overwrite an existing file; take a shipped profile's name")
     new.set_defaults(func=_new)
 
 
@@ -323,7 +324,7 @@ def _preview(args) -> int:
 def _new(args) -> int:
     import re
 
-    from exoapp.profile.registry import default_muscle_names, load_profile_file
+    from exoapp.profile.registry import default_muscle_names, load_profile_file, shipped_profiles
 
     if not re.match(r"^[A-Za-z][A-Za-z0-9_]*$", args.name):
         raise InputError(f"profile name '{args.name}': use letters, digits and _ "
@@ -334,6 +335,12 @@ def _new(args) -> int:
     path = Path(args.dir) / f"{args.name}{'.py' if args.python else '.toml'}"
     if path.exists() and not args.force:
         raise InputError(f"{path} exists (use --force to overwrite)")
+    shipped = shipped_profiles().get(args.name)
+    if shipped and not args.force:
+        raise InputError(f"profile name '{args.name}' is taken by the shipped profile "
+                         f"{shipped}: one of the same name in --profile-dir, "
+                         f"EXOAPP_PROFILE_PATH or a protocol's profile_dirs is found first and "
+                         f"runs instead of it; choose another name (or --force)")
     cls = "".join(w.capitalize() for w in args.name.split("_")) + "Profile"
     text = (_PY_TEMPLATE if args.python else _TOML_TEMPLATE).format(
         name=args.name, muscle=args.muscle, cls=cls)

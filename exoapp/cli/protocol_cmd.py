@@ -81,6 +81,6 @@ def _check(args) -> int:
               f"{a:+.3f} .. {b:+.3f}  {s.knee_velocity_rad_s:5.2f}  {s.rest_s:6.1f}  {par}")
     print(f"  {len(p.sets)} set(s), {p.total_repetitions} repetitions; up to about "
           f"{expected_duration_s(p) / 60:.1f} min of session time a subject")
-    for n in p.notes:
-        print(f"  note: {n}")
+    for n in p.notes:       # a shadowed profile name is a warning (one line)
+        print(f"  {n}" if n.startswith("warning: ") else f"  note: {n}")
     return 0

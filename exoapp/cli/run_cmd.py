@@ -54,6 +54,9 @@ def run(args) -> int:
         raise InputError("--with-nominal needs --perturb SD > 0 (the nominal twins of "
                          "perturbed subjects)")
     proto = load_protocol(args.protocol)          # one-line errors before anything runs
+    for n in proto.notes:       # a set's profile name shadowed by another: said, one line
+        if n.startswith("warning: "):
+            print(f"exoapp: {n}", file=sys.stderr)
     out = Path(args.out) if args.out else Path(proto.recording.directory) / (
         _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{proto.name}")
     old = _sessions_in(out)

@@ -43,12 +43,17 @@ from exoapp.errors import ExoError, InputError, ProfileError
 from exoapp.profile.api import Profile
 
 __all__ = ["ENV_VAR", "ENTRY_POINT_GROUP", "ProfileEntry", "LoadProblem", "Discovery",
-           "shipped_profile_dir", "profile_dirs", "check_profile_dirs", "discover",
-           "load_profile",
+           "shipped_profile_dir", "shipped_profiles", "profile_dirs", "check_profile_dirs",
+           "discover", "load_profile", "NOT_FOUND_HINT",
            "load_profile_file", "default_muscle_names"]
 
 ENV_VAR = "EXOAPP_PROFILE_PATH"
 ENTRY_POINT_GROUP = "exoapp.profiles"
+#: what an "unknown profile" error adds: where a name is looked up
+NOT_FOUND_HINT = (f"by name, profiles are found in the exoapp checkout's profiles/ and in "
+                  f"the directories of --profile-dir, {ENV_VAR} or a protocol's "
+                  f"profile_dirs (else give the file's path)")
+_SHADOWED = "profile '{}' ignored: the name is taken by "
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,12 @@ class Discovery:
     def names(self) -> tuple[str, ...]:
         return tuple(e.name for e in self.entries)
 
+    def shadowed(self, name: str) -> tuple[str, ...]:
+        """Where other profiles named ``name`` were found and ignored (the first one found
+        took the name): files or entry points, in search order."""
+        tag = _SHADOWED.format(name)
+        return tuple(p.origin for p in self.problems if p.message.startswith(tag))
+
     def get(self, name: str) -> Profile:
         for e in self.entries:
             if e.name == name:
@@ -96,7 +107,7 @@ class Discovery:
         close = difflib.get_close_matches(name, self.names(), 1)
         hint = f"did you mean '{close[0]}'? " if close else ""
         raise ProfileError(f"unknown profile '{name}' ({hint}known: "
-                           f"{', '.join(self.names()) or 'none'})")
+                           f"{', '.join(self.names()) or 'none'}); {NOT_FOUND_HINT}")
 
 
 @lru_cache(maxsize=1)
@@ -115,6 +126,23 @@ def shipped_profile_dir() -> Path | None:
 
     d = Path(exoapp.__file__).resolve().parent.parent / "profiles"
     return d if d.is_dir() else None
+
+
+def shipped_profiles() -> dict[str, str]:
+    """Name -> file of every profile in the checkout's ``profiles/`` (the shipped ones; a
+    file that does not load is left out)."""
+    d = shipped_profile_dir()
+    out: dict[str, str] = {}
+    if d is None:
+        return out
+    for f in sorted(d.iterdir()):
+        if f.suffix in (".toml", ".py") and not f.name.startswith(("_", ".")) and f.is_file():
+            try:
+                for prof in load_profile_file(f):
+                    out.setdefault(prof.name, str(f))
+            except ExoError:
+                continue
+    return out
 
 
 def profile_dirs(extra: Iterable[str | Path] = ()) -> list[tuple[Path, str]]:
@@ -171,8 +199,8 @@ def discover(extra_dirs: Iterable[str | Path] = (), *, entry_points: bool = True
                                             f"muscle '{bad[0]}' (known: {', '.join(known)})"))
                 continue
             if prof.name in taken:
-                problems.append(LoadProblem(prof.origin, f"profile '{prof.name}' ignored: "
-                                            f"the name is taken by {taken[prof.name]}"))
+                problems.append(LoadProblem(prof.origin, _SHADOWED.format(prof.name)
+                                            + taken[prof.name]))
                 continue
             taken[prof.name] = prof.origin
             entries.append(ProfileEntry(prof.name, prof.kind, prof.origin, found_by, prof))

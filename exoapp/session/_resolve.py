@@ -199,7 +199,7 @@ def _check_pi_gains(params) -> None:
 
 
 def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
-    from exoapp.profile.registry import check_profile_dirs, discover, load_profile
+    from exoapp.profile.registry import check_profile_dirs, load_profile
 
     p = _as_path(Path(r.source).parent, ref)
     if p is None:   # looked up by name: a bad EXOAPP_PROFILE_PATH entry is the user's
@@ -207,14 +207,42 @@ def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
     try:
         if p is not None:
             return load_profile(p, muscle_names=mdl.names)
-        # the search path is the protocol's folders and the environment's (registry.py)
-        at = (dirs, os.environ.get(PROFILE_PATH_VAR, ""), mdl.names)
-        cache = _DISCOVERY.get(at)
-        if cache is None:
-            cache = _DISCOVERY[at] = discover(dirs, muscle_names=mdl.names)
-        return cache.get(ref)
+        return _discovery(dirs, mdl).get(ref)
     except ExoError as e:
         raise r.nested(key, e, ref) from e
+
+
+def _discovery(dirs: tuple[str, ...], mdl):
+    """The profiles found by name: the protocol's folders, the environment's and the
+    shipped ones (registry.py), cached per search path."""
+    from exoapp.profile.registry import discover
+
+    at = (dirs, os.environ.get(PROFILE_PATH_VAR, ""), mdl.names)
+    cache = _DISCOVERY.get(at)
+    if cache is None:
+        cache = _DISCOVERY[at] = discover(dirs, muscle_names=mdl.names)
+    return cache
+
+
+def shadow_warnings(base: Path, sets, dirs: tuple[str, ...], mdl) -> list[str]:
+    """One ``warning: ...`` line per profile name a set looks up whose name another profile
+    has too (the first one found is used, the others are ignored): which file is used,
+    which are shadowed. ``sets``: (SetSpec, its ``profile`` as written) pairs."""
+    out: list[str] = []
+    seen: set[str] = set()
+    for s, ref in sets:
+        if not isinstance(ref, str) or _as_path(base, ref) is not None or ref in seen:
+            continue
+        seen.add(ref)
+        disc = _discovery(dirs, mdl)
+        others = disc.shadowed(ref)
+        if others:
+            how = next((e.found_by for e in disc.entries if e.name == ref), "")
+            how = {"--profile-dir": "the protocol's profile_dirs"}.get(how, how)
+            out.append(f"warning: profile '{ref}' (sets[{s.index}]) is {s.profile_origin}"
+                       f"{f' ({how})' if how else ''}; it shadows {', '.join(others)} of the "
+                       f"same name (the first found is used)")
+    return out
 
 
 _DISCOVERY: dict = {}

@@ -274,6 +274,8 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
     controller = R.controller(r, data, device_ref)
     sets = tuple(_set(r, t, i, R, dirs, model, device, muscle, rng, vel, emg, rest)
                  for i, t in enumerate(_set_tables(r, data)))
+    notes += R.shadow_warnings(base, [(s, t.get("profile")) for s, t in
+                                      zip(sets, _set_tables(r, data))], dirs, model)
     limits = R.limits(r, data, device, max(s.knee_velocity_rad_s for s in sets))
     if stiction is not None and stiction > limits.max_force_N:
         raise r.fail("calibration", f"stiction {stiction:g} N in {cal_path} exceeds "
