@@ -35,15 +35,14 @@ def _list(args) -> int:
 
 
 def _check(args) -> int:
+    from exoapp.session.preflight import backend_preflight
     from exoapp.session.protocol import protocol_to_dict
     from exoapp.session.run import expected_duration_s
     from exoapp.tui.link import load_console_protocol   # the file with a --backend override
 
     p = load_console_protocol(args.protocol, backend=args.backend)
-    if p.backend != "sim":      # its driver is there (nothing is opened)
-        from exoapp.io.registry import backend_class
-
-        backend_class(p.backend)()
+    # what the session needs from the backend (driver, options, EMG, MVC): opens nothing
+    backend_lines = backend_preflight(p)
     if args.json:
         print_json(protocol_to_dict(p))
         return 0
@@ -53,6 +52,8 @@ def _check(args) -> int:
     print(f"  {p.description}" if p.description else "  (no description)")
     print(f"  subject {p.subject}, model {p.model}, device {p.device_name}, backend "
           f"{p.backend}" + (f", calibration {p.calibration}" if p.calibration else ""))
+    for line in backend_lines:
+        print(f"  {line}")
     print(f"  target muscle {p.target_muscle}; joints {', '.join(p.constrained_joints)}; "
           f"range {lo:.4f} .. {hi:.4f} rad ({math.degrees(lo):.1f} .. "
           f"{math.degrees(hi):.1f} deg) at {p.knee_velocity_rad_s:g} rad/s")

@@ -81,6 +81,13 @@ class Backend:
         self._state = BusState.CONFIGURED
         return self
 
+    def check_config(self, config: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+        """Validate ``config`` as :meth:`configure` would, opening nothing (no bus, no
+        device): what a protocol check can tell before a session. Returns what it found,
+        ``{"emg_muscles": (...), "checked": "...", "not_checked": "..."}``, or None if this
+        backend cannot tell anything before it opens (the default)."""
+        return None
+
     def activate(self) -> None:
         """Start commanding: the safe command is written first."""
         if self._state is BusState.ACTIVE:

@@ -66,6 +66,11 @@ class CanBackend(Backend):
         self.health: collections.Counter = collections.Counter()
 
     # ------------------------------------------------------------------ configure
+    def check_config(self, config=None) -> dict[str, Any]:
+        from exoapp.io.can_config import check_config   # opens no bus
+
+        return check_config(dict(config or {}))
+
     def _configure(self, config: dict[str, Any]) -> None:
         from exoapp.io.can_config import check_options, load_timing, open_bus
         from exoapp.io.can_protocol import AliveCounter, SensorAssembler, load_protocol

@@ -18,7 +18,8 @@ from exoapp.errors import BackendUnavailable, ConfigError
 from exoapp.io.hwfile import Table
 
 __all__ = ["INSTALL_HINT", "BACKEND_KEYS", "TIMING_KEYS", "CanTiming", "check_options",
-           "install_hint", "load_timing", "open_bus"]
+           "install_hint", "load_timing", "bus_config", "bus_label", "check_config",
+           "open_bus"]
 
 INSTALL_HINT = ("install python-can (pip install 'exoapp[can]', or 'python-can>=4.4') and "
                 "the driver of your CAN adapter")
@@ -96,15 +97,16 @@ def load_timing(root: Table, overrides: Any) -> CanTiming:
     return t
 
 
-def open_bus(bt: Table, config: Mapping[str, Any]):
-    """(bus, owned, label) for the hardware file's ``[bus]`` table ``bt`` and the backend
-    options ``config``: a ready ``can.BusABC`` given as ``bus`` is used as is (not owned:
-    the backend does not shut it down), otherwise a new bus is opened (owned)."""
+def bus_config(bt: Table, config: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The python-can configuration the bus would be opened with: the hardware file's
+    ``[bus]`` table ``bt`` under the backend's ``bus`` option over python-can's own
+    configuration; None for a ready ``can.BusABC``. Opens nothing; a configuration that
+    names no usable interface is :class:`BackendUnavailable`."""
     import can
 
     given = config.get("bus")
     if isinstance(given, can.BusABC):
-        return given, False, f"bus {given.channel_info!r}"
+        return None
     if given is not None and not isinstance(given, Mapping):
         raise ConfigError("must be a mapping of python-can options or a can.BusABC",
                           key="backend.bus", value=given)
@@ -118,7 +120,44 @@ def open_bus(bt: Table, config: Mapping[str, Any]):
             f"bus.interface and bus.channel in {bt.file} or in the backend options, or "
             f"python-can's configuration (~/.canrc, CAN_INTERFACE/CAN_CHANNEL); "
             f"{install_hint(e)}") from e
-    label = f"interface {cfg.get('interface')!r} channel {cfg.get('channel')!r}"
+    return cfg
+
+
+def check_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``can`` backend's configure checks without the bus (``Backend.check_config``):
+    the options, the hardware file (protocol, EMG channels, timing) and the python-can
+    configuration the bus would be opened with (its interface must exist; nothing opens)."""
+    from exoapp.io.can_protocol import load_protocol
+
+    check_options(config)
+    protocol, root = load_protocol(config.get("hardware", "exo_box_can"))
+    root.only(("name", "description", "bus", "timing", "protocol"))
+    load_timing(root, config.get("timing"))
+    if config.get("lockstep_box") is not None:
+        where = "the in-process box given as lockstep_box"
+    else:
+        cfg = bus_config(root.table("bus", required=False), config)
+        where = "the given bus" if cfg is None else bus_label(cfg)
+    return {"emg_muscles": tuple(protocol.emg_muscles),
+            "checked": f"options, hardware file {root.file}, bus {where}",
+            "not_checked": "the adapter and the actuator box (the bus is not opened)"}
+
+
+def bus_label(cfg: Mapping[str, Any]) -> str:
+    return f"interface {cfg.get('interface')!r} channel {cfg.get('channel')!r}"
+
+
+def open_bus(bt: Table, config: Mapping[str, Any]):
+    """(bus, owned, label) for the hardware file's ``[bus]`` table ``bt`` and the backend
+    options ``config``: a ready ``can.BusABC`` given as ``bus`` is used as is (not owned:
+    the backend does not shut it down), otherwise a new bus is opened (owned)."""
+    import can
+
+    cfg = bus_config(bt, config)
+    if cfg is None:
+        given = config["bus"]
+        return given, False, f"bus {given.channel_info!r}"
+    label = bus_label(cfg)
     try:
         bus = can.Bus(**cfg)
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as e:

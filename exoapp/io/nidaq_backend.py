@@ -150,13 +150,15 @@ class NidaqBackend(Backend):
                                      f"({e}); {INSTALL_HINT}") from e
 
     # ------------------------------------------------------------------ configure
-    def _configure(self, config: dict[str, Any]) -> None:
-        from exoapp.io.nidaq_config import load_nidaq_rig
+    def check_config(self, config=None) -> dict[str, Any]:
+        from exoapp.io.nidaq_config import check_config   # creates no task
 
-        for k in config:
-            if k not in _KEYS:
-                raise ConfigError(f"unknown nidaq backend option (known: {', '.join(_KEYS)})",
-                                  key=f"backend.{k}", value=config[k])
+        return check_config(dict(config or {}), _KEYS)
+
+    def _configure(self, config: dict[str, Any]) -> None:
+        from exoapp.io.nidaq_config import check_keys, load_nidaq_rig
+
+        check_keys(config, _KEYS)
         if self._ao is not None:
             self._close()
         self.rig = load_nidaq_rig(config.get("hardware", "thesis_rig_nidaq"),

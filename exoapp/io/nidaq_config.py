@@ -204,3 +204,22 @@ def load_nidaq_rig(path, overrides: dict[str, Any] | None = None) -> NidaqRig:
         watchdog_timeout_s=wd.float("timeout_s", 0.05, lo=0.0, lo_open=True),
         idle_output=wd.str("idle_output", "zero_volts", choices=("zero_volts", "off")),
         inputs=tuple(inputs), outputs=tuple(outputs))
+
+
+def check_keys(config: dict[str, Any], keys) -> None:
+    """Refuse a ``nidaq`` backend option that is not one of ``keys``."""
+    for k in config:
+        if k not in keys:
+            raise ConfigError(f"unknown nidaq backend option (known: {', '.join(keys)})",
+                              key=f"backend.{k}", value=config[k])
+
+
+def check_config(config: dict[str, Any], keys) -> dict[str, Any]:
+    """The ``nidaq`` backend's configure checks without the DAQ (``Backend.check_config``):
+    its options ``keys`` and hardware file, with the ``daq``/``watchdog`` overrides."""
+    check_keys(config, keys)
+    rig = load_nidaq_rig(config.get("hardware", "thesis_rig_nidaq"),
+                         {k: config.get(k) for k in ("daq", "watchdog")})
+    return {"emg_muscles": tuple(rig.emg_muscles),
+            "checked": f"options, hardware file {rig.file}",
+            "not_checked": "the DAQ device and its channels (no task is created)"}
