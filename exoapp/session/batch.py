@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.errors import ExoError, InputError
+from exoapp.session.flags import SharedFlag
 from exoapp.session.batch_signals import (
     STOP_SIGNALS,
     BatchTerminated,
@@ -263,7 +264,7 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     # one subject's time instead of 2x with a pool of 2
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
     q = ctx.Queue(maxsize=1000)
-    stop = ctx.Event()
+    stop = SharedFlag(ctx)       # lock-free: a signal inside is_set() hung the batch (flags.py)
     bars = _Bars(subs, p, show_progress)
     pool, futs = None, []
     try:

@@ -29,6 +29,7 @@ import numpy as np
 
 from exoapp.control.safety import cause_code
 from exoapp.session.codes import State
+from exoapp.session.flags import SharedFlag, SharedText
 
 __all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
            "ESTOP_REASON", "run_child", "split_trigger", "calibration_abort"]
@@ -223,8 +224,8 @@ class SessionProcess:
         ctx = mp.get_context("spawn")
         self.ring = SharedRing(ring_capacity, len(TELEMETRY_FIELDS))
         self.inbox = ctx.Queue()
-        self.estop_flag = ctx.Event()
-        self.stop_request = ctx.Array("c", 256)   # a stop's reason (stiction test), b"": none
+        self.estop_flag = SharedFlag(ctx)         # lock-free: read every tick (flags.py)
+        self.stop_request = SharedText(ctx)       # a stop's reason (stiction test), b"": none
         self._parent, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_child, name="exoapp-session", daemon=True,
                                  args=(spec, self.ring.name, ring_capacity, self.inbox,
@@ -321,7 +322,7 @@ class SessionProcess:
             why = reason or "operator"
             # read every tick by the stiction test (no inbox there), by the loop from the
             # inbox
-            self.stop_request.value = why.encode("utf-8", "replace")[:255]
+            self.stop_request.put(why)
             self.send(f"abort:{why}")
             self._proc.join(timeout)
         if self._proc.is_alive():

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.session.codes import State
+from exoapp.session.flags import SharedFlag, SharedText
 from exoapp.session.process import (
     ESTOP_REASON,
     TELEMETRY_FIELDS,
@@ -248,8 +249,8 @@ class ConsoleSession(SessionProcess):
         self.ring = SharedRing(ring_capacity, len(TELEMETRY_FIELDS))
         self.inbox = ctx.Queue()
         self.outbox = ctx.Queue()
-        self.estop_flag = ctx.Event()
-        self.stop_request = ctx.Array("c", 256)
+        self.estop_flag = SharedFlag(ctx)
+        self.stop_request = SharedText(ctx)
         self._parent, child = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_console_child, name="exoapp-console-session",
                                  daemon=True,
