@@ -67,9 +67,14 @@ class ForceBank:
     def lookup(self, knee: float, knee_velocity: float, mode: str = "nearest") -> float:
         """Cylinder force (N) at a knee angle and velocity."""
         v = self.velocities_rad_s
-        if mode == "nearest":
-            i = min(range(len(v)), key=lambda k: abs(v[k] - knee_velocity))
-            return self._poly(i, knee)
+        if mode == "nearest":           # ties to the lower velocity; bisect: per tick
+            if knee_velocity <= v[0]:
+                return self._poly(0, knee)
+            if knee_velocity >= v[-1]:
+                return self._poly(len(v) - 1, knee)
+            j = bisect.bisect_right(v, knee_velocity)
+            near = j - 1 if knee_velocity - v[j - 1] <= v[j] - knee_velocity else j
+            return self._poly(near, knee)
         if mode != "interp":
             raise InputError(f"bank lookup mode '{mode}': use 'nearest' or 'interp'")
         if knee_velocity <= v[0]:

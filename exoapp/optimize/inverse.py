@@ -38,7 +38,7 @@ import numpy as np
 from exoapp.errors import InputError
 from exoapp.model.muscles import JOINT_INDEX, JOINTS, MuscleModel
 from exoapp.optimize.inverse_multi import solve_multi
-from exoapp.optimize.static_opt import StaticOptimizer, _newton
+from exoapp.optimize.static_opt import StaticOptimizer, _newton, so_single_joint
 
 OK = "ok"
 UNATTAINABLE = "unattainable"
@@ -181,8 +181,6 @@ class InverseSolver:
         constrained joint): the forward static optimization, exact (dual) form, in plain
         Python (per tick in indirect mode); a torque beyond the muscles' capacity saturates
         every muscle that can produce its sign."""
-        from exoapp.optimize.static_opt import so_single_joint
-
         theta = q[self.act]
         arms = [0.0] * len(self._fmax)
         for i, fn in self._row_entries:

@@ -14,13 +14,14 @@ time. With ``inverse_method = "bank"`` a session does the same:
   set's knee velocity up to the protocol's knee velocity limit (the supervisor faults
   beyond it) in both directions, at most 41 velocities (coarser steps beyond that).
 * Per tick in TRACK the planner takes the cylinder force from the bank (``[bank] lookup``:
-  ``"nearest"`` velocity, the thesis, or ``"interp"``) at the knee estimate, held within the
-  set's range of motion (a 4th-order fit is not extrapolated), instead of the exact inverse;
+  ``"nearest"`` velocity, the thesis, or ``"interp"``) at the knee estimate inside the set's
+  range of motion (outside it the tick is solved exactly: a 4th-order fit is not
+  extrapolated), instead of the exact inverse;
   the profile's desired force, the supervisor and the recording are unchanged, and the
   model-predicted muscle forces are the forward static optimization's for the force
   commanded. Where the way back's rate limit (planner.py) lowers the target force below
   the profile's, the bank has no entry: that tick is solved by the exact inverse (counted
-  in the manifest's ``rate_limited_ticks``; scaling the bank's muscle torque instead
+  with the ticks outside the range in the manifest's ``exact_ticks``; scaling the bank's muscle torque instead
   missed by 24 N of cylinder force where the vasti saturate). The start load of the EMG
   wait (one solve at the transition) is exact in both methods.
 * Accuracy: each bank's ``lookup_error_N`` bounds the difference between its lookup and the
@@ -33,7 +34,8 @@ time. With ``inverse_method = "bank"`` a session does the same:
   time the steady repetition's (:func:`exoapp.profile.bridge.state_at`).
 
 Refused at validation (:func:`check`): indirect sets (no inverse per tick to bank: the knee
-muscle torque is held), profiles that change across repetitions or sets or whose
+muscle torque is held), profiles that depend on the repetition, set, ``t`` or
+``direction`` (the bank's states do not carry them as a session does) or whose
 dependencies are unknown (a Python profile that does not declare ``uses()``), constrained
 joints other than the knee, and a velocity grid that does not cover every set's velocity in
 both directions.
@@ -46,6 +48,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from exoapp.optimize.bank import POLY_ORDER
 from exoapp.session.codes import Mode
 
 __all__ = ["BankSpec", "SetBank", "check", "velocity_grid", "session_banks",
@@ -78,15 +81,20 @@ class SetBank:
     posture: tuple[float, float]
     digest: str
 
-    def force(self, knee: float, knee_v: float) -> float:
-        """Cylinder force (N) at the knee (held within the bank's range) and velocity."""
+    def covers(self, knee: float) -> bool:
+        """The knee is inside the bank's range (outside it the planner solves exactly:
+        the bank's end value there is not the physics at the real knee)."""
         lo, hi = self.bank.knee_range_rad
-        return self.bank.lookup(min(max(knee, lo), hi), knee_v, self.lookup)
+        return lo <= knee <= hi
+
+    def force(self, knee: float, knee_v: float) -> float:
+        """Cylinder force (N) at a knee inside the bank's range and a velocity."""
+        return self.bank.lookup(knee, knee_v, self.lookup)
 
     def record(self) -> dict:
         """What the manifest says of this bank: its parameters, accuracy, digest and the
         bank itself (``exoapp-force-bank/1``, as ``exoapp bank show`` reads it)."""
-        return {"digest": self.digest, "lookup": self.lookup, "poly_order": 4,
+        return {"digest": self.digest, "lookup": self.lookup, "poly_order": POLY_ORDER,
                 "fit_points": FIT_POINTS, "hip_rad": self.posture[0],
                 "ankle_rad": self.posture[1], "constrained_joints": ["knee"],
                 "knee_range_rad": list(self.bank.knee_range_rad),
@@ -125,10 +133,11 @@ def check(r, data: dict, method: str, sets, limits, joints) -> BankSpec | None:
                          "depends on (a Python profile without uses()): a force bank is a "
                          "table over knee angle and velocity and could drop a dependence on "
                          "the repetition or set; use inverse_method = 'exact'", s.profile)
-        if uses & {"rep", "set"}:
-            raise r.fail(f"{key}.profile", f"profile '{s.profile}' changes across "
-                         "repetitions or sets: a force bank is a table over knee angle and "
-                         "velocity only; use inverse_method = 'exact'", s.profile)
+        if uses & {"rep", "set", "t", "direction"}:
+            raise r.fail(f"{key}.profile", f"profile '{s.profile}' depends on "
+                         f"{', '.join(sorted(uses & {'rep', 'set', 't', 'direction'}))}: a "
+                         "force bank is a table over knee angle and velocity only; use "
+                         "inverse_method = 'exact'", s.profile)
     lookup = r.string(t, "lookup", "bank", "nearest", choices=LOOKUPS)
     return BankSpec(_velocities(r, t, sets, limits), lookup)
 
@@ -248,5 +257,5 @@ def manifest_record(p, banks: dict, planner=None) -> dict:
     if banks:
         rec["banks"] = [{"set": i + 1, **banks[i].record()} for i in sorted(banks)]
         if planner is not None:
-            rec["rate_limited_ticks"] = int(planner.bank_limited_ticks)
+            rec["exact_ticks"] = int(planner.bank_limited_ticks)
     return rec

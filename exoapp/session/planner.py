@@ -24,10 +24,11 @@ Owned here (the session engine calls it; docs/conventions.md has the signs):
   coming back). The plan's desired force stays the profile's (what is
   recorded and reported); the planned and predicted force is the limited one.
 * The force bank (``inverse_method = "bank"``, :mod:`exoapp.session._bank`): direct mode
-  takes the cylinder force from the set's bank at the knee (held within the set's range)
-  and velocity instead of the exact inverse; the predicted muscle forces are the forward
-  static optimization's for that force. A tick whose target the way back's limit lowered
-  is solved exactly (the bank holds the profile's force only; ``bank_limited_ticks``).
+  takes the cylinder force from the set's bank at the knee and velocity instead of the
+  exact inverse; the predicted muscle forces are the forward static optimization's for
+  that force. A tick whose target the way back's limit lowered, or whose knee is outside
+  the set's range, is solved exactly (the bank holds the profile's force over the range
+  only; ``bank_limited_ticks``).
 * A declarative profile of the knee angle alone is evaluated at ``TABLE_POINTS`` angles when
   the planner is built and interpolated linearly per tick (exact for the constant and linear
   Table 4 sets; 80 ms of evaluation would be an overrun inside a tick); any other profile
@@ -133,12 +134,12 @@ class ForcePlanner:
         else:
             f_plan = f_a if now_s is None else self._limit(cs, f_a, now_s, direction)
             bank = self.banks.get(cs.index)
-            if bank is not None and not f_plan < f_a:
+            if bank is not None and not f_plan < f_a and bank.covers(kp):
                 force = bank.force(kp, v)
                 tau = self.link.torque_from_force(kp, force)
                 preds = self.inv.forces_for_torque(q, -p_act - tau)
                 return Plan(force, tau, f_d, preds[self.j], preds)
-            if bank is not None:      # a target the bank does not hold: solved exactly
+            if bank is not None:      # a target or knee the bank does not hold: exact
                 self.bank_limited_ticks += 1
             tau, preds = self.inv.tick_forces(self.j, f_plan, q, p_act)
         return Plan(self.link.force_from_torque(kp, tau), tau, f_d, preds[self.j], preds)

@@ -144,7 +144,7 @@ def test_the_manifest_says_bank_and_records_each_bank(sessions):
     p, s = sessions["bank"]
     assert s.manifest["protocol"]["inverse_method"] == "bank"
     inv = s.manifest["inverse"]
-    assert inv["method"] == "bank" and isinstance(inv["rate_limited_ticks"], int)
+    assert inv["method"] == "bank" and isinstance(inv["exact_ticks"], int)
     assert [b["set"] for b in inv["banks"]] == [1, 2]
     for b, cs in zip(inv["banks"], p.sets):
         assert b["digest"] == digest_of(b["bank"])
@@ -187,7 +187,7 @@ def test_bank_forces_differ_from_exact_within_the_documented_accuracy(sessions, 
     assert np.array_equal(s.column("predicted_muscle_force_N")[idx], r[:, 4])
     limited = r[:, 5] == 1
     _prediction_is_the_models(p, s, idx[~limited & (r[:, 7] == 1)])
-    assert bank_pl.bank_limited_ticks == s.manifest["inverse"]["rate_limited_ticks"]
+    assert bank_pl.bank_limited_ticks == s.manifest["inverse"]["exact_ticks"]
     lines = []
     for k, sb in banks.items():
         m = (r[:, 1] == k) & ~limited & (r[:, 7] == 1)
@@ -254,6 +254,10 @@ def test_target_muscle_force_error_of_a_bank_session_is_reported(sessions, capsy
      "", "sets[1].mode", "indirect", ("no indirect mode", "exact")),
     ('[[sets]]\nprofile = "example_pyramid"\nmode = "direct"\n', "", "sets[0].profile",
      "example_pyramid", ("does not declare", "uses()")),
+    # the bank's states take the direction from the velocity's sign and t from the range:
+    # not what the session gives such a profile
+    ('[[sets]]\nprofile = "example_eccentric"\nmode = "direct"\n', "", "sets[0].profile",
+     "example_eccentric", ("depends on direction", "exact")),
     (SETS, 'constrained_joints = ["hip", "knee"]', "constrained_joints", "hip",
      ("knee row only",)),
     (SETS, "[bank]\nvelocities_rad_s = [0.0, 0.3]", "bank.velocities_rad_s", "[0.0, 0.3]",
@@ -312,7 +316,16 @@ def test_an_explicit_grid_and_interp_are_used(tmp_path):
     banks, bank_pl, _ = _setup(load_protocol(path))
     sb = banks[0]
     assert sb.bank.velocities_rad_s == (-0.6, 0.0, 0.6) and sb.lookup == "interp"
-    # interpolated between the neighbours; the knee held within the set's range
+    # interpolated between the neighbours
     mid = 0.5 * (sb.bank.lookup(-1.2, 0.0) + sb.bank.lookup(-1.2, 0.6))
     assert sb.force(-1.2, 0.3) == pytest.approx(mid)
-    assert sb.force(-2.0, 0.0) == sb.bank.lookup(-math.pi / 2, 0.0)
+    # outside the set's range the bank holds nothing: the planner solves exactly there (its
+    # end value was up to ~100 N off the physics a few degrees past the end)
+    assert sb.covers(-1.2) and not sb.covers(-2.0) and not sb.covers(-0.7)
+    _, exact_pl = _setup(load_protocol(path))[1:]
+    cs = bank_pl.p.sets[0]
+    for knee in (-2.0, -0.7):
+        n0 = bank_pl.bank_limited_ticks
+        assert bank_pl.plan(cs, knee, 0.3).force_N == exact_pl.plan(cs, knee, 0.3).force_N
+        assert bank_pl.bank_limited_ticks == n0 + 1
+    assert bank_pl.plan(cs, -1.2, 0.3).force_N == pytest.approx(sb.force(-1.2, 0.3))
