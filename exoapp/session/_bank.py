@@ -21,9 +21,9 @@ time. With ``inverse_method = "bank"`` a session does the same:
   model-predicted muscle forces are the forward static optimization's for the force
   commanded. Where the way back's rate limit (planner.py) lowers the target force below
   the profile's, the bank has no entry: that tick is solved by the exact inverse (counted
-  with the ticks outside the range in the manifest's ``exact_ticks``; scaling the bank's muscle torque instead
-  missed by 24 N of cylinder force where the vasti saturate). The start load of the EMG
-  wait (one solve at the transition) is exact in both methods.
+  with the ticks outside the range in the manifest's ``exact_ticks``; scaling the bank's
+  muscle torque instead missed by 24 N of cylinder force where the vasti saturate). The
+  start load of the EMG wait (one solve at the transition) is exact in both methods.
 * Accuracy: each bank's ``lookup_error_N`` bounds the difference between its lookup and the
   exact inverse (the same profile evaluation, at the same knee angle and velocity) over the
   set's range and every velocity within the limit: the worst fit error (4x denser knee
