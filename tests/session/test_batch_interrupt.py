@@ -19,8 +19,22 @@ needs_script = pytest.mark.skipif(not SCRIPT.exists(),
                                   reason="no exoapp console script beside this interpreter")
 
 
+def _long_demo(where: Path) -> Path:
+    """quick_demo with 10 repetitions a set: a batch of it outlasts every signal these tests
+    send, however fast the machine (3 subjects of quick_demo itself ended within 4.5 s on
+    an idle machine, before the test's Ctrl-C: exit 0)."""
+    from exoapp.session.protocol import load_protocol
+
+    text = Path(load_protocol("quick_demo").source).read_text()
+    assert text.count("repetitions = 2") == 2
+    path = where / "long_demo.toml"
+    path.write_text(text.replace("repetitions = 2", "repetitions = 10"))
+    return path
+
+
 def _start(out: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(SCRIPT), "run", "quick_demo", "--subjects", "3", "--out",
+    protocol = _long_demo(out.parent)
+    return subprocess.Popen([str(SCRIPT), "run", str(protocol), "--subjects", "3", "--out",
                              str(out), "--quiet", "--no-report"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
@@ -137,6 +151,7 @@ def test_ctrl_c_at_any_moment_of_a_batch_exits_130_without_a_traceback(tmp_path,
     dropped: a FileNotFoundError traceback after the 'interrupted' line.)"""
     proc = _start(tmp_path / "out")
     time.sleep(delay_s)
+    assert proc.poll() is None, "the batch ended before the Ctrl-C: the test tests nothing"
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
