@@ -86,7 +86,7 @@ class UiHook:
 
     def before(self, t, s, v):
         if self.estop.is_set() and not self.sup.latched:
-            self.sup.trip("external", ESTOP_REASON)
+            self.sup.trip("external", ESTOP_REASON, s.t_s, s.seq, loop_t_s=t)
         self.k += 1
         if self.k % 5 == 0:
             for _ in range(8):

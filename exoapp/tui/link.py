@@ -145,7 +145,7 @@ class _OperatorHook(UiHook):
 
     def before(self, t, s, v):
         if self.estop.is_set() and not self.sup.latched:
-            self.sup.trip("external", ESTOP_REASON)
+            self.sup.trip("external", ESTOP_REASON, s.t_s, s.seq, loop_t_s=t)
         self.k += 1
         if self.k % 5 == 0:
             self._operator()

@@ -122,3 +122,6 @@ async def test_whole_session_on_the_simulator(tmp_path):
     assert s.column("valve_a_V")[k] == 0.0 and s.column("valve_b_V")[k] == 0.0
     assert s.column("state")[k - 1] != State.FAULT
     assert s.column("valve_a_V")[k - 1] != 0.0 or s.column("valve_b_V")[k - 1] != 0.0
+    # the fault on record says when: the session time of that tick
+    fault = next(f for f in s.manifest["faults"] if f["cause"] == "external")
+    assert f"session t={s.column('t_s')[k]:.3f} s" in fault["reason"], fault
