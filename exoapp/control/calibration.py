@@ -15,28 +15,24 @@ safety supervisor guards them): stiction, viscous coefficient, valve time consta
   ``P(t) = P0 + dP (1 - exp(-t/tau))`` is fitted to that chamber's pressure: ``tau`` per
   voltage and R^2.
 
-Results are frozen dataclasses; :func:`write_calibration` merges them into a device
+Results are frozen dataclasses; :func:`write_calibration`
+(:mod:`exoapp.control.calibration_file`, re-exported here) merges them into a device
 calibration TOML file (``[stiction]``, ``[viscous]``, ``[valve]``) with the date, the device
 and the fit quality.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
-import tomllib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
-import tomli_w
-
 from exoapp.control.controller import Controller, ControllerInput
 from exoapp.control.loop import ControlLoop, LoopConfig
 from exoapp.control.plant import plant_estimate, resolve_device
 from exoapp.control.record import COL
+from exoapp.control.calibration_file import write_calibration
 from exoapp.control.reference import ConstantReference
 from exoapp.control.safety import SafetyLimits, SafetySupervisor
 from exoapp.errors import ConfigError, ExoError
@@ -396,32 +392,3 @@ def calibrate_valve(backend: Backend, device=None, *, voltages=(7.0, 8.5, 10.0),
         r2s.append(r2)
     return ValveResult(tau_s=taus[-1], r2=r2s[-1], voltages_V=tuple(ctrl.voltages),
                        taus_s=tuple(taus), r2s=tuple(r2s))
-
-
-# ---------------------------------------------------------------------------- file
-def write_calibration(path: str | Path, results: dict[str, Any], *, device=None,
-                      backend: str = "") -> dict[str, Any]:
-    """Merge ``{"stiction": StictionResult, ...}`` into the TOML file at ``path`` (created
-    if missing); each section carries ``date`` (ISO 8601, UTC) and its fit quality."""
-    p = Path(path)
-    data: dict[str, Any] = {}
-    if p.exists():
-        try:
-            data = tomllib.loads(p.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as e:
-            raise ConfigError(f"cannot read calibration file: {e}", file=str(p)) from e
-    dev = resolve_device(device)
-    data["device"] = dev.name
-    if backend:
-        data["backend"] = backend
-    now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
-    for section, res in results.items():
-        entry = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(res).items()}
-        entry["date"] = now
-        data[section] = entry
-    try:
-        p.write_text(tomli_w.dumps(data))
-    except OSError as e:
-        raise ConfigError(f"cannot write calibration file: {e.strerror or e}",
-                          file=str(p)) from e
-    return data
