@@ -9,16 +9,9 @@ from exoapp.profile.registry import shipped_profile_dir
 from exoapp.session.protocol import load_protocol, protocol_to_dict
 from exoapp.session.run import run_session
 from exoapp.session.samples import read_session
+from tests.session.quick import quick_head
 
-PROTOCOL = """
-name = "hash_quick"
-device = "sim_rig"
-backend = "sim"
-target_muscle = "rectus_femoris"
-range_rad = [-1.5707963267948966, -0.7853981633974483]
-knee_velocity_rad_s = 0.5
-loop_rate_Hz = 500
-[controller]
+PROTOCOL = quick_head("hash_quick") + """[controller]
 name = "feedforward_pi"
 [emg]
 threshold_frac_mvc = 0.05

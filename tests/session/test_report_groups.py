@@ -2,7 +2,6 @@
 stale figures and where a report may go (a first user's findings)."""
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -95,20 +94,11 @@ def test_pooling_joins_only_the_same_set(tmp_path):
 def test_a_faulted_session_says_so_in_the_report(tmp_path, capsys):
     """A real run that faults (the EMG is lost before the first stroke): report.md showed
     only '(no tracking samples)' and summary.json had no outcome or fault."""
-    from exoapp.io.registry import open_backend
     from exoapp.session.protocol import load_protocol
-    from exoapp.session.run import build_subject, run_session
+    from tests.session.quick import run_with_emg_lost
 
     p = load_protocol("quick_demo")
-    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(p),
-                                   "plant": {"emg_muscles": ("rectus_femoris",),
-                                             "control_period_s": 0.002,
-                                             "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
-    backend.plant.inject_fault("emg_rectus_femoris_V", "nan", start_s=0.0)
-    try:
-        res = run_session(p, backend=backend, out_dir=tmp_path, max_duration_s=20)
-    finally:
-        backend.close()
+    res = run_with_emg_lost(p, tmp_path)
     assert res.outcome == "fault"
     assert main(["report", res.directory, "--no-figures"]) == 0
     out = capsys.readouterr().out

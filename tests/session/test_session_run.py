@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -18,18 +17,11 @@ from exoapp.session.codes import State
 from exoapp.session.protocol import load_protocol
 from exoapp.session.run import run_session
 from exoapp.session.samples import read_session
+from tests.session.quick import quick_head, run_with_emg_lost
 
 REPO = Path(__file__).resolve().parents[2]
 
-MINI = """
-name = "mini"
-device = "sim_rig"
-backend = "sim"
-target_muscle = "rectus_femoris"
-range_rad = [-1.5707963267948966, -0.7853981633974483]
-knee_velocity_rad_s = 0.5
-loop_rate_Hz = 500
-[controller]
+MINI = quick_head("mini") + """[controller]
 name = "pi"
 [emg]
 threshold_frac_mvc = 0.08
@@ -109,18 +101,7 @@ def test_safe_outside_actuating_states_and_vented_at_the_end(demo):
 def test_missing_emg_is_a_fault_not_a_trigger(tmp_path):
     p = load_protocol(_protocol(tmp_path, '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\n'
                                           'repetitions = 1\n'))
-    from exoapp.io.registry import open_backend
-    from exoapp.session.run import build_subject
-
-    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(p),
-                                   "plant": {"emg_muscles": ("rectus_femoris",),
-                                             "control_period_s": 0.002,
-                                             "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
-    backend.plant.inject_fault("emg_rectus_femoris_V", "nan", start_s=0.0)
-    try:
-        res = run_session(p, backend=backend, out_dir=tmp_path, max_duration_s=20)
-    finally:
-        backend.close()
+    res = run_with_emg_lost(p, tmp_path)
     assert res.outcome == "fault"
     assert res.faults and res.faults[0]["cause"] == "emg"
     s = read_session(res.directory)
