@@ -7,13 +7,18 @@ batch worker: :mod:`exoapp.control.signals`) can land between that lock's acquir
 ``with`` block that releases it; the lock then stays taken for good and the next
 ``set()`` or ``is_set()``, in any process, waits forever. A batch did hang that way on a
 SIGHUP to its process group (the parent in ``stop.set()``, every worker in
-``is_set()``). Here a flag is one shared byte (stored and loaded whole), and a reason is
-written before its flag is set, so a reader that sees the flag reads the whole reason.
+``is_set()``). Here a flag is one shared byte (stored and loaded whole). A reason is its
+text followed by a 32-bit checksum of it, stored last (one aligned word, loaded whole); a
+reader takes the text only when it matches the checksum it saw, so it never takes a torn
+or half-visible text, whatever order another CPU's stores become visible in (no reliance
+on x86's store order): until the whole text is visible the reason reads as not yet given,
+and a later read (the loop asks every tick) sees it. One writer (the front end).
 Made before the processes start and handed to them at their creation, as the locks were."""
 
 from __future__ import annotations
 
 import ctypes
+import zlib
 
 __all__ = ["SharedFlag", "SharedText"]
 
@@ -37,22 +42,32 @@ class SharedFlag:
         return self._v.value != 0
 
 
+def _check(text: bytes) -> int:
+    """The checksum word a reason carries: never 0 (0 is "no reason")."""
+    return zlib.crc32(text) | 0x80000000
+
+
 class SharedText:
     """A short lock-free text (a stop's reason, at most ``size - 1`` bytes of UTF-8):
-    ``value`` is b"" until :meth:`put` wrote one; the text is written before its flag."""
+    ``value`` is b"" until :meth:`put` wrote one and all of it is visible (module doc)."""
 
-    __slots__ = ("_text", "_flag")
+    __slots__ = ("_text", "_sum")
 
     def __init__(self, ctx, size: int = 256) -> None:
         self._text = ctx.RawArray(ctypes.c_char, size)
-        self._flag = SharedFlag(ctx)
+        self._sum = ctx.RawValue(ctypes.c_uint32, 0)
 
     def put(self, text: str) -> None:
-        if self._flag.is_set():                 # the first reason stands
+        if self._sum.value:                     # the first reason stands
             return
-        self._text.value = text.encode("utf-8", "replace")[:len(self._text) - 1]
-        self._flag.set()
+        raw = text.encode("utf-8", "replace")[:len(self._text) - 1].split(b"\0", 1)[0]
+        self._text.value = raw
+        self._sum.value = _check(raw)
 
     @property
     def value(self) -> bytes:
-        return self._text.value if self._flag.is_set() else b""
+        want = self._sum.value
+        if not want:
+            return b""
+        raw = self._text.value
+        return raw if _check(raw) == want else b""

@@ -70,3 +70,9 @@ def test_flag_and_text_semantics():
     assert t.value == b"SIGTERM"
     t.put("another")                             # the first reason stands
     assert t.value == b"SIGTERM"
+    # a reader that sees the checksum before the whole text (another CPU's store order)
+    # takes no reason yet, rather than a torn one
+    t._text.value = b"SIG"
+    assert t.value == b""
+    t._text.value = b"SIGTERM"
+    assert t.value == b"SIGTERM"
