@@ -1,6 +1,6 @@
 """Diagnostic: where the target-muscle force error of a Table 4 set comes from (simulator).
 
-Run:  python benchmarks/error_budget.py [--sets 1,3,6,8] [--reps 4] [--seed 0] [--json]
+Run:  python benchmarks/error_budget.py [--sets 1,3,6,8] [--reps 4] [--seed 0] [--bins N] [--json]
 
 Runs the chosen sets of ``protocols/thesis_table4.toml`` for one virtual subject whose true
 model is the controller's, reads the plant's ground truth every tick, and splits the error
@@ -116,7 +116,8 @@ def _planned_inertia(engine, oracle: float) -> None:
     leg.passive_tuple = with_inertia
 
 
-def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float = 0.0):
+def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float = 0.0,
+             bins: int = 0):
     from exoapp.model.leg import LegModel
     from exoapp.model.muscles import ModelWarning, load_model
     from exoapp.model.subject import load_subject
@@ -190,6 +191,9 @@ def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float
     def pct(x):
         return 100.0 * float(np.sqrt(np.mean(x ** 2))) / md
 
+    if bins:
+        out["by_position"] = _by_position(P, np.array([r[2][1] for r in rows]), lo, hi,
+                                          bins, md)
     out.update({
         "desired_mean_N": md,
         "rms_error_pct": pct(P["error_N"]),
@@ -200,6 +204,42 @@ def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float
         "perfect_actuator_and_plan_pct": pct(P["no_actuator_plan"]),
     })
     return out
+
+
+def _by_position(P: dict, knee: np.ndarray, lo: float, hi: float, bins: int,
+                 md: float) -> list[dict]:
+    """The error and its parts over ``bins`` equal parts of the range of motion (by the
+    true knee angle, the start of the extension stroke first): per part its RMS and mean
+    in % of the set's mean desired force, and its share of the set's squared error."""
+    edges = np.linspace(lo, hi, bins + 1)
+    idx = np.clip(np.searchsorted(edges, knee, side="right") - 1, 0, bins - 1)
+    total = float(np.sum(P["error_N"] ** 2))
+    out = []
+    for b in range(bins):
+        sel = idx == b
+        row = {"knee_from_rad": float(edges[b]), "knee_to_rad": float(edges[b + 1]),
+               "n": int(sel.sum())}
+        for key in ("error_N", "actuator", "inertia", "plan", "residual"):
+            x = P[key][sel]
+            name = "error" if key == "error_N" else key
+            row[f"{name}_rms_pct"] = 100.0 * float(np.sqrt(np.mean(x ** 2))) / md \
+                if x.size else math.nan
+            row[f"{name}_mean_pct"] = 100.0 * float(np.mean(x)) / md if x.size else math.nan
+        row["share_of_squared_error"] = float(np.sum(P["error_N"][sel] ** 2)) / total \
+            if total > 0 else math.nan
+        out.append(row)
+    return out
+
+
+def _print_by_position(n: int, rows: list[dict]) -> None:
+    print(f"set {n} over the range of motion (start of the extension first): "
+          "RMS (mean) in % of the mean desired force; share of the set's squared error")
+    print("knee (deg)        samples      error   actuator    inertia       plan   share")
+    for r in rows:
+        span = f"{math.degrees(r['knee_from_rad']):6.1f} ..{math.degrees(r['knee_to_rad']):6.1f}"
+        parts = "  ".join(f"{r[k + '_rms_pct']:4.1f}({r[k + '_mean_pct']:+4.1f})"
+                          for k in ("error", "actuator", "inertia", "plan"))
+        print(f"{span}  {r['n']:8d}  {parts}  {100 * r['share_of_squared_error']:5.1f} %")
 
 
 def _fail(message: str) -> int:
@@ -228,6 +268,9 @@ def main(argv=None) -> int:
     ap.add_argument("--inertia-oracle", type=float, default=0.0, metavar="K",
                     help="also compensate K (0 <= K < 1) x the leg's true inertia torque "
                          "(with --ideal-actuator: felt at once; else planned for the cylinder)")
+    ap.add_argument("--bins", type=int, default=0, metavar="N",
+                    help="also split each set's error over N equal parts of the range of "
+                         "motion (where in the stroke it arises)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     import shutil
@@ -240,6 +283,8 @@ def main(argv=None) -> int:
         return _fail(f"--inertia-oracle {a.inertia_oracle!r}: must be in [0, 1) (1 is unstable)")
     if a.reps < 1:
         return _fail(f"--reps {a.reps}: must be >= 1")
+    if not 0 <= a.bins <= 100:
+        return _fail(f"--bins {a.bins}: must be in 0..100")
     try:
         sets = [int(x) for x in a.sets.split(",")]
     except ValueError:
@@ -281,7 +326,8 @@ def _main(a, sets, tmp, load_protocol, ExoError) -> int:
     bad = [n for n in sets if not 1 <= n <= len(p.sets)]
     if bad:
         return _fail(f"--sets {a.sets!r}: {bad} not in 1..{len(p.sets)}")
-    results = {n: _run_set(p, n - 1, a.reps, a.seed, a.ideal_actuator, a.inertia_oracle)
+    results = {n: _run_set(p, n - 1, a.reps, a.seed, a.ideal_actuator, a.inertia_oracle,
+                           a.bins)
                for n in sets}
     if a.json:
         print(json.dumps(results, indent=2))
@@ -307,6 +353,9 @@ def _main(a, sets, tmp, load_protocol, ExoError) -> int:
         partial = "" if r["outcome"] == "completed" else \
             ": PARTIAL, the numbers cover only the samples before it ended"
         print(f"{n:<4d} {vals}   ({r['outcome']}{why}, {r['n']} samples{partial})")
+    for n, r in results.items():
+        if r.get("by_position"):
+            _print_by_position(n, r["by_position"])
     return 0 if all(r["outcome"] == "completed" for r in results.values()) else 1
 
 

@@ -22,7 +22,8 @@ def test_error_budget_parts_add_up_to_the_true_error():
     from exoapp.session.protocol import load_protocol
 
     mod = _module()
-    r = mod._run_set(load_protocol("thesis_table4"), 2, reps=1, seed=0)   # set 3, 375 N
+    r = mod._run_set(load_protocol("thesis_table4"), 2, reps=1, seed=0,   # set 3, 375 N
+                     bins=5)
     assert r["outcome"] == "completed" and r["n"] > 500
     # all parts together reproduce the ground truth's error sample by sample
     assert r["model_pct"] == pytest.approx(r["rms_error_pct"], rel=1e-3)
@@ -32,6 +33,15 @@ def test_error_budget_parts_add_up_to_the_true_error():
     # the leg's own acceleration is what is left with a perfect cylinder and plan
     assert r["perfect_actuator_and_plan_pct"] < r["rms_error_pct"]
     assert r["perfect_actuator_and_plan_pct"] > 0.5 * r["inertia_pct"]
+    # over the range of motion: five parts of it, from the stroke's start, that hold every
+    # sample and whose errors recombine into the set's
+    rows = r["by_position"]
+    assert len(rows) == 5 and sum(b["n"] for b in rows) == r["n"]
+    assert rows[0]["knee_from_rad"] == pytest.approx(-1.5707963267948966)
+    assert rows[-1]["knee_to_rad"] == pytest.approx(-0.7853981633974483)
+    assert sum(b["share_of_squared_error"] for b in rows) == pytest.approx(1.0)
+    ms = sum(b["n"] * b["error_rms_pct"] ** 2 for b in rows) / r["n"]
+    assert ms ** 0.5 == pytest.approx(r["rms_error_pct"], rel=1e-9)
 
 
 def test_error_budget_rejects_bad_sets(capsys):
@@ -39,6 +49,8 @@ def test_error_budget_rejects_bad_sets(capsys):
     assert mod.main(["--sets", "0,12"]) == 2
     assert "--sets" in capsys.readouterr().err
     assert mod.main(["--sets", "x"]) == 2
+    assert mod.main(["--bins", "-1"]) == 2
+    assert "--bins" in capsys.readouterr().err
 
 
 def test_what_if_ideal_actuator_and_rod_encoder(tmp_path):
