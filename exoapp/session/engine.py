@@ -35,7 +35,9 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
 * ``REST``: the force the set ended with fades out over ``unload_s`` while the hold
   impedance keeps the leg (its rest point following the leg, so it lets go too), and the
   virtual subject holds still until 1.5 ``unload_s``, then lets go (``rest_action =
-  "zero_force"``), or that force is held (``"hold"``).
+  "zero_force"``), or that force is held (``"hold"``). After the last set it always
+  unloads, and DONE (vented) follows after ``2 unload_s`` (``final_rest_s``): venting at
+  once, at the set's full load, kicked the knee (1.7 rad/s in quick_demo).
 
 A simulated backend (one with a ``plant``) additionally gets the virtual subject's intent
 (relax, engage, start the repetitions) and gives ground truth (true muscle forces, true knee
@@ -100,6 +102,7 @@ class SessionEngine:
         self.emg_target = (self.emg_names.index(protocol.target_muscle)
                            if protocol.target_muscle in self.emg_names else None)
         self.ctx = protocol.session_context()
+        self.ctx.final_rest_s = 2.0 * unload_s      # the last REST unloads before DONE
         self.machine = SessionMachine(self.ctx, on_transition=self._on_transition)
         self.columns = session_columns(self.names, self.emg_names)
         self._ops: collections.deque = collections.deque()
@@ -304,7 +307,8 @@ class SessionEngine:
                 # holds the start
                 intent.hold(None if dest is State.REST else self.current_set().range_rad[0])
             self._relax_at = rec.t_s + 1.5 * self.unload_s \
-                if dest is State.REST and self.p.rest_action != "hold" else math.inf
+                if dest is State.REST and (self.p.rest_action != "hold"
+                                           or not self._more_sets()) else math.inf
         elif dest in (State.FAULT, State.ABORTED, State.PAUSED, State.IDLE, State.DONE):
             if intent is not None:
                 intent.relax() if dest is not State.DONE else intent.hold()
@@ -316,6 +320,10 @@ class SessionEngine:
         """The virtual subject's intent (simulator with a subject), else None."""
         p = self.plant
         return p.intent if p is not None and p.subject is not None else None
+
+    def _more_sets(self) -> bool:
+        """A set is left after this REST (else it is the last one, which always unloads)."""
+        return self.ctx.sets_completed < self.ctx.n_sets
 
     def _apply_state_end(self, st: State) -> None:
         if not self.stop_at_end:
@@ -366,7 +374,7 @@ class SessionEngine:
                 self.F_des = F
             return F
         if st is State.REST:
-            if self.p.rest_action == "hold":
+            if self.p.rest_action == "hold" and self._more_sets():
                 return self._F_enter
             # unload gently: the subject is still pushing when the set ends
             fade = 1.0 - (t - self._state_t0) / self.unload_s if self.unload_s > 0 else 0.0

@@ -13,7 +13,7 @@ Lifecycle of one session::
     WAIT_EMG --emg_ok (EMG above threshold for hold_s)--> TRACK
     TRACK --rep_done--> TRACK (next repetition) | REST (set complete)
     REST --rest_over (rest elapsed) | skip_rest (operator)--> WAIT_EMG (next set)
-    REST --rest_over (no set left)--> DONE
+    REST --rest_over (no set left, ``final_rest_s`` elapsed: the actuator unloaded)--> DONE
 
 Operator and safety triggers: ``pause`` from DITHER/WAIT_EMG/TRACK/REST -> PAUSED and
 ``resume`` back to the state it paused from (stored in ``context.paused_from``), except
@@ -93,7 +93,7 @@ TRANSITIONS: list[dict[str, Any]] = [
      "conditions": ["sets_remaining", "rest_elapsed", "calibration_valid"],
      "after": ["next_set"]},
     {"trigger": "rest_over", "source": S.REST, "dest": S.DONE,
-     "unless": ["sets_remaining"]},
+     "conditions": ["rest_elapsed"], "unless": ["sets_remaining"]},
     {"trigger": "skip_rest", "source": S.REST, "dest": S.WAIT_EMG,
      "conditions": ["sets_remaining", "calibration_valid"], "after": ["next_set"]},
     {"trigger": "pause", "source": list(_PAUSABLE), "dest": S.PAUSED,
@@ -138,6 +138,9 @@ class SessionContext:
     dither_s: float = 1.0
     hold_s: float = 0.5
     max_stiction_N: float = math.inf
+    #: how long the REST after the last set lasts before DONE vents (s): the actuator
+    #: unloads first (the engine sets it; a REST that ended at once vented at full load)
+    final_rest_s: float = 0.0
     # measurements (engine)
     now_s: float = 0.0
     stiction_N: float | None = None
@@ -232,7 +235,8 @@ class _Guards:
     def end_set(self, ev) -> None:
         c = self.ctx
         c.sets_completed = c.set_index + 1
-        c.rest_until_s = c.now_s + c.rest_for(c.set_index)
+        c.rest_until_s = c.now_s + (c.rest_for(c.set_index) if c.sets_completed < c.n_sets
+                                    else c.final_rest_s)
 
     def next_set(self, ev) -> None:
         c = self.ctx

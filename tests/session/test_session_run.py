@@ -62,6 +62,39 @@ def test_quick_demo_runs_through_every_state(demo):
     assert s.manifest["calibration"]["stiction_N"] == pytest.approx(60, rel=0.1)
 
 
+def test_the_last_set_unloads_before_done_vents(demo):
+    """REST -> DONE had no time guard after the last set: DONE vented 2 ms into the REST
+    at the set's full load (-538 N), kicking the knee. Now the force fades out first."""
+    _, s = demo
+    st, t = s.column("state"), s.column("t_s")
+    done = np.flatnonzero(st == State.DONE)
+    assert len(done)
+    k = int(done[0])
+    rest = np.flatnonzero(st[:k] != State.REST)[-1] + 1      # the last REST's first row
+    assert t[k] - t[rest] >= 1.0 - 1e-9                     # 2 x unload_s (0.5 s)
+    f_des, f = s.column("desired_actuator_force_N"), s.column("force_N")
+    assert abs(f[rest]) > 300.0                             # it began loaded (~520 N)
+    # and vented with a fraction of that (the hold's damping as the leg lets go, ~70 N)
+    assert abs(f_des[k - 1]) < 0.25 * abs(f[rest]) and abs(f[k - 1]) < 0.25 * abs(f[rest])
+    assert np.max(np.abs(s.column("knee_velocity_rad_s")[rest:k + 1])) < 1.0
+
+
+def test_a_held_rest_still_unloads_after_the_last_set(tmp_path):
+    """rest_action = "hold" holds a set's force through the rests between sets; after the
+    last one the force fades out before DONE vents all the same."""
+    path = tmp_path / "hold.toml"
+    path.write_text(MINI.replace("rest_s = 0.5", 'rest_s = 0.5\nrest_action = "hold"')
+                    + '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\n'
+                      'repetitions = 1\n')
+    p = load_protocol(path)
+    assert p.rest_action == "hold"
+    s = read_session(run_session(p, out_dir=tmp_path / "out", seed=1).directory)
+    st, f = s.column("state"), s.column("force_N")
+    k = int(np.flatnonzero(st == State.DONE)[0])
+    rest = np.flatnonzero(st[:k] != State.REST)[-1] + 1
+    assert abs(f[k - 1]) < 0.25 * abs(f[rest])
+
+
 def test_emg_wait_holds_the_leg_and_tracking_follows_the_profile(demo):
     _, s = demo
     st, knee = s.column("state"), s.column("true_knee_angle_rad")

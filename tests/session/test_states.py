@@ -191,7 +191,7 @@ def test_emg_hold():
 
 
 def test_repetitions_sets_rest_done():
-    c = _ctx()
+    c = _ctx(final_rest_s=0.8)
     m = _tracking(c)
     assert m.fire("rep_done") and m.state is S.TRACK and c.rep == 1
     assert m.fire("rep_done") and m.state is S.REST and c.sets_completed == 1
@@ -207,6 +207,11 @@ def test_repetitions_sets_rest_done():
         assert m.fire("rep_done") and m.state is S.TRACK
     assert m.fire("rep_done") and m.state is S.REST and c.sets_completed == 2
     assert not m.fire("skip_rest")              # no set left
+    # the last REST lasts final_rest_s (the actuator unloads before DONE vents), not the
+    # set's rest
+    assert c.rest_until_s == pytest.approx(c.now_s + 0.8)
+    assert not m.fire("rest_over") and m.state is S.REST
+    c.now_s += 0.8
     assert m.fire("rest_over") and m.state is S.DONE
     assert not m.actuator_allowed()
     assert not m.fire("abort") and not m.fire("start")
