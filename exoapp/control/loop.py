@@ -51,12 +51,7 @@ from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
 from exoapp.control.safety import Fault, SafetySupervisor, cause_code, loggable
-from exoapp.control.signals import (
-    LoopTerminated,
-    hold_signals,
-    install_stop_signals,
-    restore_signals,
-)
+from exoapp.control.signals import LoopTerminated, install_stop_signals, vent_and_restore
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 
@@ -333,22 +328,22 @@ class ControlLoop:
         return install_stop_signals()
 
     def _shutdown(self, watchdog, old_handlers, gc_was: bool) -> None:
-        # no signal may interrupt the way out
-        hold_signals(old_handlers)
-        try:
-            if watchdog is not None:
-                watchdog[1].set()
-                watchdog[0].join(timeout=1.0)
+        # no signal may interrupt the way out (signals.vent_and_restore)
+        def vent() -> None:
             try:
-                self.backend.write_safe()
+                if watchdog is not None:
+                    watchdog[1].set()
+                    watchdog[0].join(timeout=1.0)
+                try:
+                    self.backend.write_safe()
+                finally:
+                    self.backend.deactivate()
             finally:
-                self.backend.deactivate()
-        finally:
-            if self.config.freeze_gc:
-                gc.unfreeze()
-                if gc_was:
-                    gc.enable()
-            restore_signals(old_handlers)
+                if self.config.freeze_gc:
+                    gc.unfreeze()
+                    if gc_was:
+                        gc.enable()
+        vent_and_restore(old_handlers, vent)
 
     def _start_watchdog(self):
         stop = threading.Event()

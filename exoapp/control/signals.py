@@ -2,7 +2,13 @@
 SIGTERM/SIGHUP :class:`LoopTerminated`, so every way out - the control loop's, or
 :func:`actuating`'s for code that commands the valves outside the loop - passes through
 code that vents; on that way out the signals are held (ignored) so nothing interrupts the
-venting, then the previous handlers come back (docs/realtime.md)."""
+venting, then the previous handlers come back (docs/realtime.md).
+
+The handlers raise *once*: a second signal (a double Ctrl-C, SIGHUP then SIGTERM as a
+terminal closes) that lands while the first one's way out runs - before the hold takes
+effect - is noted, not raised, so it cannot break out of the venting. And the way out
+itself (:func:`vent_and_restore`) runs again if a first signal lands in it before the
+hold: with the handlers spent, the second run cannot be interrupted."""
 
 from __future__ import annotations
 
@@ -10,7 +16,7 @@ import contextlib
 import signal
 
 __all__ = ["LoopTerminated", "install_stop_signals", "hold_signals", "restore_signals",
-           "actuating"]
+           "vent_and_restore", "actuating"]
 
 
 class LoopTerminated(BaseException):
@@ -19,14 +25,24 @@ class LoopTerminated(BaseException):
 
 
 def install_stop_signals() -> dict | None:
-    """From now on SIGINT raises KeyboardInterrupt and SIGTERM/SIGHUP
-    :class:`LoopTerminated` (in the main thread; elsewhere nothing changes and None is
-    returned); returns the previous handlers for :func:`restore_signals`."""
+    """From now on the first SIGINT raises KeyboardInterrupt and the first SIGTERM/SIGHUP
+    :class:`LoopTerminated`, later ones nothing (module doc) (in the main thread;
+    elsewhere nothing changes and None is returned); returns the previous handlers for
+    :func:`restore_signals`."""
+    raised = []
+
     def on_term(signum, frame):
-        raise LoopTerminated(signum)
+        if not raised:
+            raised.append(signum)
+            raise LoopTerminated(signum)
+
+    def on_int(signum, frame):
+        if not raised:
+            raised.append(signum)
+            raise KeyboardInterrupt
     try:
         old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
-               signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
+               signal.SIGINT: signal.signal(signal.SIGINT, on_int)}
         if hasattr(signal, "SIGHUP"):      # the terminal went away: not a kill -9
             old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_term)
         return old
@@ -48,6 +64,24 @@ def restore_signals(old_handlers: dict | None) -> None:
             signal.signal(sig, h)
 
 
+def vent_and_restore(old_handlers: dict | None, vent) -> None:
+    """The way out: hold the signals, ``vent()``, restore the handlers; run again when a
+    (first) signal interrupted it before the hold, then that signal goes on (module doc)."""
+    try:
+        _vent_once(old_handlers, vent)
+    except (KeyboardInterrupt, LoopTerminated):
+        _vent_once(old_handlers, vent)
+        raise
+
+
+def _vent_once(old_handlers, vent) -> None:
+    hold_signals(old_handlers)
+    try:
+        vent()
+    finally:
+        restore_signals(old_handlers)
+
+
 @contextlib.contextmanager
 def actuating(backend):
     """Activate ``backend`` for the body, for code that commands the valves outside the
@@ -55,15 +89,14 @@ def actuating(backend):
     the loop), and every way out - the end, an exception, a signal - writes the safe
     command and deactivates, with those signals held meanwhile."""
     old = install_stop_signals()
+
+    def vent():
+        try:
+            backend.write_safe()
+        finally:
+            backend.deactivate()
     try:
         backend.activate()
         yield backend
     finally:
-        hold_signals(old)
-        try:
-            backend.write_safe()
-        finally:
-            try:
-                backend.deactivate()
-            finally:
-                restore_signals(old)
+        vent_and_restore(old, vent)

@@ -241,3 +241,48 @@ def test_lockstep_refused_on_a_real_time_backend():
                        config=LoopConfig(lockstep=True))
     with pytest.raises(ConfigError, match="real time only"):
         loop.run(duration_s=0.01)
+
+
+def _signal_in_the_hold(monkeypatch, sig):
+    """The first time the way out is about to hold the signals, ``sig`` arrives."""
+    from exoapp.control import signals
+
+    real, calls = signals.hold_signals, []
+
+    def hold(old):
+        calls.append(sig)
+        if len(calls) == 1:
+            signal.raise_signal(sig)
+        real(old)
+    monkeypatch.setattr(signals, "hold_signals", hold)
+    return calls
+
+
+def test_a_second_signal_on_the_way_out_cannot_skip_the_venting(monkeypatch):
+    """Ctrl-C stops the loop; a SIGTERM landing as its way out begins (before the signals
+    are held) had raised out of it: the valves stayed as the controller left them, the
+    backend active. The handlers raise once; the second signal is only noted."""
+    from tests.control.helpers import InjectingBackend
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    b = InjectingBackend().configure(
+        {"at_s": 0.05, "action": lambda _b: signal.raise_signal(signal.SIGINT)})
+    loop = ControlLoop(b, ScriptedController(), SineReference(50, 250, 1.0),
+                       supervisor=SafetySupervisor(LAX), config=LoopConfig(lockstep=True))
+    calls = _signal_in_the_hold(monkeypatch, signal.SIGTERM)
+    res = loop.run(duration_s=1.0)
+    assert calls and res.stopped_by == "signal" and res.fault.cause == "signal"
+    assert not b.active and (b.last_command.valve_a_V, b.last_command.valve_b_V) == (0, 0)
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+def test_a_first_signal_in_the_way_out_still_vents_then_goes_on(monkeypatch):
+    """A SIGTERM that lands in the way out of a loop that ended by itself: the way out
+    runs again (the handler spent), vents, and the signal reaches the caller."""
+    from exoapp.control.signals import LoopTerminated
+
+    b, _, loop = _loop(lockstep=True)
+    _signal_in_the_hold(monkeypatch, signal.SIGTERM)
+    with pytest.raises(LoopTerminated):
+        loop.run(duration_s=0.2)
+    assert not b.active and (b.last_command.valve_a_V, b.last_command.valve_b_V) == (0, 0)
