@@ -133,8 +133,10 @@ class SessionEngine:
 
     # ------------------------------------------------------------------ operator path
     def request(self, trigger: str, reason: str = "operator") -> None:
-        """Queue an operator trigger (thread-safe); handled at the start of a tick."""
-        self._ops.append((trigger, reason))
+        """Queue an operator trigger (thread-safe); handled at the start of a tick, after a
+        fault latched meanwhile has taken the machine to FAULT. A ``reset`` clears the
+        fault it was asked for only: one latched after the request is not reset by it."""
+        self._ops.append((trigger, reason, len(self.faults)))
 
     @property
     def state(self) -> State:
@@ -150,21 +152,22 @@ class SessionEngine:
         ctx.now_s = t
         self._estimate(s, rod_v)
         self._update_emg(t, s)
+        self._latch_fault()             # before the operator's triggers (request())
         while self._ops:
-            trig, reason = self._ops.popleft()
-            if trig == "reset" and self.supervisor is not None:
-                self.supervisor.reset()
-                ctx.fault_cause = None
+            trig, reason, n_faults = self._ops.popleft()
             state = self.machine.state
-            if not self.machine.fire(trig, reason=reason) and self.recorder is not None:
+            if trig == "reset" and (state is not State.FAULT or len(self.faults) > n_faults):
+                ok = False              # not in FAULT, or a newer fault than it was for
+            else:
+                if trig == "reset" and self.supervisor is not None:
+                    self.supervisor.reset()
+                    ctx.fault_cause = None
+                ok = self.machine.fire(trig, reason=reason)
+            if not ok and self.recorder is not None:
                 # an operator action the table refused (abort in FAULT: reset first) is
                 # on record too, with the state that refused it
                 self.recorder.event("refused", t, trigger=trig, state=state.name.lower(),
                                     reason=reason)
-        sup = self.supervisor
-        if sup is not None and sup.latched and self.machine.state is not State.FAULT:
-            ctx.fault_cause = sup.fault.cause
-            self.machine.fire("fault", reason=str(sup.fault), cause=sup.fault.cause)
         self.machine.poll()
         st = self.machine.state
         if st is State.TRACK:
@@ -185,6 +188,13 @@ class SessionEngine:
         self._t_ref = t
         self._last_F = ref
         return ref, self._ref_rate, None
+
+    def _latch_fault(self) -> None:
+        """A fault the supervisor latched takes the machine to FAULT."""
+        sup = self.supervisor
+        if sup is not None and sup.latched and self.machine.state is not State.FAULT:
+            self.ctx.fault_cause = sup.fault.cause
+            self.machine.fire("fault", reason=str(sup.fault), cause=sup.fault.cause)
 
     def after(self, t, s, cmd, out, timing, fault) -> None:
         rec = self.recorder

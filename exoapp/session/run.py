@@ -95,6 +95,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     from exoapp.control.controller import load_controller
     from exoapp.control.loop import ControlLoop, LoopConfig
     from exoapp.control.safety import SafetyLimits, SafetySupervisor
+    from exoapp.control.signals import LoopTerminated
     from exoapp.io.registry import open_backend
     from exoapp.model.device import device_hash, load_device
     from exoapp.model.leg import LegModel
@@ -173,8 +174,10 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                                      velocity_filter_s=supervisor_velocity_filter_s(device))
     supervisor = SafetySupervisor(limits, linkage=device.linkage, time_base="session")
     recorder = None
-    outcome, faults, sim_t = "aborted", (), 0.0
-    directory = None
+    # "error" until a path below says otherwise: a failure nobody anticipated (a plugin's,
+    # a bug) must not close the manifest as an operator's abort
+    outcome, faults, sim_t = "error", (), 0.0
+    directory = engine = None
     cal_s: list[float] = []      # the stiction test's loop time (not session time)
     try:
         t_sim = 0.0
@@ -297,8 +300,13 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
         return SessionResult(str(directory) if directory else None, outcome, faults, sim_t,
                              time.perf_counter() - wall0, name, sum(cal_s))
-    except KeyboardInterrupt:   # outside a loop: vented (each loop's exit, close())
-        outcome = "interrupted"
+    except (KeyboardInterrupt, LoopTerminated):   # outside a loop: vented (each loop's
+        outcome = "interrupted"                     # exit, close())
+        raise
+    except BaseException as e:      # on record as what it was, then it goes on
+        outcome = "error"
+        faults = tuple(engine.faults) if engine is not None else ()
+        faults += ({"cause": "error", "reason": f"{type(e).__name__}: {e}"},)
         raise
     finally:
         try:

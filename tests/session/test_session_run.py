@@ -488,3 +488,64 @@ def test_a_repetition_that_never_finished_is_left_out_of_the_statistics(tmp_path
     write_report(res.directory, tmp_path / "rep", figures=False)
     text = (tmp_path / "rep" / "report.md").read_text()
     assert "Left out: set 1: 1 unfinished repetition(s)" in text
+
+
+def test_a_failure_nobody_anticipated_is_on_record_as_an_error_not_an_abort(tmp_path):
+    """An exception out of the tick hook (a bug, a front end's wrapper) closed the
+    manifest as outcome "aborted" with no fault: the report then said "stopped by the
+    operator". It is "error", with what was raised."""
+    class Boom:
+        def __init__(self, inner):
+            self.inner, self.k = inner, 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def after(self, *a):
+            self.k += 1
+            if self.k == 2000:
+                raise ZeroDivisionError("tick hook bug")
+            return self.inner.after(*a)
+
+    seen = {}
+
+    def wrap(hook, engine, supervisor):
+        seen["backend"] = engine.backend
+        return Boom(hook)
+    with pytest.raises(ZeroDivisionError):
+        run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1, wrap_hook=wrap)
+    d = next(p for p in tmp_path.iterdir() if p.is_dir())
+    s = read_session(d)
+    assert s.manifest["outcome"] == "error"
+    assert any("ZeroDivisionError: tick hook bug" in str(f) for f in s.manifest["faults"])
+    assert len(s.column("t_s")) >= 1990                       # the ticks before it kept
+    last = seen["backend"].last_command                       # and the valves vented
+    assert (last.valve_a_V, last.valve_b_V) == (0.0, 0.0)
+
+
+def test_a_reset_asked_before_a_fault_does_not_clear_it(tmp_path):
+    """Operator triggers were handled before a newly latched fault took the machine to
+    FAULT, and a reset reset the supervisor in any state: a reset queued as a fault
+    latched (a second press while the console still showed the previous fault) wiped
+    the fault out and the session "completed" with no fault on record."""
+    class Hook:
+        def __init__(self, inner, engine, sup):
+            self.inner, self.e, self.sup, self.done = inner, engine, sup, False
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def before(self, t, s, v):
+            if not self.done and self.e.state is State.TRACK:
+                self.done = True
+                self.e.request("reset", reason="a stale press")
+                self.sup.trip("external", "fault under test", s.t_s, s.seq, loop_t_s=t)
+            return self.inner.before(t, s, v)
+
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
+                      wrap_hook=lambda h, e, sup: Hook(h, e, sup))
+    assert res.outcome == "fault"
+    s = read_session(res.directory)
+    assert [f["cause"] for f in s.manifest["faults"]] == ["external"]
+    refused = [e for e in s.events if e.get("kind") == "refused"]
+    assert refused and refused[0]["trigger"] == "reset" and refused[0]["state"] == "fault"
