@@ -91,6 +91,9 @@ def _calibrate(args) -> int:
     from exoapp.control import calibration as cal
     from exoapp.io.registry import open_backend
     check_output_file(args.out, "--out", flag=None)    # merged into: only its directory
+    if args.out:        # a file it may not merge into is refused before anything moves
+        from exoapp.control.calibration_file import existing_calibration
+        existing_calibration(args.out, args.device)
     cfg: dict = {}
     if args.backend == "sim":
         cfg = {"device": args.device, "mechanics": _SIM_MECHANICS[args.what]}

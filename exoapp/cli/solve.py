@@ -122,6 +122,8 @@ def _batch(args, solver, device) -> int:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e.strerror}") from e
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a CSV text file (not UTF-8: byte {e.start})") from e
     rows = list(csv.DictReader(text.splitlines()))
     header = set(rows[0].keys()) if rows else set()
     need = {"muscle", "force", "knee"}

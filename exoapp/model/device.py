@@ -298,6 +298,9 @@ def load_device(path: str | Path | None = None) -> Device:
                           f"{', '.join(list_devices())})", file=str(p)) from e
     except OSError as e:
         raise ConfigError(f"cannot read device file: {e.strerror or e}", file=str(p)) from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a text (UTF-8) file: {e.reason} at byte {e.start}",
+                          file=str(p)) from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"invalid TOML: {e}", file=str(p)) from e
     return device_from_dict(data, source=str(p))

@@ -332,6 +332,9 @@ def load_subject(path: str | Path | None = None) -> Subject:
         raise ConfigError("subject file not found", file=str(p)) from e
     except OSError as e:
         raise ConfigError(f"cannot read subject file: {e.strerror or e}", file=str(p)) from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a text (UTF-8) file: {e.reason} at byte {e.start}",
+                          file=str(p)) from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"invalid TOML: {e}", file=str(p)) from e
     return subject_from_dict(data, source=str(p))

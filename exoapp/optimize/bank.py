@@ -141,6 +141,9 @@ def load_bank(path: str | Path, expect: BankKey | None = None) -> ForceBank:
     except json.JSONDecodeError as e:
         raise ConfigError(f"not a bank file (invalid JSON: {e.msg}, line {e.lineno})",
                           file=src) from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a bank file (not UTF-8 text: byte {e.start})",
+                          file=src) from e
     if not isinstance(data, dict) or data.get("format") != BANK_FORMAT:
         raise ConfigError(f"not a bank file of format {BANK_FORMAT}", file=src, key="format",
                           value=data.get("format") if isinstance(data, dict) else None)

@@ -139,16 +139,22 @@ def calibration(r: Reader, base: Path, ref: str | None, dev) -> tuple[str | None
         raise r.fail("calibration", f"cannot read {p}: {e.strerror or e}", ref) from e
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise r.fail("calibration", f"{p} is not valid TOML: {e}", ref) from e
-    if data.get("device", dev.name) != dev.name:
-        raise r.fail("calibration", f"{p} was measured on device '{data['device']}', not "
+    from exoapp.control.calibration_file import CALIBRATION_KEYS, CALIBRATION_SECTIONS
+
+    cr = Reader(str(p))
+    cr.no_unknown(data, CALIBRATION_KEYS)
+    measured_on = cr.string(data, "device", default=REQUIRED)
+    if measured_on != dev.name:
+        raise r.fail("calibration", f"{p} was measured on device '{measured_on}', not "
                      f"'{dev.name}'", ref)
+    for sect in CALIBRATION_SECTIONS:
+        if sect in data and not isinstance(data[sect], dict):
+            raise cr.fail(sect, "must be a table", data[sect])
     st = data.get("stiction")
     if st is None:
         return str(p), None
-    cr = Reader(str(p))
-    if not isinstance(st, dict):
-        raise cr.fail("stiction", "must be a table", st)
-    return str(p), cr.number(st, "stiction_N", "stiction", None, lo=0.0, unit="N")
+    # a [stiction] table holds its result: an empty one is not "no calibration"
+    return str(p), cr.number(st, "stiction_N", "stiction", REQUIRED, lo=0.0, unit="N")
 
 
 def controller(r: Reader, data: dict, device_ref: str):

@@ -192,3 +192,24 @@ def test_a_sys_exit_inside_a_command_is_an_error_not_a_silent_success(monkeypatc
     assert main(["solve", "--force", "200"]) == 1
     err = capsys.readouterr().err
     assert "sys.exit(0)" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv", [
+    ["device", "show", "{bin}"], ["subject", "show", "{bin}"], ["bank", "show", "{bin}"],
+    ["solve", "--muscle", "rectus_femoris", "--force", "100", "--batch", "{bin}"],
+    ["calibrate", "valve", "--out", "{bin}"], ["protocol", "check", "{proto}"]])
+def test_a_file_that_is_not_text_is_bad_input_not_an_internal_error(argv, tmp_path, capsys):
+    """A binary file (not UTF-8) gave 'internal error: UnicodeDecodeError', exit 1."""
+    from pathlib import Path
+
+    b = tmp_path / "bin.toml"
+    b.write_bytes(b"\xff\xfe\x00junk")
+    demo = Path(__file__).resolve().parents[2] / "protocols" / "quick_demo.toml"
+    proto = tmp_path / "p.toml"
+    proto.write_text(demo.read_text().replace('device = "sim_rig"', f'device = "{b}"', 1))
+    assert f'device = "{b}"' in proto.read_text()
+    args = [a.format(bin=b, proto=proto) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("exoapp: error:"), err
+    assert str(b) in err and "internal error" not in err

@@ -8,6 +8,7 @@ import tomllib
 import pytest
 
 from exoapp.cli import main
+from exoapp.errors import ConfigError
 from exoapp.control.calibration import (CalibrationError, calibrate_stiction,
                                         calibrate_valve, calibrate_viscous, write_calibration)
 from exoapp.io.sim_backend import SimBackend
@@ -83,3 +84,34 @@ def test_calibration_file_and_cli(tmp_path, capsys):
     assert data["stiction"]["stiction_N"] > 0
     write_calibration(out, {}, device=None)        # merge keeps existing sections
     assert "valve" in tomllib.loads(out.read_text())
+
+
+def test_calibration_is_not_merged_into_a_file_it_does_not_own(tmp_path, capsys,
+                                                                 monkeypatch):
+    """--out into a protocol rewrote it (comments lost, a [stiction] table it then refused);
+    into another device's calibration it changed the device and kept the other device's
+    results. Both are refused, the file untouched."""
+    from pathlib import Path
+
+    proto = tmp_path / "p.toml"
+    proto.write_text((Path(__file__).resolve().parents[2] / "protocols" / "quick_demo.toml")
+                     .read_text())
+    before = proto.read_text()
+    with pytest.raises(ConfigError, match="not a calibration file"):
+        write_calibration(proto, {}, device=None)
+    other = tmp_path / "cal.toml"
+    other.write_text('device = "thesis_rig"\n[viscous]\nviscous_N_s_m = 201.0\n')
+    with pytest.raises(ConfigError, match="measured on device 'thesis_rig', not 'sim_rig'"):
+        write_calibration(other, {}, device="sim_rig")
+    assert proto.read_text() == before and "thesis_rig" in other.read_text()
+    # the command refuses it before it calibrates (nothing moves for an output it cannot
+    # write)
+    import exoapp.control.calibration as cal
+
+    def must_not_run(*a, **k):
+        raise AssertionError("calibrated before the output was checked")
+    monkeypatch.setattr(cal, "calibrate_valve", must_not_run)
+    assert main(["calibrate", "valve", "--backend", "sim", "--out", str(proto)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a calibration file" in err and str(proto) in err
+    assert proto.read_text() == before

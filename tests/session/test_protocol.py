@@ -329,13 +329,26 @@ def test_calibration_checks(tmp_path, demo_data):
     (tmp_path / "big.toml").write_text('device = "sim_rig"\n[stiction]\nstiction_N = 4000\n')
     _refused(tmp_path, _with(demo_data, calibration="big.toml"), "calibration", "4000",
              "max_force_N")
-    (tmp_path / "neg.toml").write_text('[stiction]\nstiction_N = -3\n')
+    (tmp_path / "neg.toml").write_text('device = "sim_rig"\n[stiction]\nstiction_N = -3\n')
     path = _write(tmp_path, _with(demo_data, calibration="neg.toml"))
     with pytest.raises(ConfigError, match="stiction.stiction_N") as ei:
         load_protocol(path, check_feasibility=False)
     assert "neg.toml" in str(ei.value) and "-3" in str(ei.value)
     _refused(tmp_path, _with(demo_data, calibration="absent.toml"), "calibration",
              "absent.toml")
+    # what a calibration file holds is checked too (check listed such files, then the
+    # session ran its own stiction test instead)
+    for name, text, where in (
+            ("nodev.toml", '[stiction]\nstiction_N = 50.0\n', "device"),
+            ("extra.toml", 'device = "sim_rig"\nrange_rad = 1\n[stiction]\n'
+                           'stiction_N = 50.0\n', "range_rad"),
+            ("empty.toml", 'device = "sim_rig"\n[stiction]\n', "stiction.stiction_N"),
+            ("flat.toml", 'device = "sim_rig"\nstiction = 50.0\n', "stiction")):
+        (tmp_path / name).write_text(text)
+        path = _write(tmp_path, _with(demo_data, calibration=name))
+        with pytest.raises(ConfigError) as ei:
+            load_protocol(path, check_feasibility=False)
+        assert name in str(ei.value) and f"'{where}'" in str(ei.value), str(ei.value)
 
 
 _VASTI = """[profile]
