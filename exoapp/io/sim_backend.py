@@ -23,6 +23,7 @@ Unknown keys raise ConfigError naming the key. The plant stays reachable as ``.p
 from __future__ import annotations
 
 import dataclasses
+import operator
 from typing import Any
 
 from exoapp.errors import ConfigError
@@ -38,19 +39,27 @@ class SimBackend(Backend):
     name = "sim"
     supports_lockstep = True
 
-    def _configure(self, config: dict[str, Any]) -> None:
-        from exoapp.model.device import Device, load_device
+    def check_config(self, config=None) -> dict[str, Any]:
+        """The keys and the plant options checked as :meth:`configure` checks them (the
+        plant's values by :class:`~exoapp.sim.config.PlantConfig`), nothing built."""
+        config = dict(config or {})
+        self._plant_fields(config)
+        return {"emg_muscles": (), "checked": "its options (the simulator)",
+                "not_checked": "nothing more"}
+
+    @staticmethod
+    def _plant_fields(config: dict[str, Any]) -> dict[str, Any]:
         from exoapp.sim.config import PlantConfig
-        from exoapp.sim.plant import SimPlant
-        from exoapp.sim.subject import VirtualSubject
 
         for k in config:
             if k not in _KEYS:
                 raise ConfigError(f"unknown sim backend option (known: {', '.join(_KEYS)})",
                                   key=f"backend.{k}", value=config[k])
-        dev = config.get("device")
-        device = dev if isinstance(dev, Device) else load_device(dev)
-        fields = dict(config.get("plant") or {})
+        plant = config.get("plant") or {}
+        if not isinstance(plant, dict):
+            raise ConfigError("must be a table of plant options", key="backend.plant",
+                              value=plant)
+        fields = dict(plant)
         known = {f.name for f in dataclasses.fields(PlantConfig)}
         for k in fields:
             if k not in known:
@@ -59,8 +68,31 @@ class SimBackend(Backend):
         if "mechanics" in config:
             fields["mechanics"] = config["mechanics"]
         if "seed" in config:
-            fields["seed"] = int(config["seed"])
+            seed = config["seed"]
+            try:
+                if isinstance(seed, bool):
+                    raise TypeError
+                fields["seed"] = operator.index(seed)
+            except TypeError:
+                raise ConfigError("must be an integer", key="backend.seed",
+                                  value=seed) from None
         fields.setdefault("initial_spool_V", SAFE_COMMAND.valve_a_V)
+        try:
+            PlantConfig(**fields)
+        except TypeError as e:
+            raise ConfigError(f"bad plant option: {e}", key="backend.plant",
+                              value=None) from e
+        return fields
+
+    def _configure(self, config: dict[str, Any]) -> None:
+        from exoapp.model.device import Device, load_device
+        from exoapp.sim.config import PlantConfig
+        from exoapp.sim.plant import SimPlant
+        from exoapp.sim.subject import VirtualSubject
+
+        fields = self._plant_fields(config)
+        dev = config.get("device")
+        device = dev if isinstance(dev, Device) else load_device(dev)
         subject = config.get("subject")
         if subject == "default":
             subject = VirtualSubject()

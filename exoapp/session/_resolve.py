@@ -339,3 +339,35 @@ def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
         if not rep.ok:
             raise r.fail(f"sets[{s.index}].profile", f"not feasible on device '{dev.name}' "
                          f"(force limit {lim.max_force_N:g} N): {rep.summary()}", s.profile)
+
+
+#: what a session sets on the simulator itself, and the protocol key (or option) to use
+_SIM_SET_BY_SESSION = {"device": "the protocol's 'device' key",
+                       "subject": "the protocol's 'subject' key",
+                       "seed": "exoapp run --seed"}
+
+
+def sim_options(r: Reader, options) -> None:
+    """A sim protocol's ``[backend_options]`` checked as the simulator will check them
+    (``run`` would refuse them after the protocol had been accepted, the console only
+    when its session started); what the session sets itself may not be given (it was
+    silently replaced)."""
+    from exoapp.errors import ConfigError
+    from exoapp.io.sim_backend import SimBackend
+
+    for k, instead in _SIM_SET_BY_SESSION.items():
+        if k in options:
+            raise r.fail(f"backend_options.{k}", f"the session sets it: use {instead}",
+                         options[k])
+    try:
+        SimBackend().check_config(dict(options))
+    except ConfigError as e:
+        key = getattr(e, "key", "") or ""
+        head, _, rest = key.partition(".")
+        new = {"backend": f"backend_options.{rest}",
+               "sim": ("backend_options.mechanics" if rest == "mechanics"
+                       else f"backend_options.plant.{rest}")}.get(head, "backend_options")
+        msg = str(e).removeprefix(f"key '{key}': ")
+        if msg.startswith("unknown sim backend option"):
+            msg = "unknown sim backend option (a protocol may set: mechanics, plant)"
+        raise r.fail(new, msg, e.value) from e

@@ -259,6 +259,8 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
     inverse = r.string(data, "inverse_method", default="exact", choices=("exact", "bank"))
     backend = R.backend(r, r.string(data, "backend", default=REQUIRED))
     backend_options = MappingProxyType(dict(r.table(data, "backend_options")))
+    if backend == "sim":
+        R.sim_options(r, backend_options)
     emg_t = r.table(data, "emg", required=True, allowed=("threshold_frac_mvc", "hold_s"))
     emg = EmgSpec(_threshold(r, emg_t, "emg", REQUIRED),
                   r.number(emg_t, "hold_s", "emg", REQUIRED, lo=0.0, hi=60.0, unit="s"))

@@ -403,3 +403,27 @@ def test_backend_option_errors_name_the_protocol_key():
     for e in (ConfigError("bad", key="backend.subject"), ConfigError("bad", key="sim.seed"),
               ConfigError("bad", file="hw.toml", key="backend.warp"), InputError("x")):
         assert backend_option_error(e, p) is e
+
+
+@pytest.mark.parametrize("options, key, words", [
+    ({"bogus": 1}, "backend_options.bogus", ("a protocol may set: mechanics, plant",)),
+    ({"plant": {"bogus": 1}}, "backend_options.plant.bogus", ("unknown plant option",)),
+    ({"plant": {"daq_bits": "x"}}, "backend_options.plant.daq_bits", ("integer",)),
+    ({"mechanics": "nope"}, "backend_options.mechanics", ("knee",)),
+    ({"plant": 3}, "backend_options.plant", ("table",)),
+    ({"seed": "abc"}, "backend_options.seed", ("exoapp run --seed",)),
+    ({"device": "thesis_rig"}, "backend_options.device", ("'device' key",)),
+    ({"subject": "default"}, "backend_options.subject", ("'subject' key",))])
+def test_sim_backend_options_are_checked_with_the_protocol(tmp_path, demo_data, options,
+                                                           key, words):
+    """protocol check said 'ok' to options the simulator then refused at run (the console
+    at its session's start); the session's own settings given there were silently
+    replaced. All are refused when the protocol loads."""
+    _refused(tmp_path, _with(demo_data, backend_options=options), key, None, *words)
+
+
+def test_sim_backend_options_a_protocol_may_set(tmp_path, demo_data):
+    opts = {"mechanics": "knee", "plant": {"sensor_noise": False, "daq_bits": 14}}
+    p = load_protocol(_write(tmp_path, _with(demo_data, backend_options=opts)),
+                      check_feasibility=False)
+    assert p.backend_options["plant"]["daq_bits"] == 14
