@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from exoapp import __version__
+from exoapp.control.signals import LoopTerminated, signal_number
 from exoapp.errors import ExoError
 
 #: sub-command modules, in the order ``exoapp --help`` lists them
@@ -88,6 +90,14 @@ def _main(argv: list[str] | None) -> int:
         return exc.exit_code
     except BrokenPipeError:
         return 0
+    except LoopTerminated as exc:   # SIGTERM/SIGHUP: a loop stopped on it, vented
+        signum = signal_number(exc)
+        try:
+            print(f"exoapp: stopped by {signal.Signals(signum).name}: valves vented",
+                  file=sys.stderr)
+        except OSError:             # SIGHUP: the terminal may be gone
+            pass
+        return 128 + signum
     except SystemExit as exc:       # no command exits so: a plugin's or library's sys.exit()
         print(f"exoapp: error: the command was ended by a sys.exit({exc.code!r}) inside it "
               f"(a plugin's?); nothing after that point ran", file=sys.stderr)

@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import math
+import signal
+import sys
 
 from exoapp.cli._common import check_output_file, nonneg_int, positive_float, print_json
 
@@ -104,6 +106,16 @@ def _calibrate(args) -> int:
     backend = open_backend(args.backend, cfg)
     try:
         res = fn(backend, args.device, realtime=args.realtime)
+    except cal.CalibrationInterrupted as e:     # vented on the loop's way out
+        signum = getattr(e, "signum", None) or signal.SIGINT
+        name = signal.Signals(signum).name
+        what = "interrupted" if signum == signal.SIGINT else f"stopped by {name}"
+        try:
+            print(f"exoapp: calibration {what}: valves vented; nothing written",
+                  file=sys.stderr)
+        except OSError:
+            pass
+        return 128 + int(signum)
     finally:
         backend.close()
     if args.out:

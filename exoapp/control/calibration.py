@@ -140,7 +140,9 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
         durations.append(res.duration_s)
     if res.fault is not None:
         if res.stopped_by == "signal":
-            raise CalibrationInterrupted(f"calibration interrupted: {res.fault}")
+            err = CalibrationInterrupted(f"calibration interrupted: {res.fault}")
+            err.signum = res.signum      # the CLI's exit 130 / 128 + N
+            raise err
         err = CalibrationError(f"calibration stopped by a safety fault: {res.fault}")
         err.fault = res.fault            # for a session's record of its faults
         raise err

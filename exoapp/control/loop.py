@@ -41,6 +41,7 @@ from __future__ import annotations
 import collections
 import gc
 import math
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -51,7 +52,12 @@ from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
 from exoapp.control.safety import Fault, SafetySupervisor, cause_code, loggable
-from exoapp.control.signals import LoopTerminated, install_stop_signals, vent_and_restore
+from exoapp.control.signals import (
+    LoopTerminated,
+    install_stop_signals,
+    signal_number,
+    vent_and_restore,
+)
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 
@@ -97,6 +103,7 @@ class LoopResult:
     stopped_by: str            # "duration", "ticks", "stop", "fault", "signal", "error"
     fault: Fault | None
     log: TickLog | None        # None: the loop was made with ``keep_log=False``
+    signum: int | None = None  # the signal that stopped it (stopped_by "signal")
 
 
 class ControlLoop:
@@ -182,6 +189,7 @@ class ControlLoop:
         gc_was = gc.isenabled()
         watchdog = None
         stopped_by = "error"
+        signum = None
         ticks = skipped = 0
         wall0 = time.perf_counter()
         k = 0
@@ -241,10 +249,11 @@ class ControlLoop:
                 if cfg.stop_on_fault and self.supervisor.latched:
                     stopped_by = "fault"
                     break
-        except (KeyboardInterrupt, LoopTerminated):
+        except (KeyboardInterrupt, LoopTerminated) as e:
             stopped_by = "signal"
-            self.supervisor.trip("signal", "SIGINT/SIGTERM/SIGHUP: loop stopped, valves "
-                                           "vented")
+            signum = signal_number(e)
+            self.supervisor.trip("signal", f"{signal.Signals(signum).name}: loop stopped, "
+                                           f"valves vented")
         except ExoError as e:
             self.supervisor.trip("backend_io", str(e))
             raise
@@ -253,7 +262,7 @@ class ControlLoop:
             self._shutdown(watchdog, old_handlers, gc_was)
         return LoopResult(ticks=ticks, duration_s=k * period, wall_s=time.perf_counter() - wall0,
                           skipped=skipped, stopped_by=stopped_by, fault=self.supervisor.fault,
-                          log=self.log)
+                          log=self.log, signum=signum)
 
     def _pace(self, deadline: float) -> None:
         clock = self._clock

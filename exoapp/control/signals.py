@@ -16,7 +16,7 @@ import contextlib
 import signal
 
 __all__ = ["LoopTerminated", "install_stop_signals", "hold_signals", "restore_signals",
-           "vent_and_restore", "actuating"]
+           "vent_and_restore", "signal_number", "raise_for_signal", "actuating"]
 
 
 class LoopTerminated(BaseException):
@@ -80,6 +80,21 @@ def _vent_once(old_handlers, vent) -> None:
         vent()
     finally:
         restore_signals(old_handlers)
+
+
+def signal_number(e: BaseException) -> int:
+    """The signal a KeyboardInterrupt (SIGINT) or :class:`LoopTerminated` stands for."""
+    if isinstance(e, LoopTerminated) and e.args:
+        return int(e.args[0])
+    return int(signal.SIGINT)
+
+
+def raise_for_signal(signum: int):
+    """Raise what the handlers raise for ``signum`` (a command that ran a loop to its
+    vented end, then lets the signal go on: the CLI's exit 130 / 128 + N)."""
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise LoopTerminated(signum)
 
 
 @contextlib.contextmanager

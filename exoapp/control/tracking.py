@@ -23,6 +23,7 @@ from exoapp.control.loop import ControlLoop, LoopConfig
 from exoapp.control.plant import resolve_device, supply_force_N
 from exoapp.control.record import COL
 from exoapp.control.reference import SineReference
+from exoapp.control.signals import raise_for_signal
 from exoapp.control.safety import SafetyLimits, SafetySupervisor
 from exoapp.errors import ConfigError, InputError, SafetyFault
 from exoapp.io.registry import open_backend
@@ -141,6 +142,8 @@ def run_tracking(freq_Hz: float = 1.0, low: float | None = None,
         res = loop.run(duration_s=duration_s)
     finally:
         b.close()
+    if res.stopped_by == "signal":      # vented; the signal goes on (exit 130 / 128 + N)
+        raise_for_signal(res.signum)
     d = res.log.data
     t = d[:, COL["start_s"]]
     # analyse whole periods after settling

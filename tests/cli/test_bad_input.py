@@ -213,3 +213,21 @@ def test_a_file_that_is_not_text_is_bad_input_not_an_internal_error(argv, tmp_pa
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("exoapp: error:"), err
     assert str(b) in err and "internal error" not in err
+
+
+@pytest.mark.parametrize("backend, code, words", [
+    ("tests.control.helpers:SigintBackend", 130, "interrupted"),
+    ("tests.control.helpers:SigtermBackend", 143, "stopped by SIGTERM: valves vented")])
+@pytest.mark.parametrize("command", [["track", "--duration", "5"],
+                                     ["calibrate", "stiction"]])
+def test_a_signal_during_a_commands_loop_is_its_exit_status(command, backend, code, words,
+                                                            capsys):
+    """Ctrl-C in `track` gave exit 3 and printed the cut-off run's figures as a result;
+    in `calibrate` exit 2 ("error"). Both are 130 (SIGINT) / 128 + N, one line, vented."""
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert main([*command, "--backend", backend]) == code
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert signal.getsignal(signal.SIGTERM) is before

@@ -62,3 +62,31 @@ class ScriptedController(Controller):
             if r is not None:
                 return r
         return Command.from_effort(self.gain * (inp.force_ref_N - inp.force_N))
+
+
+class SignalledBackend(FirstOrderBackend):
+    """First-order double that delivers ``SIG`` to this process once, 0.2 s into a run (a
+    Ctrl-C or kill while a command's loop runs; the handler runs in the main thread)."""
+
+    SIG = None
+
+    def _configure(self, config):
+        super()._configure(config)
+        self.sent = False
+
+    def _read(self):
+        if not self.sent and self.t >= 0.2:
+            self.sent = True
+            import signal
+            signal.raise_signal(self.SIG)
+        return super()._read()
+
+
+class SigintBackend(SignalledBackend):
+    import signal as _s
+    SIG = _s.SIGINT
+
+
+class SigtermBackend(SignalledBackend):
+    import signal as _s
+    SIG = _s.SIGTERM
