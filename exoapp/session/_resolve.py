@@ -313,8 +313,10 @@ def recording(r: Reader, data: dict, mdl, muscle: str):
     return RecordingSpec(
         enabled=r.boolean(t, "enabled", "recording", True),
         directory=r.string(t, "directory", "recording", "sessions"),
+        # at most 0.1 s: a kill -9 loses at most the last flush interval (the writer
+        # polls every quarter of it)
         flush_interval_s=r.number(t, "flush_interval_s", "recording", 0.1, lo=0.0,
-                                  lo_open=True, hi=10.0, unit="s"),
+                                  lo_open=True, hi=0.1, unit="s"),
         emg_muscles=tuple(emg))
 
 

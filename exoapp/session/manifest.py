@@ -59,7 +59,8 @@ def jsonable(obj):
 
 
 def write_json_atomic(path, obj) -> None:
-    """Write ``obj`` to ``path`` via a temp file, fsync and ``os.replace`` (never torn)."""
+    """Write ``obj`` to ``path`` via a temp file, fsync and ``os.replace`` (never torn),
+    then fsync the directory (so the new name survives a power loss too)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", encoding="utf-8") as f:
@@ -68,3 +69,19 @@ def write_json_atomic(path, obj) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+    fsync_directory(path.parent)
+
+
+def fsync_directory(directory) -> None:
+    """fsync a directory: the names created or replaced in it are durable (POSIX; a
+    platform that cannot open a directory skips it)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

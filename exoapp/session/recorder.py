@@ -48,7 +48,8 @@ import numpy as np
 from exoapp.errors import InputError
 from exoapp.session.columns import (BASE_COLUMNS, TIMING_COLUMNS, TRUE_KNEE_COLUMN,
                                     emg_columns, muscle_force_columns, session_columns)
-from exoapp.session.manifest import iso_time, jsonable, versions, write_json_atomic
+from exoapp.session.manifest import (fsync_directory, iso_time, jsonable, versions,
+                                     write_json_atomic)
 from exoapp.session.rowblock import RowBlock, lenient_row
 from exoapp.session.samples import (EVENTS_FILE, MANIFEST_FILE, SAMPLES_FILE, SessionData,
                                     file_header, frame_header, read_session)
@@ -132,6 +133,7 @@ class Recorder:
         self._fd = os.open(self.directory / SAMPLES_FILE, flags, 0o644)
         self._efd = os.open(self.directory / EVENTS_FILE, flags, 0o644)
         self._write_all(self._fd, file_header(cols))
+        fsync_directory(self.directory)     # the new files' names are durable
         if self._failed:
             os.close(self._fd)
             os.close(self._efd)

@@ -427,3 +427,12 @@ def test_sim_backend_options_a_protocol_may_set(tmp_path, demo_data):
     p = load_protocol(_write(tmp_path, _with(demo_data, backend_options=opts)),
                       check_feasibility=False)
     assert p.backend_options["plant"]["daq_bits"] == 14
+
+
+def test_flush_interval_is_at_most_the_100_ms_the_recording_promises(tmp_path, demo_data):
+    """10 s was accepted: a kill -9 could then lose seconds of samples."""
+    data = _with(demo_data, recording={"enabled": True, "flush_interval_s": 0.5})
+    _refused(tmp_path, data, "recording.flush_interval_s", "0.5")
+    data = _with(demo_data, recording={"enabled": True, "flush_interval_s": 0.05})
+    p = load_protocol(_write(tmp_path, data), check_feasibility=False)
+    assert p.recording.flush_interval_s == 0.05

@@ -316,3 +316,24 @@ def test_writer_behind_alarm(tmp_path, monkeypatch):
         rec.append((i,))
     assert rec.alarm is not None and "behind" in rec.alarm
     rec.close()
+
+
+def test_the_manifest_is_replaced_atomically_and_its_directory_synced(tmp_path, monkeypatch):
+    """After os.replace the directory is fsynced: otherwise a power loss can lose the new
+    name (the manifest, or the samples file)."""
+    import os as _os
+
+    from exoapp.session import manifest
+
+    synced = []
+    real = _os.fsync
+
+    def fsync(fd):
+        import stat
+        if stat.S_ISDIR(_os.fstat(fd).st_mode):
+            synced.append(fd)
+        return real(fd)
+    monkeypatch.setattr(manifest.os, "fsync", fsync)
+    manifest.write_json_atomic(tmp_path / "m.json", {"a": 1})
+    assert synced and (tmp_path / "m.json").read_text().startswith("{")
+    assert not (tmp_path / "m.json.tmp").exists()
