@@ -130,7 +130,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         if p.backend == "sim":
             vsubj = build_subject(p, subject)
             plant = dict(config.pop("plant", {}) or {})
-            plant.setdefault("emg_muscles", (p.target_muscle,))
+            plant.setdefault("emg_muscles", sim_emg_muscles(p))
             plant.setdefault("posture_rad", (posture[0], p.range_rad[0], posture[1]))
             plant.setdefault("control_period_s", 1.0 / float(p.loop_rate_Hz))
             config.update(device=device, subject=vsubj, seed=int(seed), plant=plant)
@@ -140,7 +140,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
 
             vsubj = build_subject(p, subject)
             plant = dict(config.get("plant", {}) or {})
-            plant.setdefault("emg_muscles", (p.target_muscle,))
+            plant.setdefault("emg_muscles", sim_emg_muscles(p))
             plant.setdefault("posture_rad", (posture[0], p.range_rad[0], posture[1]))
             plant.setdefault("control_period_s", 1.0 / float(p.loop_rate_Hz))
             backend = open_emulated_can(device, vsubj, plant, seed, p.loop_rate_Hz, config)
@@ -333,6 +333,12 @@ class _ProgressHook:
         self.k += 1
         if self.k % self.every == 0:
             self.cb(self.e)
+
+
+def sim_emg_muscles(p) -> tuple[str, ...]:
+    """The simulator's EMG channels: the target muscle, then ``[recording] emg_muscles``
+    (hardware records the channels its hardware file wires)."""
+    return tuple(dict.fromkeys((p.target_muscle, *p.recording.emg_muscles)))
 
 
 def supervisor_velocity_filter_s(device) -> float:

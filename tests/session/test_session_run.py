@@ -549,3 +549,19 @@ def test_a_reset_asked_before_a_fault_does_not_clear_it(tmp_path):
     assert [f["cause"] for f in s.manifest["faults"]] == ["external"]
     refused = [e for e in s.events if e.get("kind") == "refused"]
     assert refused and refused[0]["trigger"] == "reset" and refused[0]["state"] == "fault"
+
+
+def test_recording_emg_muscles_are_the_channels_recorded(tmp_path):
+    """[recording] emg_muscles was checked, then ignored: only the target's EMG was
+    recorded."""
+    path = tmp_path / "emg.toml"
+    path.write_text(MINI.replace('[recording]\n', '[recording]\n'
+                                 'emg_muscles = ["vasti", "rectus_femoris"]\n', 1)
+                    + '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\n'
+                      'repetitions = 1\n')
+    p = load_protocol(path)
+    assert p.recording.emg_muscles == ("vasti", "rectus_femoris")
+    s = read_session(run_session(p, out_dir=tmp_path / "out", seed=1).directory)
+    for m in ("rectus_femoris", "vasti"):
+        env = s.column(f"emg_env_{m}")
+        assert np.isfinite(env).any() and np.nanmax(env) > 0
