@@ -412,5 +412,6 @@ class _Bars:
             return
         done = sum(self.reps[:set_index]) + min(rep, reps)
         self.progress.update(self.tasks[name], completed=done,
-                             description=f"set {set_index + 1}/{n_sets} rep {rep + 1}/{reps} "
+                             description=f"set {set_index + 1}/{n_sets} "
+                                         f"rep {min(rep + 1, reps)}/{reps} "
                                          f"{state.lower():<18s} t={t_s:6.1f} s")

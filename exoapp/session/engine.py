@@ -210,8 +210,11 @@ class SessionEngine:
         emg = s.emg_V
         if len(emg) != len(self.emg_names):
             emg = (math.nan,) * len(self.emg_names)
-        # one tuple in column order (session_columns)
-        rec.append((t, float(int(st)), float(cs.index + 1), float(self.ctx.rep),
+        # one tuple in column order (session_columns); rep_index: the repetition's index
+        # (the last one's through the REST after it, where ctx.rep counts them all)
+        rep = self.ctx.rep
+        rec.append((t, float(int(st)), float(cs.index + 1),
+                    float(rep if rep < cs.repetitions else cs.repetitions - 1),
                     float(self.direction), float(int(cs.mode)), s.pressure_a_Pa,
                     s.pressure_b_Pa, s.force_N, s.rod_position_m, self.knee, self.knee_v,
                     out.valve_a_V, out.valve_b_V, self.F_des, self.tau_des, self.f_des,

@@ -234,6 +234,7 @@ class _Guards:
 
     def end_set(self, ev) -> None:
         c = self.ctx
+        c.rep += 1              # the last repetition is complete too: rep counts them now
         c.sets_completed = c.set_index + 1
         c.rest_until_s = c.now_s + (c.rest_for(c.set_index) if c.sets_completed < c.n_sets
                                     else c.final_rest_s)

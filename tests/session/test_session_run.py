@@ -56,8 +56,11 @@ def test_quick_demo_runs_through_every_state(demo):
     dests = [d for _, d in path]
     for st in ("calibrate_stiction", "dither", "wait_emg", "track", "rest", "done"):
         assert st in dests, (st, dests)
-    # every repetition of both sets counted (2 + 2)
-    assert sum(1 for e in s.events if e.get("trigger") == "rep_done") == 4
+    # every repetition of both sets counted (2 + 2); a transition's rep counts those
+    # done (the one into REST said 1 after the second), the samples' rep_index is 0, 1
+    reps = [e["rep"] for e in s.events if e.get("trigger") == "rep_done"]
+    assert reps == [1, 2, 1, 2]
+    assert set(np.unique(s.column("rep_index"))) == {0.0, 1.0}
     # stiction recovered by the in-session saw-tooth (sim_rig: 60 N)
     assert s.manifest["calibration"]["stiction_N"] == pytest.approx(60, rel=0.1)
 

@@ -195,6 +195,7 @@ def test_repetitions_sets_rest_done():
     m = _tracking(c)
     assert m.fire("rep_done") and m.state is S.TRACK and c.rep == 1
     assert m.fire("rep_done") and m.state is S.REST and c.sets_completed == 1
+    assert m.history[-1].rep == 2        # the transition counts both repetitions done
     assert c.rest_until_s == pytest.approx(c.now_s + 1.0)
     assert not m.fire("rest_over")              # rest not elapsed
     c.now_s += 1.0
@@ -525,7 +526,10 @@ class SessionRules(RuleBasedStateMachine):
     @invariant()
     def counters_in_range(self):
         c = self.ctx
-        assert 0 <= c.set_index < c.n_sets and 0 <= c.rep < c.reps_per_set[c.set_index]
+        # rep: the repetition under way, or (the set done) the count of them all
+        assert 0 <= c.set_index < c.n_sets and 0 <= c.rep <= c.reps_per_set[c.set_index]
+        if c.rep == c.reps_per_set[c.set_index]:
+            assert c.sets_completed > c.set_index
         assert 0 <= c.sets_completed <= c.n_sets
         assert (c.paused_from is not None) == (self.m.state is S.PAUSED)
 
