@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
 
@@ -68,6 +69,33 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+#: a value argparse takes for an option (a negative number it recognizes itself)
+_PLAIN_NEGATIVE = re.compile(r"^-\d+$|^-\d*\.\d+$")
+#: what starts as a negative number but argparse reads as an option: a comma list
+#: (``-1.57,-0.79``), an exponent (``-1e3``), ``-inf``/``-nan``
+_NEGATIVE_LIKE = re.compile(r"^-(?:\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def _negative_values(argv: list[str]) -> list[str]:
+    """``--opt -1.57,-0.79`` as ``--opt=-1.57,-0.79``: every knee range is negative, and
+    argparse refused such a value as 'expected one argument'."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if a.startswith("--") and a != "--" and "=" not in a \
+                and _NEGATIVE_LIKE.match(nxt) and not _PLAIN_NEGATIVE.match(nxt):
+            out.append(f"{a}={nxt}")
+            i += 2
+            continue
+        if a == "--":
+            out.extend(argv[i:])
+            break
+        out.append(a)
+        i += 1
+    return out
+
+
 def _main(argv: list[str] | None) -> int:
     if argv is None:
         argv = sys.argv[1:]
@@ -75,7 +103,7 @@ def _main(argv: list[str] | None) -> int:
         argv = ["tui"]               # `exoapp` alone in a terminal opens the console
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_negative_values(list(argv)))
     except SystemExit as e:  # --help, --version, usage errors
         return int(e.code or 0)
     if not getattr(args, "func", None):

@@ -231,3 +231,21 @@ def test_a_signal_during_a_commands_loop_is_its_exit_status(command, backend, co
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err, err
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_negative_values_and_lists_reach_their_option(tmp_path, capsys):
+    """`--knee-range -1.5708,-0.7854` (every knee range is negative) and `--ankle -inf`
+    were refused by argparse as 'expected one argument'."""
+    from exoapp.cli import _negative_values
+
+    assert _negative_values(["bank", "--knee-range", "-1.5,-0.7", "--velocities",
+                             "-0.5,0,0.5", "--knee", "-1.57", "--", "--x", "-1,2"]) == [
+        "bank", "--knee-range=-1.5,-0.7", "--velocities=-0.5,0,0.5", "--knee", "-1.57",
+        "--", "--x", "-1,2"]
+    out = tmp_path / "b.json"
+    assert main(["bank", "build", "--force", "200", "--knee-range", "-1.5708,-0.7854",
+                 "--out", str(out)]) == 0 and out.is_file()
+    capsys.readouterr()
+    assert main(["solve", "--muscle", "rectus_femoris", "--force", "300", "--knee",
+                 "-1.5708", "--ankle", "-inf"]) == 2
+    assert "not a finite number" in capsys.readouterr().err
