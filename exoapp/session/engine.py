@@ -294,9 +294,13 @@ class SessionEngine:
             k0 = self.knee if math.isfinite(self.knee) else None
             self._F_start = self.planner.start_force(cs, k0)
             if intent is not None:
-                # the virtual subject engages as hard as the set's start asks
+                # the virtual subject engages as hard as the set's start asks, and moves
+                # over the set's range at the set's speed (a set may set its own)
                 effort = abs(self.planner.start_muscle_torque(cs, k0))
-                intent.params = dataclasses.replace(intent.params, engage_torque_Nm=effort)
+                lo, hi = cs.range_rad
+                intent.params = dataclasses.replace(
+                    intent.params, engage_torque_Nm=effort, start_rad=lo, end_rad=hi,
+                    velocity_rad_s=cs.knee_velocity_rad_s)
                 # ... from where the leg is: a person told to push against the pad does not
                 # first seek the exact start angle (the machine holds the leg where it is)
                 intent.engage(self.knee if math.isfinite(self.knee) else k0)

@@ -568,3 +568,22 @@ def test_recording_emg_muscles_are_the_channels_recorded(tmp_path):
     for m in ("rectus_femoris", "vasti"):
         env = s.column(f"emg_env_{m}")
         assert np.isfinite(env).any() and np.nanmax(env) > 0
+
+
+def test_a_sets_own_range_and_speed_reach_the_virtual_subject(tmp_path):
+    """The virtual subject moved over the protocol's range at its speed: a set with its
+    own range (here the protocol's is narrower) stalled ('no repetition completed')."""
+    text = MINI.replace("range_rad = [-1.5707963267948966, -0.7853981633974483]",
+                        "range_rad = [-1.4, -1.0]")
+    path = tmp_path / "own.toml"
+    path.write_text(text + '[[sets]]\nprofile = "table4_set1"\nmode = "direct"\n'
+                           'repetitions = 2\nrange_rad = [-1.5707963267948966, '
+                           '-0.7853981633974483]\nknee_velocity_rad_s = 0.6\n')
+    p = load_protocol(path)
+    assert p.range_rad == (-1.4, -1.0) and p.sets[0].range_rad[0] < -1.5
+    res = run_session(p, out_dir=tmp_path / "out", seed=1)
+    assert res.outcome == "completed", res.faults
+    s = read_session(res.directory)
+    track = s.column("state") == State.TRACK
+    knee = s.column("true_knee_angle_rad")[track]
+    assert knee.min() < -1.45 and knee.max() > -0.9          # the set's range, not -1.4..-1
