@@ -129,20 +129,64 @@ def set_meta(s: SessionData) -> dict[int, dict]:
 
 def reps_done(s: SessionData) -> dict[int, int] | None:
     """Set number (1-based, as the samples count) -> repetitions finished (its
-    ``rep_done`` transitions); None when the session has no events to tell."""
+    ``rep_done`` transitions since the set last (re)started: an operator reset after a
+    fault restarts the interrupted set from its first repetition); None when the session
+    has no events to tell."""
     events = s.events or []
     if not any(isinstance(e, dict) and e.get("kind") == "transition" for e in events):
         return None
     out: dict[int, int] = {}
     for e in events:
-        if isinstance(e, dict) and e.get("kind") == "transition" \
-                and e.get("trigger") == "rep_done":
-            try:
-                k = int(e.get("set_index")) + 1
-            except (TypeError, ValueError):
-                continue
-            out[k] = out.get(k, 0) + 1
+        if not (isinstance(e, dict) and e.get("kind") == "transition"):
+            continue
+        trig = e.get("trigger")
+        if trig not in ("rep_done", "reset"):
+            continue
+        try:
+            k = int(e.get("set_index")) + 1
+        except (TypeError, ValueError):
+            continue
+        out[k] = out.get(k, 0) + 1 if trig == "rep_done" else 0
     return out
+
+
+def repetition_ids(s: SessionData) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample: (an id of its repetition, whether that repetition was finished).
+
+    A repetition is a run of consecutive TRACK samples of one set and ``rep_index``. It
+    is finished when tracking next goes on with a later repetition of the set or the
+    set's REST follows; not when the next tracking redoes it (resumed after a pause),
+    starts the set again (after an operator reset) or never comes (a fault, the end of
+    the recording). Ids are unique over the session: a redone repetition or a restarted
+    set gets new ids, never the interrupted attempt's (whose strokes were merged into
+    them). -1 outside TRACK."""
+    st = s.column("state")
+    n = st.size
+    ids = np.full(n, -1, dtype=int)
+    finished = np.zeros(n, dtype=bool)
+    if not n:
+        return ids, finished
+    si = np.nan_to_num(s.column("set_index"), nan=-1.0)
+    ri = (np.nan_to_num(s.column("rep_index"), nan=-1.0) if s.has_column("rep_index")
+          else np.zeros(n))
+    track = st == int(State.TRACK)
+    change = np.ones(n, dtype=bool)
+    change[1:] = (track[1:] != track[:-1]) | (si[1:] != si[:-1]) | (ri[1:] != ri[:-1])
+    starts = np.flatnonzero(change)
+    ends = np.append(starts[1:], n)
+    rest = st == int(State.REST)
+    # the runs of samples; of each TRACK run, the next TRACK or REST run decides
+    runs = [(a, b) for a, b in zip(starts, ends)]
+    later = [i for i, (a, _) in enumerate(runs) if track[a] or rest[a]]
+    for k, (i, j) in enumerate(zip(later, later[1:] + [None])):
+        a, b = runs[i]
+        if not track[a]:
+            continue
+        ids[a:b] = k
+        if j is not None:
+            c = runs[j][0]
+            finished[a:b] = si[c] == si[a] and (rest[c] or ri[c] > ri[a])
+    return ids, finished
 
 
 def _set_ranges(s: SessionData) -> dict[int, tuple[float, float]]:
@@ -201,7 +245,7 @@ def extract_sets(s: SessionData, target: str | None = None,
             track &= d
     meta = set_meta(s)
     ranges = _set_ranges(s)
-    done = reps_done(s)
+    rep_id, finished = repetition_ids(s)
     set_col = s.column("set_index")
     knee = s.column("knee_angle_rad")
     out = []
@@ -218,21 +262,13 @@ def extract_sets(s: SessionData, target: str | None = None,
             achieved = s.column("predicted_muscle_force_N")[sel]
         emg = (s.column(f"emg_env_{m}")[sel] if s.has_column(f"emg_env_{m}")
                else np.full(int(sel.sum()), np.nan))
-        rep = (s.column("rep_index")[sel] if s.has_column("rep_index")
-               else np.zeros(int(sel.sum())))
-        rep = np.nan_to_num(rep, nan=-1).astype(int)
-        unfinished = 0
-        if done is not None and rep.size:   # repetitions that never finished: left out
-            keep = rep < done.get(int(idx), 0)
-            unfinished = int(np.unique(rep[~keep]).size)
-            if unfinished:
-                knee_s, desired, achieved, emg, rep = (
-                    knee[sel][keep], desired[keep], achieved[keep], emg[keep], rep[keep])
-            else:
-                knee_s = knee[sel]
-        else:
-            knee_s = knee[sel]
-        rep = rep - rep.min() if rep.size else rep
+        # repetitions that never finished (a pause, a fault, the end): left out
+        keep = finished[sel]
+        unfinished = int(np.unique(rep_id[sel][~keep]).size)
+        knee_s, desired, achieved, emg = knee[sel][keep], desired[keep], achieved[keep], \
+            emg[keep]
+        # 0, 1, ... in the order done (each attempt its own)
+        rep = np.unique(rep_id[sel][keep], return_inverse=True)[1].astype(int)
         info = meta.get(int(idx), {})
         mode = _mode_of(info)
         if mode is None and s.has_column("mode"):

@@ -1,0 +1,78 @@
+"""Which recorded repetitions count: a repetition interrupted by a pause (and redone) or
+by a fault (the set restarted after an operator reset) is left out of the statistics,
+and never merged with the attempt that completed it."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from exoapp.session.codes import Direction, Mode, State
+from exoapp.session.extract import extract_sets, repetition_ids, reps_done
+from exoapp.session.recorder import Recorder, read_session, session_columns
+
+S = State
+
+
+def _session(tmp_path, script):
+    """Record ``script``: (state, set, rep, n samples, achieved force) runs, extending
+    over the range in each TRACK run."""
+    cols = session_columns(["rectus_femoris"], ["rectus_femoris"])
+    ci = {c: i for i, c in enumerate(cols)}
+    rec = Recorder(tmp_path / "s", cols, {"target_muscle": "rectus_femoris",
+                                          "sets": [{"index": 1, "profile": "p",
+                                                    "mode": "direct"}]})
+    t = 0.0
+    for state, set_i, rep, n, force in script:
+        for k in range(n):
+            row = [0.0] * len(cols)
+            knee = -math.pi / 2 + (k + 0.5) / n * math.pi / 4 if state is S.TRACK \
+                else -math.pi / 2
+            for key, v in {"t_s": t, "state": int(state), "set_index": set_i,
+                           "rep_index": rep, "direction": int(Direction.EXTENDING),
+                           "mode": int(Mode.DIRECT), "knee_angle_rad": knee,
+                           "desired_muscle_force_N": 200.0,
+                           "f_true_rectus_femoris": force}.items():
+                row[ci[key]] = v
+            rec.append(row)
+            t += 0.01
+    rec.close("completed")
+    return read_session(tmp_path / "s")
+
+
+def test_a_repetition_paused_and_redone_counts_once(tmp_path):
+    s = _session(tmp_path, [(S.WAIT_EMG, 1, 0, 3, 0), (S.TRACK, 1, 0, 20, 200.0),
+                            (S.TRACK, 1, 1, 8, 999.0),          # paused part-way
+                            (S.PAUSED, 1, 1, 3, 0), (S.WAIT_EMG, 1, 1, 3, 0),
+                            (S.TRACK, 1, 1, 20, 201.0),         # redone in full
+                            (S.REST, 1, 1, 3, 0)])
+    ids, fin = repetition_ids(s)
+    (d,) = extract_sets(s)
+    assert d.unfinished_reps == 1 and np.unique(d.rep).tolist() == [0, 1]
+    assert d.achieved.size == 40 and 999.0 not in d.achieved     # the torn stroke is out
+    assert set(np.unique(ids[fin])) and -1 not in set(ids[fin])
+
+
+def test_a_set_restarted_after_a_reset_keeps_its_attempts_apart(tmp_path):
+    s = _session(tmp_path, [(S.TRACK, 1, 0, 20, 200.0), (S.TRACK, 1, 1, 7, 999.0),
+                            (S.FAULT, 1, 1, 3, 0), (S.IDLE, 1, 0, 3, 0),
+                            (S.WAIT_EMG, 1, 0, 3, 0),
+                            (S.TRACK, 1, 0, 20, 202.0), (S.TRACK, 1, 1, 20, 203.0),
+                            (S.REST, 1, 1, 3, 0)])
+    (d,) = extract_sets(s)
+    # three finished repetitions (0 of the first attempt, 0 and 1 of the second), apart
+    assert np.unique(d.rep).tolist() == [0, 1, 2] and d.unfinished_reps == 1
+    assert [float(np.mean(d.achieved[d.rep == r])) for r in range(3)] == [200.0, 202.0,
+                                                                            203.0]
+
+
+def test_reps_done_counts_since_the_set_restarted():
+    ev = [{"kind": "transition", "trigger": "rep_done", "set_index": 0},
+          {"kind": "transition", "trigger": "fault", "set_index": 0},
+          {"kind": "transition", "trigger": "reset", "set_index": 0},
+          {"kind": "transition", "trigger": "rep_done", "set_index": 0},
+          {"kind": "transition", "trigger": "rep_done", "set_index": 0},
+          {"kind": "transition", "trigger": "rep_done", "set_index": 1}]
+    assert reps_done(SimpleNamespace(events=ev)) == {1: 2, 2: 1}
