@@ -88,6 +88,10 @@ class LoopConfig:
         if self.watchdog_s is not None and self.watchdog_s <= 0:
             raise ConfigError(f"must be > 0 or None, got {self.watchdog_s!r}",
                               key="watchdog_s", value=self.watchdog_s)
+        n = self.command_poll_ticks
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"must be an integer >= 1, got {n!r}",
+                              key="command_poll_ticks", value=n)
 
     @property
     def period_s(self) -> float:

@@ -239,10 +239,6 @@ def extract_sets(s: SessionData, target: str | None = None,
     """The tracking samples of each set of session ``s``, by set index."""
     m = target or target_muscle(s)
     track = s.column("state") == int(State.TRACK)
-    if direction is not None and s.has_column("direction"):
-        d = s.column("direction") == direction
-        if np.any(track & d):
-            track &= d
     meta = set_meta(s)
     ranges = _set_ranges(s)
     rep_id, finished = repetition_ids(s)
@@ -251,7 +247,12 @@ def extract_sets(s: SessionData, target: str | None = None,
     out = []
     for idx in np.unique(set_col[track & np.isfinite(set_col)]):
         lo, hi = ranges.get(int(idx), KNEE_RANGE_RAD)
-        sel = track & (set_col == idx) & (knee >= lo - 1e-9) & (knee <= hi + 1e-9)
+        in_set = track & (set_col == idx)
+        if direction is not None and s.has_column("direction"):
+            d = s.column("direction") == direction
+            if np.any(in_set & d):      # per set: one without direction data stays in
+                in_set &= d
+        sel = in_set & (knee >= lo - 1e-9) & (knee <= hi + 1e-9)
         desired = s.column("desired_muscle_force_N")[sel]
         achieved, source = None, "predicted"
         if s.has_column(f"f_true_{m}"):
@@ -272,7 +273,10 @@ def extract_sets(s: SessionData, target: str | None = None,
         info = meta.get(int(idx), {})
         mode = _mode_of(info)
         if mode is None and s.has_column("mode"):
-            mode = Mode(int(round(float(np.nanmedian(s.column("mode")[sel]))))).name.lower()
+            modes = s.column("mode")[in_set]
+            modes = modes[np.isfinite(modes)]
+            if modes.size:
+                mode = Mode(int(round(float(np.median(modes))))).name.lower()
         profile = info.get("profile")
         out.append(SetData(int(idx), None if profile is None else str(profile),
                            mode or "direct", knee_s, desired, achieved, emg, rep, source,

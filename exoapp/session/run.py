@@ -146,33 +146,39 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             backend = open_emulated_can(device, vsubj, plant, seed, p.loop_rate_Hz, config)
         else:
             backend = open_backend(p.backend, config)
-    name = vsubj.name if vsubj is not None else p.backend
-    rate = float(p.loop_rate_Hz)
-    if p.target_muscle not in backend.emg_muscles:
-        raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target muscle "
-                          f"'{p.target_muscle}' (has: {', '.join(backend.emg_muscles) or 'none'})",
-                          file=p.source, key="target_muscle", value=p.target_muscle)
-    procs = {m: EnvelopeProcessor(rate) for m in backend.emg_muscles}
-    cal = _calibration_values(p)
-    if cal.get("mvc_V"):
-        for pr in procs.values():
-            pr.mvc_V = float(cal["mvc_V"])
-    elif getattr(backend, "plant", None) is not None and backend.plant.subject is not None:
-        mvc = mvc_reference_V(backend.plant.subject.emg, rate)
-        for pr in procs.values():
-            pr.mvc_V = mvc
-    else:
-        raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
-                          "[emg] mvc_V in the calibration file", file=p.source,
-                          key="calibration", value=p.calibration)
-    # the pressure limit may equal the supply; the transmitter's noise and resolution must
-    # not trip it, so the supervisor allows 1 % of the transmitter's range above it
-    p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
-    limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
-                                     max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
-                                     max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
-                                     velocity_filter_s=supervisor_velocity_filter_s(device))
-    supervisor = SafetySupervisor(limits, linkage=device.linkage, time_base="session")
+    try:    # an opened backend is closed again if the session cannot start
+        name = vsubj.name if vsubj is not None else p.backend
+        rate = float(p.loop_rate_Hz)
+        if p.target_muscle not in backend.emg_muscles:
+            has = ", ".join(backend.emg_muscles) or "none"
+            raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target "
+                              f"muscle '{p.target_muscle}' (has: {has})",
+                              file=p.source, key="target_muscle", value=p.target_muscle)
+        procs = {m: EnvelopeProcessor(rate) for m in backend.emg_muscles}
+        cal = _calibration_values(p)
+        if cal.get("mvc_V"):
+            for pr in procs.values():
+                pr.mvc_V = float(cal["mvc_V"])
+        elif getattr(backend, "plant", None) is not None and backend.plant.subject is not None:
+            mvc = mvc_reference_V(backend.plant.subject.emg, rate)
+            for pr in procs.values():
+                pr.mvc_V = mvc
+        else:
+            raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
+                              "[emg] mvc_V in the calibration file", file=p.source,
+                              key="calibration", value=p.calibration)
+        # the pressure limit may equal the supply; the transmitter's noise and resolution must
+        # not trip it, so the supervisor allows 1 % of the transmitter's range above it
+        p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
+        limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
+                                         max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
+                                         max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
+                                         velocity_filter_s=supervisor_velocity_filter_s(device))
+        supervisor = SafetySupervisor(limits, linkage=device.linkage, time_base="session")
+    except BaseException:
+        if own_backend:
+            backend.close()
+        raise
     recorder = None
     # "error" until a path below says otherwise: a failure nobody anticipated (a plugin's,
     # a bug) must not close the manifest as an operator's abort

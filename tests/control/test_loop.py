@@ -104,6 +104,13 @@ def test_realtime_pacing_measured_dt_and_timing_record():
     np.testing.assert_allclose(d[:, COL["deadline_s"]], k * 2e-3, atol=1e-9)
 
 
+def test_command_poll_ticks_is_validated():
+    """0 gave a ZeroDivisionError in the loop."""
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ConfigError, match="command_poll_ticks"):
+            LoopConfig(command_poll_ticks=bad)
+
+
 def test_rate_is_configurable_and_validated():
     assert LoopConfig(rate_hz=250).period_s == pytest.approx(4e-3)
     with pytest.raises(ConfigError, match="rate_hz"):

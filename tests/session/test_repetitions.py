@@ -76,3 +76,29 @@ def test_reps_done_counts_since_the_set_restarted():
           {"kind": "transition", "trigger": "rep_done", "set_index": 0},
           {"kind": "transition", "trigger": "rep_done", "set_index": 1}]
     assert reps_done(SimpleNamespace(events=ev)) == {1: 2, 2: 1}
+
+
+def test_the_extension_filter_is_per_set(tmp_path):
+    """The 'extension samples only' filter was applied to the whole session: a set
+    recorded without direction (STILL) dropped out of the statistics."""
+    from exoapp.session.recorder import Recorder, read_session, session_columns
+
+    cols = session_columns(["rectus_femoris"], ["rectus_femoris"])
+    ci = {c: i for i, c in enumerate(cols)}
+    rec = Recorder(tmp_path / "d", cols, {"target_muscle": "rectus_femoris"})
+    for set_i, direction in ((1, Direction.EXTENDING), (2, Direction.STILL)):
+        for k in range(10):
+            row = [0.0] * len(cols)
+            for key, v in {"state": int(S.TRACK), "set_index": set_i, "rep_index": 0,
+                           "direction": int(direction), "knee_angle_rad": -1.2,
+                           "mode": int(Mode.DIRECT), "desired_muscle_force_N": 100.0,
+                           "f_true_rectus_femoris": 100.0}.items():
+                row[ci[key]] = v
+            rec.append(row)
+        row = [0.0] * len(cols)
+        row[ci["state"]], row[ci["set_index"]] = int(S.REST), set_i
+        rec.append(row)
+    rec.close("completed")
+    sets = {d.index: d for d in extract_sets(read_session(tmp_path / "d"))}
+    assert sorted(sets) == [1, 2]
+    assert sets[1].achieved.size == 10 and sets[2].achieved.size == 10
