@@ -64,8 +64,11 @@ class StabilityReport:
             f"verdict: {verdict} ({self.reason})",
             f"Ki/Kp = {self.ratio:g} 1/s, bound 1/tau = {self.bound:g} 1/s, "
             f"margin {self.ratio_margin:+g} 1/s ({100 * self.relative_margin:+.1f}% of bound)",
-            f"Ki may grow x{self.ki_growth_factor:.3g} before instability; gain margin "
-            f"{'inf' if math.isinf(self.gain_margin) else f'{self.gain_margin:.3g}'}",
+            (f"Ki may grow x{self.ki_growth_factor:.3g} before instability"
+             if self.ki_growth_factor >= 1 else
+             f"Ki must fall to x{self.ki_growth_factor:.3g} of its value for stability")
+            + "; gain margin "
+            + ("inf" if math.isinf(self.gain_margin) else f"{self.gain_margin:.3g}"),
             f"phase margin {self.phase_margin_deg:.1f} deg at {self.crossover_rad_s:.3g} rad/s",
             "open-loop poles: " + ", ".join(f"{p:g}" for p in self.open_loop_poles)
             + f"; zero: {self.zero:g}",

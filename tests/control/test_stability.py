@@ -93,3 +93,12 @@ def test_cli_plot_never_replaces_a_file_silently(tmp_path, capsys):
     assert main(argv[:-1] + [str(tmp_path / "no" / "rl.png")]) == 2
     assert "no such directory" in capsys.readouterr().err
     assert main(argv + ["--force"]) == 0 and mine.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_ki_headroom_line_reads_right_both_ways(capsys):
+    """Unstable gains printed 'Ki may grow x0.1 before instability'."""
+    assert main(["control", "stability", "--kp", "0.01", "--ki", "1"]) == 1
+    out = capsys.readouterr().out
+    assert "Ki must fall to x0.1 of its value for stability" in out and "may grow" not in out
+    assert main(["control", "stability", "--kp", "0.02", "--ki", "0.1"]) == 0
+    assert "Ki may grow x2 before instability" in capsys.readouterr().out
