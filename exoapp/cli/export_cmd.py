@@ -20,9 +20,9 @@ def register(sub) -> None:
                         "one, or a path ending in '/', made; default SESSION/samples.csv); "
                         "sto: a directory (default SESSION) or, with --which "
                         "forces|angles, a .sto file")
-    p.add_argument("--which", choices=("forces", "angles", "both"), default="both",
+    p.add_argument("--which", choices=("forces", "angles", "both"), default=None,
                    help="sto: muscle forces, joint angles or both (default both)")
-    p.add_argument("--source", choices=("predicted", "true"), default="predicted",
+    p.add_argument("--source", choices=("predicted", "true"), default=None,
                    help="sto: the controller model's predicted forces and estimated knee "
                         "angle (default) or the simulator's true ones")
     p.add_argument("--side", choices=("r", "l"), default=None,
@@ -67,6 +67,11 @@ def _write(args, s) -> list[dict]:
     as_dir = args.out is None or into_directory(args.out)
     d = Path(args.out) if args.out else s.directory
     if args.format == "csv":
+        given = [f"--{k}" for k in ("which", "source", "side") if getattr(args, k)]
+        if given:       # sto's options: a CSV holds every column
+            raise InputError(f"{', '.join(given)}: {'is an' if len(given) == 1 else 'are'} "
+                             f"sto option{'s' if len(given) > 1 else ''} (a CSV export "
+                             f"holds every column); use --format sto")
         out = d / CSV_NAME if as_dir else Path(args.out)
         if not as_dir and out_suffix == ".sto":
             raise InputError(f"--out {args.out}: a CSV export to a .sto name; use "
@@ -77,7 +82,8 @@ def _write(args, s) -> list[dict]:
         written.append({"path": str(out), "rows": export_csv(s, out,
                                                              track_only=args.track_only)})
     else:
-        kinds = ("forces", "angles") if args.which == "both" else (args.which,)
+        which = args.which or "both"
+        kinds = ("forces", "angles") if which == "both" else (which,)
         as_dir = as_dir or out_suffix == ""
         if not as_dir and out_suffix != ".sto":
             raise InputError(f"--out {args.out}: an sto export writes .sto files; give a "
@@ -93,7 +99,7 @@ def _write(args, s) -> list[dict]:
             _refuse_existing(args, targets.values())
             d.mkdir(parents=True, exist_ok=True)
         for k, path in targets.items():
-            rows = export_sto(s, path, k, source=args.source, side=args.side,
+            rows = export_sto(s, path, k, source=args.source or "predicted", side=args.side,
                               track_only=args.track_only, drop_nan=not args.keep_nan)
             written.append({"path": str(path), "rows": rows, "table": k})
     return written

@@ -127,6 +127,12 @@ def test_cli_export(session, tmp_path, capsys):
     assert "one .sto file holds one table" in capsys.readouterr().err
     assert main(["export", str(session), "--format", "sto", "--which", "forces",
                  "--out", str(tmp_path / "x.sto")]) == 0
+    # sto's options given to a CSV export were silently ignored
+    capsys.readouterr()
+    assert main(["export", str(session), "--format", "csv", "--which", "forces",
+                 "--out", str(tmp_path / "w.csv")]) == 2
+    assert "--which: is an sto option" in capsys.readouterr().err
+    assert not (tmp_path / "w.csv").exists()
     assert main(["export", str(tmp_path / "nope"), "--format", "csv"]) == 2
     assert "no such directory" in capsys.readouterr().err
     # a file name that is not the format's is refused, not made a directory
