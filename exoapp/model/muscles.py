@@ -181,9 +181,12 @@ class MuscleModel:
                 continue
             if not math.isfinite(v):
                 raise InputError(f"{joint} angle is {v}: must be a finite number (rad)")
+            deg = math.radians(v)
+            hint = (f" ({v:g} looks like degrees: {v:g} deg = {deg:.4g} rad)"
+                    if abs(v) > 2 * math.pi and lo - 1e-9 <= deg <= hi + 1e-9 else "")
             raise InputError(
                 f"{joint} angle {v:.4g} rad is outside the model '{self.name}' range "
-                f"[{lo:.4g}, {hi:.4g}] rad")
+                f"[{lo:.4g}, {hi:.4g}] rad{hint}")
 
 
 DEFAULT_MODEL = "thesis"
