@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 from exoapp.errors import InputError
@@ -182,7 +183,19 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
         pooled_groups.append(pooled)
         group_out.append({"protocol": label, "sessions": [sessions[i].name for i in members],
                           "combined": comb})
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _write(out, path, batch, figures, sessions, extracted, per_session, groups,
+                      pooled_groups, group_out, pert, pairs, bins, equal_var)
+    except BaseException:       # Ctrl-C, a full disk: no half report left in a new folder
+        if made:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _write(out, path, batch, figures, sessions, extracted, per_session, groups,
+           pooled_groups, group_out, pert, pairs, bins, equal_var) -> dict:
     _remove_old_figures(out)
     fig_files: list[str] = []
     if figures:

@@ -325,3 +325,24 @@ def test_report_refuses_pairs_of_sets_that_did_not_run(pairs, words, tmp_path, c
     assert err.count("\n") == 1 and words in err and not (d / "report").exists()
     assert main(["report", str(d), "--pairs", "2-1", "--no-figures"]) == 0
     assert "t-test set 2 (constant_200) vs set 1 (constant_200)" in capsys.readouterr().out
+
+
+def test_an_interrupted_report_leaves_no_half_written_new_folder(single, tmp_path,
+                                                                  monkeypatch):
+    """Ctrl-C while the figures were drawn left an empty or partial report folder."""
+    from exoapp.session import report
+
+    root, *_ = single
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(report, "draw_figures", interrupted)
+    out = tmp_path / "new_report"
+    with pytest.raises(KeyboardInterrupt):
+        write_report(root / "subject1", out)
+    assert not out.exists()
+    kept = tmp_path / "existing"                 # a folder the user had: kept
+    kept.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        write_report(root / "subject1", kept)
+    assert kept.is_dir()
