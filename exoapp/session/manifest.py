@@ -6,6 +6,7 @@ import json
 import math
 import os
 import platform
+import threading
 from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from enum import Enum
@@ -62,7 +63,9 @@ def write_json_atomic(path, obj) -> None:
     """Write ``obj`` to ``path`` via a temp file, fsync and ``os.replace`` (never torn),
     then fsync the directory (so the new name survives a power loss too)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    # a temp file of this thread's own: two writers (the recorder's thread, stuck on the
+    # disk, and its close()) never write into one file that one of them then renames
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
         json.dump(obj, f, indent=1, allow_nan=False)
         f.write("\n")

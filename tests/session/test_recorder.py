@@ -336,4 +336,4 @@ def test_the_manifest_is_replaced_atomically_and_its_directory_synced(tmp_path, 
     monkeypatch.setattr(manifest.os, "fsync", fsync)
     manifest.write_json_atomic(tmp_path / "m.json", {"a": 1})
     assert synced and (tmp_path / "m.json").read_text().startswith("{")
-    assert not (tmp_path / "m.json.tmp").exists()
+    assert [f.name for f in tmp_path.iterdir()] == ["m.json"]     # no temp file left
