@@ -251,3 +251,9 @@ def test_negative_values_and_lists_reach_their_option(tmp_path, capsys):
     assert main(["solve", "--muscle", "rectus_femoris", "--force", "300", "--knee",
                  "-1.5708", "--ankle", "-inf"]) == 2
     assert "not a finite number" in capsys.readouterr().err
+
+
+def test_a_directory_given_as_a_profile_file_is_named_as_one(tmp_path, capsys):
+    assert main(["profile", "show", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "a directory, not a profile file" in err and str(tmp_path) in err
