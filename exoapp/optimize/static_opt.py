@@ -37,7 +37,10 @@ def parse_joints(joints) -> tuple[str, ...]:
     """Validate a set of constrained joints, returned in hip-knee-ankle order."""
     if isinstance(joints, str):
         joints = [j.strip() for j in joints.split(",") if j.strip()]
+    joints = list(joints)
     js = set(joints)
+    if len(js) != len(joints):
+        raise InputError(f"constrained joints {joints!r}: a joint is named twice")
     bad = js - set(JOINTS)
     if bad or not js:
         raise InputError(f"constrained joints {sorted(joints)!r}: each must be one of "

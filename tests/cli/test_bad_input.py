@@ -7,6 +7,8 @@ from exoapp.cli import main
 
 @pytest.mark.parametrize("argv, code, words", [
     (["sim", "step-response", "--duration", "-1"], 2, "--duration"),
+    (["solve", "--muscle", "rectus_femoris", "--force", "100", "--joints", "knee,knee"], 2,
+     "a joint is named twice"),
     (["solve", "--muscle", "rectus_femoris", "--force", "100", "--knee", "-90"], 2,
      "(-90 looks like degrees: -90 deg = -1.571 rad)"),
     (["sim", "sweep", "--amplitude", "50"], 2, "(0, 5] V"),
