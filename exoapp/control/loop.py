@@ -262,8 +262,16 @@ class ControlLoop:
             self.supervisor.trip("backend_io", str(e))
             raise
         finally:
-            self.elapsed_s += k * period
-            self._shutdown(watchdog, old_handlers, gc_was)
+            # the retry sits here, in the frame of the finally: a signal's handler runs
+            # as a called function starts, so one landing as _shutdown starts raises
+            # into this try (with the handlers spent, the second run is not interrupted)
+            try:
+                self._shutdown(watchdog, old_handlers, gc_was)
+            except (KeyboardInterrupt, LoopTerminated):
+                self._shutdown(watchdog, old_handlers, gc_was)
+                raise
+            finally:
+                self.elapsed_s += k * period
         return LoopResult(ticks=ticks, duration_s=k * period, wall_s=time.perf_counter() - wall0,
                           skipped=skipped, stopped_by=stopped_by, fault=self.supervisor.fault,
                           log=self.log, signum=signum)

@@ -7,8 +7,8 @@ venting, then the previous handlers come back (docs/realtime.md).
 The handlers raise *once*: a second signal (a double Ctrl-C, SIGHUP then SIGTERM as a
 terminal closes) that lands while the first one's way out runs - before the hold takes
 effect - is noted, not raised, so it cannot break out of the venting. And the way out
-itself (:func:`vent_and_restore`) runs again if a first signal lands in it before the
-hold: with the handlers spent, the second run cannot be interrupted."""
+itself (:func:`vent_and_restore`) is run again by its caller if a first signal lands in it
+before the hold: with the handlers spent, the second run cannot be interrupted."""
 
 from __future__ import annotations
 
@@ -65,16 +65,10 @@ def restore_signals(old_handlers: dict | None) -> None:
 
 
 def vent_and_restore(old_handlers: dict | None, vent) -> None:
-    """The way out: hold the signals, ``vent()``, restore the handlers; run again when a
-    (first) signal interrupted it before the hold, then that signal goes on (module doc)."""
-    try:
-        _vent_once(old_handlers, vent)
-    except (KeyboardInterrupt, LoopTerminated):
-        _vent_once(old_handlers, vent)
-        raise
-
-
-def _vent_once(old_handlers, vent) -> None:
+    """The way out: hold the signals, ``vent()``, restore the handlers. A caller runs it
+    in a ``try`` of its own and, when a (first) signal interrupted it before the hold
+    (its handler runs as a called function starts), runs it again - the handlers are
+    spent then - and lets that signal go on (module doc)."""
     hold_signals(old_handlers)
     try:
         vent()
@@ -114,4 +108,8 @@ def actuating(backend):
         backend.activate()
         yield backend
     finally:
-        vent_and_restore(old, vent)
+        try:                        # the retry in this frame (vent_and_restore's doc)
+            vent_and_restore(old, vent)
+        except (KeyboardInterrupt, LoopTerminated):
+            vent_and_restore(old, vent)
+            raise

@@ -293,3 +293,49 @@ def test_a_first_signal_in_the_way_out_still_vents_then_goes_on(monkeypatch):
     with pytest.raises(LoopTerminated):
         loop.run(duration_s=0.2)
     assert not b.active and (b.last_command.valve_a_V, b.last_command.valve_b_V) == (0, 0)
+
+
+def test_a_first_signal_as_the_way_out_starts_still_vents(monkeypatch):
+    """A signal's handler runs as a called function starts: one landing as _shutdown (or
+    the helper it calls) starts raised out of the loop unvented, the backend active and
+    the spent handlers never restored. The loop's own frame runs the way out again."""
+    from exoapp.control.signals import LoopTerminated
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    b, _, loop = _loop(lockstep=True)
+    real, calls = ControlLoop._shutdown, []
+
+    def shutdown(self, *a):
+        calls.append(1)
+        if len(calls) == 1:                   # the handler, at the function's start
+            signal.raise_signal(signal.SIGTERM)
+        return real(self, *a)
+    monkeypatch.setattr(ControlLoop, "_shutdown", shutdown)
+    with pytest.raises(LoopTerminated):
+        loop.run(duration_s=0.2)
+    assert len(calls) == 2 and not b.active
+    assert (b.last_command.valve_a_V, b.last_command.valve_b_V) == (0, 0)
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+def test_actuating_vents_when_a_first_signal_lands_as_its_way_out_starts(monkeypatch):
+    """The same for hw check --move's actuating()."""
+    from exoapp.control import signals
+
+    before = signal.getsignal(signal.SIGTERM)
+    b = FirstOrderBackend().configure({})
+    real, calls = signals.vent_and_restore, []
+
+    def vent_and_restore(old, vent):
+        calls.append(1)
+        if len(calls) == 1:
+            signal.raise_signal(signal.SIGTERM)
+        return real(old, vent)
+    monkeypatch.setattr(signals, "vent_and_restore", vent_and_restore)
+    with pytest.raises(signals.LoopTerminated):
+        with signals.actuating(b) as act:
+            from exoapp.io.channels import Command
+            act.write(Command(7.0, 3.0))
+    assert len(calls) == 2 and not b.active
+    assert (b.last_command.valve_a_V, b.last_command.valve_b_V) == (0, 0)
+    assert signal.getsignal(signal.SIGTERM) is before
