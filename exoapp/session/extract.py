@@ -136,6 +136,7 @@ def reps_done(s: SessionData) -> dict[int, int] | None:
     if not any(isinstance(e, dict) and e.get("kind") == "transition" for e in events):
         return None
     out: dict[int, int] = {}
+    ended: set[int] = set()     # sets that reached their REST: a reset restarts none of them
     for e in events:
         if not (isinstance(e, dict) and e.get("kind") == "transition"):
             continue
@@ -146,7 +147,12 @@ def reps_done(s: SessionData) -> dict[int, int] | None:
             k = int(e.get("set_index")) + 1
         except (TypeError, ValueError):
             continue
-        out[k] = out.get(k, 0) + 1 if trig == "rep_done" else 0
+        if trig == "rep_done":
+            out[k] = out.get(k, 0) + 1
+            if e.get("dest") == "rest":
+                ended.add(k)
+        elif k not in ended:
+            out[k] = 0
     return out
 
 

@@ -76,6 +76,13 @@ def test_reps_done_counts_since_the_set_restarted():
           {"kind": "transition", "trigger": "rep_done", "set_index": 0},
           {"kind": "transition", "trigger": "rep_done", "set_index": 1}]
     assert reps_done(SimpleNamespace(events=ev)) == {1: 2, 2: 1}
+    # a reset after the last set's REST began (a fault there) restarts nothing: its
+    # repetitions stay counted
+    ev = [{"kind": "transition", "trigger": "rep_done", "set_index": 0, "dest": "track"},
+          {"kind": "transition", "trigger": "rep_done", "set_index": 0, "dest": "rest"},
+          {"kind": "transition", "trigger": "fault", "set_index": 0},
+          {"kind": "transition", "trigger": "reset", "set_index": 0}]
+    assert reps_done(SimpleNamespace(events=ev)) == {1: 2}
 
 
 def test_the_extension_filter_is_per_set(tmp_path):
