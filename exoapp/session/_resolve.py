@@ -347,6 +347,9 @@ def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
 _SIM_SET_BY_SESSION = {"device": "the protocol's 'device' key",
                        "subject": "the protocol's 'subject' key",
                        "seed": "exoapp run --seed"}
+_SIM_PLANT_SET_BY_SESSION = {"seed": "exoapp run --seed",
+                             "control_period_s": "the protocol's 'loop_rate_Hz'",
+                             "emg_muscles": "[recording] emg_muscles"}
 
 
 def sim_options(r: Reader, options) -> None:
@@ -361,6 +364,12 @@ def sim_options(r: Reader, options) -> None:
         if k in options:
             raise r.fail(f"backend_options.{k}", f"the session sets it: use {instead}",
                          options[k])
+    plant = options.get("plant")
+    if isinstance(plant, dict):
+        for k, instead in _SIM_PLANT_SET_BY_SESSION.items():
+            if k in plant:
+                raise r.fail(f"backend_options.plant.{k}",
+                             f"the session sets it: use {instead}", plant[k])
     try:
         SimBackend().check_config(dict(options))
     except ConfigError as e:

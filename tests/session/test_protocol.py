@@ -413,7 +413,12 @@ def test_backend_option_errors_name_the_protocol_key():
     ({"plant": 3}, "backend_options.plant", ("table",)),
     ({"seed": "abc"}, "backend_options.seed", ("exoapp run --seed",)),
     ({"device": "thesis_rig"}, "backend_options.device", ("'device' key",)),
-    ({"subject": "default"}, "backend_options.subject", ("'subject' key",))])
+    ({"subject": "default"}, "backend_options.subject", ("'subject' key",)),
+    ({"plant": {"seed": 1}}, "backend_options.plant.seed", ("exoapp run --seed",)),
+    ({"plant": {"control_period_s": 0.01}}, "backend_options.plant.control_period_s",
+     ("loop_rate_Hz",)),
+    ({"plant": {"emg_muscles": ["vasti"]}}, "backend_options.plant.emg_muscles",
+     ("[recording] emg_muscles",))])
 def test_sim_backend_options_are_checked_with_the_protocol(tmp_path, demo_data, options,
                                                            key, words):
     """protocol check said 'ok' to options the simulator then refused at run (the console
