@@ -150,6 +150,9 @@ def calibration(r: Reader, base: Path, ref: str | None, dev) -> tuple[str | None
     for sect in CALIBRATION_SECTIONS:
         if sect in data and not isinstance(data[sect], dict):
             raise cr.fail(sect, "must be a table", data[sect])
+    if "emg" in data:           # the MVC level a hardware session normalizes the EMG by
+        cr.no_unknown(data["emg"], ("mvc_V",), "emg")
+        cr.number(data["emg"], "mvc_V", "emg", None, lo=0.0, lo_open=True, unit="V")
     st = data.get("stiction")
     if st is None:
         return str(p), None

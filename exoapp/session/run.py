@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import math
 import re
 import warnings
 from dataclasses import dataclass
@@ -376,7 +377,12 @@ def _calibration_values(p) -> dict:
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ConfigError(f"cannot read calibration file: {e}", file=p.calibration) from e
     emg = data.get("emg", {}) if isinstance(data.get("emg"), dict) else {}
-    return {"mvc_V": emg.get("mvc_V")}
+    v = emg.get("mvc_V")
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                          or not 0.0 < v < math.inf):     # checked at load; changed since?
+        raise ConfigError(f"must be a number of volts > 0, got {v!r}", file=p.calibration,
+                          key="emg.mvc_V", value=v)
+    return {"mvc_V": v}
 
 
 def _subject_info(vs) -> dict | None:

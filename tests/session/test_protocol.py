@@ -343,7 +343,10 @@ def test_calibration_checks(tmp_path, demo_data):
             ("extra.toml", 'device = "sim_rig"\nrange_rad = 1\n[stiction]\n'
                            'stiction_N = 50.0\n', "range_rad"),
             ("empty.toml", 'device = "sim_rig"\n[stiction]\n', "stiction.stiction_N"),
-            ("flat.toml", 'device = "sim_rig"\nstiction = 50.0\n', "stiction")):
+            ("flat.toml", 'device = "sim_rig"\nstiction = 50.0\n', "stiction"),
+            ("mvc.toml", 'device = "sim_rig"\n[emg]\nmvc_V = "abc"\n', "emg.mvc_V"),
+            ("mvc0.toml", 'device = "sim_rig"\n[emg]\nmvc_V = -0.2\n', "emg.mvc_V"),
+            ("emgx.toml", 'device = "sim_rig"\n[emg]\nmvc = 0.2\n', "emg.mvc")):
         (tmp_path / name).write_text(text)
         path = _write(tmp_path, _with(demo_data, calibration=name))
         with pytest.raises(ConfigError) as ei:
