@@ -266,6 +266,15 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 return SessionResult(str(directory) if directory else None, outcome,
                                      faults, t_sim, time.perf_counter() - wall0, name,
                                      sum(cal_s))
+            except ExoError as e:   # the backend failed during the test: vented, a fault
+                engine.ctx.fault_cause = "backend_io"
+                machine.fire("fault", reason=f"{e} (during the stiction test)",
+                             cause="backend_io")
+                outcome = "fault"
+                faults = tuple(engine.faults) or ({"cause": "backend_io", "reason": str(e)},)
+                return SessionResult(str(directory) if directory else None, outcome,
+                                     faults, t_sim, time.perf_counter() - wall0, name,
+                                     sum(cal_s))
         controller = load_controller(p.controller.name, **controller_gains(p, ctx.stiction_N))
         if on_engine is not None:
             on_engine(engine)

@@ -587,3 +587,34 @@ def test_a_sets_own_range_and_speed_reach_the_virtual_subject(tmp_path):
     track = s.column("state") == State.TRACK
     knee = s.column("true_knee_angle_rad")[track]
     assert knee.min() < -1.45 and knee.max() > -0.9          # the set's range, not -1.4..-1
+
+
+def test_a_backend_failure_in_the_stiction_test_is_a_fault_not_an_error(tmp_path):
+    """A backend I/O failure during the in-session stiction test fell through to the
+    catch-all: outcome 'error' ('the program failed'), where the same failure in the
+    session's loop is a backend_io fault."""
+    from exoapp.errors import BackendIOError
+    from exoapp.io.registry import open_backend
+    from exoapp.session.run import build_subject
+
+    p = load_protocol("quick_demo")
+    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(p),
+                                   "plant": {"emg_muscles": ("rectus_femoris",),
+                                             "control_period_s": 0.002}})
+    real, n = backend._read, [0]
+
+    def read():
+        n[0] += 1
+        if n[0] == 300:
+            raise BackendIOError("the DAQ went away")
+        return real()
+    backend._read = read
+    try:
+        res = run_session(p, backend=backend, out_dir=tmp_path, max_duration_s=20)
+    finally:
+        backend.close()
+    assert res.outcome == "fault", res
+    assert res.faults and res.faults[0]["cause"] == "backend_io"
+    m = read_session(res.directory).manifest
+    assert m["outcome"] == "fault" and "the DAQ went away" in str(m["faults"])
+    assert (backend.last_command.valve_a_V, backend.last_command.valve_b_V) == (0.0, 0.0)
