@@ -58,6 +58,7 @@ from exoapp.io.channels import SAFE_COMMAND
 from exoapp.model.leg import SEATED_HIP_RAD    # the rig's seated posture (re-exported)
 from exoapp.session.codes import Mode, State
 from exoapp.session.columns import session_columns
+from exoapp.session.emg_gate import EmgGate
 from exoapp.session.planner import ForcePlanner
 from exoapp.session.states import SessionMachine
 
@@ -93,25 +94,23 @@ class SessionEngine:
         self._F_start = 0.0
         self._x_hold = math.nan
         self._xv = math.nan
-        self.emg_max_frac = emg_max_frac
         self.rep_timeout_s = rep_timeout_s
         self.stop_at_end = stop_at_end
         self.names = model.names
         self.emg_names = tuple(backend.emg_muscles)
-        self.emg = emg_processor                      # {muscle: EnvelopeProcessor}
-        self.emg_target = (self.emg_names.index(protocol.target_muscle)
-                           if protocol.target_muscle in self.emg_names else None)
+        self.emg = EmgGate(emg_processor, self.emg_names, protocol.target_muscle,
+                           emg_max_frac)
         self.ctx = protocol.session_context()
         self.ctx.final_rest_s = 2.0 * unload_s      # the last REST unloads before DONE
         self.machine = SessionMachine(self.ctx, on_transition=self._on_transition)
         self.columns = session_columns(self.names, self.emg_names)
         self._ops: collections.deque = collections.deque()
+        self._noted_fault = None        # the supervisor's fault last put on record
         self.finished = False
         self.outcome = "running"
         self.faults: list[dict[str, Any]] = []
         # per-tick state
         self.knee = self.knee_v = math.nan
-        self.env = [0.0] * len(self.emg_names)
         self.f_des = self.f_pred = self.tau_des = self.F_des = 0.0
         self.preds = [0.0] * len(self.names)
         self.direction = 0
@@ -120,8 +119,6 @@ class SessionEngine:
         self._rep_t0 = 0.0
         self._tau_m_indirect = None
         self._last_F = 0.0
-        self._env_flat = 0
-        self._prev_env = None
         self.supervisor = None                        # set by the runner (fault reset)
         lim = device.limits
         self.planner = ForcePlanner(protocol, model=model, leg=leg, linkage=self.link,
@@ -190,11 +187,21 @@ class SessionEngine:
         return ref, self._ref_rate, None
 
     def _latch_fault(self) -> None:
-        """A fault the supervisor latched takes the machine to FAULT."""
+        """A fault the supervisor latched takes the machine to FAULT; one latched while
+        the machine is there already (after a fault of the session's own) is on record
+        too (and counts against a reset asked before it)."""
         sup = self.supervisor
-        if sup is not None and sup.latched and self.machine.state is not State.FAULT:
-            self.ctx.fault_cause = sup.fault.cause
-            self.machine.fire("fault", reason=str(sup.fault), cause=sup.fault.cause)
+        if sup is None or not sup.latched or sup.fault is self._noted_fault:
+            return
+        f = self._noted_fault = sup.fault
+        if self.machine.state is not State.FAULT:
+            self.ctx.fault_cause = f.cause
+            self.machine.fire("fault", reason=str(f), cause=f.cause)
+        else:
+            t = self.ctx.now_s
+            self.faults.append({"t_s": t, "cause": f.cause, "reason": str(f)})
+            if self.recorder is not None:
+                self.recorder.event("fault", t, cause=f.cause, reason=str(f))
 
     def after(self, t, s, cmd, out, timing, fault) -> None:
         rec = self.recorder
@@ -218,7 +225,7 @@ class SessionEngine:
                     float(self.direction), float(int(cs.mode)), s.pressure_a_Pa,
                     s.pressure_b_Pa, s.force_N, s.rod_position_m, self.knee, self.knee_v,
                     out.valve_a_V, out.valve_b_V, self.F_des, self.tau_des, self.f_des,
-                    self.f_pred, *self.preds, *truth, knee_true, *emg, *self.env,
+                    self.f_pred, *self.preds, *truth, knee_true, *emg, *self.emg.env,
                     timing[0], timing[1], timing[2],
                     float(cause_code(fault.cause) if fault is not None else 0)))
         if rec.alarm and self.machine.state is not State.FAULT:
@@ -235,19 +242,16 @@ class SessionEngine:
         self._xf, self._xv = est.rod_filtered_m, rod_v
 
     def _update_emg(self, t: float, s) -> None:
-        procs = self.emg
-        if procs is None:
+        gate = self.emg
+        if gate.processors is None:
             return
-        raw = s.emg_V
-        for i, name in enumerate(self.emg_names):
-            x = raw[i] if i < len(raw) else math.nan
-            self.env[i] = procs[name].update_mvc(x) if math.isfinite(x) else math.nan
-        if self.emg_target is None:
+        gate.update(s.emg_V)
+        if gate.target is None:
             return
-        e = self.env[self.emg_target]
+        e = gate.target_env
         ctx = self.ctx
         if self.machine.state is State.WAIT_EMG:
-            bad = self._emg_implausible(e)
+            bad = gate.problem()
             if bad:
                 ctx.fault_cause = "emg"
                 self.machine.fire("fault", reason=bad, cause="emg")
@@ -261,18 +265,6 @@ class SessionEngine:
                 ctx.emg_above_since_s = None
         else:
             ctx.emg_above_since_s = None
-
-    def _emg_implausible(self, e: float) -> str | None:
-        if not math.isfinite(e):
-            return "EMG of the target muscle is missing (NaN): electrode off or no signal"
-        if e > self.emg_max_frac:
-            return (f"EMG of the target muscle is implausible ({e:.2f} x MVC > "
-                    f"{self.emg_max_frac:g}): check the electrodes and the MVC level")
-        self._env_flat = self._env_flat + 1 if self._prev_env == e else 0
-        self._prev_env = e
-        if self._env_flat > 200:
-            return "EMG of the target muscle is flat (stuck signal)"
-        return None
 
     # ------------------------------------------------------------------ state logic
     def _on_transition(self, rec) -> None:

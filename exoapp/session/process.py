@@ -118,7 +118,7 @@ class UiHook:
         r[10] = plant.muscle_force(e.p.target_muscle) if plant is not None and \
             plant.subject is not None else math.nan
         r[11] = e.knee
-        r[12] = e.env[e.emg_target] if e.emg_target is not None else math.nan
+        r[12] = e.emg.target_env
         r[13] = cs.threshold_frac_mvc
         r[14] = timing[3]
         r[15] = float(cause_code(fault.cause) if fault is not None else 0)

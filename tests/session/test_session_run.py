@@ -618,3 +618,29 @@ def test_a_backend_failure_in_the_stiction_test_is_a_fault_not_an_error(tmp_path
     m = read_session(res.directory).manifest
     assert m["outcome"] == "fault" and "the DAQ went away" in str(m["faults"])
     assert (backend.last_command.valve_a_V, backend.last_command.valve_b_V) == (0.0, 0.0)
+
+
+def test_a_supervisor_fault_while_already_in_fault_is_on_record(tmp_path):
+    """After a fault of the session's own (a stall, the EMG), the vented leg can swing
+    into a supervisor limit: that fault latched in FAULT was on no record, and a reset
+    cleared it unseen."""
+    class Hook:
+        def __init__(self, inner, engine, sup):
+            self.inner, self.e, self.sup, self.k = inner, engine, sup, 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def before(self, t, s, v):
+            if self.k == 0 and self.e.state is State.TRACK:
+                self.k = 1      # (a headless session ends on its FAULT: in one tick)
+                self.e.ctx.fault_cause = "stall"
+                self.e.machine.fire("fault", reason="a stall under test", cause="stall")
+                self.sup.trip("velocity_limit", "a swing under test", s.t_s, s.seq,
+                              loop_t_s=t)
+            return self.inner.before(t, s, v)
+
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
+                      wrap_hook=lambda h, e, sup: Hook(h, e, sup))
+    causes = [f["cause"] for f in read_session(res.directory).manifest["faults"]]
+    assert causes == ["stall", "velocity_limit"], causes
