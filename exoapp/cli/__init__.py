@@ -41,10 +41,22 @@ COMMAND_MODULES = (
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (no usage dump), exit status 2."""
+    """argparse with one-line usage errors (no usage dump), exit status 2, and a value
+    that starts as a negative number taken as one: a comma list (``--knee-range
+    -1.5708,-0.7854``: every knee range is negative), an exponent (``-1e3``), ``-inf``
+    (argparse took them for options: 'expected one argument'). No option of exoapp looks
+    like a negative number, so none is lost."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_LIKE
 
     def error(self, message: str):  # noqa: D401 - argparse hook
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+#: what argparse reads as a (negative) value rather than an option
+_NEGATIVE_LIKE = re.compile(r"^-(?:\d|\.\d|inf$|infinity$|nan$)", re.IGNORECASE)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,33 +81,6 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-#: a value argparse takes for an option (a negative number it recognizes itself)
-_PLAIN_NEGATIVE = re.compile(r"^-\d+$|^-\d*\.\d+$")
-#: what starts as a negative number but argparse reads as an option: a comma list
-#: (``-1.57,-0.79``), an exponent (``-1e3``), ``-inf``/``-nan``
-_NEGATIVE_LIKE = re.compile(r"^-(?:\d|\.\d|inf|nan)", re.IGNORECASE)
-
-
-def _negative_values(argv: list[str]) -> list[str]:
-    """``--opt -1.57,-0.79`` as ``--opt=-1.57,-0.79``: every knee range is negative, and
-    argparse refused such a value as 'expected one argument'."""
-    out, i = [], 0
-    while i < len(argv):
-        a = argv[i]
-        nxt = argv[i + 1] if i + 1 < len(argv) else ""
-        if a.startswith("--") and a != "--" and "=" not in a \
-                and _NEGATIVE_LIKE.match(nxt) and not _PLAIN_NEGATIVE.match(nxt):
-            out.append(f"{a}={nxt}")
-            i += 2
-            continue
-        if a == "--":
-            out.extend(argv[i:])
-            break
-        out.append(a)
-        i += 1
-    return out
-
-
 def _main(argv: list[str] | None) -> int:
     if argv is None:
         argv = sys.argv[1:]
@@ -103,7 +88,7 @@ def _main(argv: list[str] | None) -> int:
         argv = ["tui"]               # `exoapp` alone in a terminal opens the console
     parser = build_parser()
     try:
-        args = parser.parse_args(_negative_values(list(argv)))
+        args = parser.parse_args(argv)
     except SystemExit as e:  # --help, --version, usage errors
         return int(e.code or 0)
     if not getattr(args, "func", None):

@@ -239,13 +239,15 @@ def test_a_signal_during_a_commands_loop_is_its_exit_status(command, backend, co
 
 def test_negative_values_and_lists_reach_their_option(tmp_path, capsys):
     """`--knee-range -1.5708,-0.7854` (every knee range is negative) and `--ankle -inf`
-    were refused by argparse as 'expected one argument'."""
-    from exoapp.cli import _negative_values
+    were refused by argparse as 'expected one argument'; options taking several values
+    take negative ones too."""
+    from exoapp.cli import build_parser
 
-    assert _negative_values(["bank", "--knee-range", "-1.5,-0.7", "--velocities",
-                             "-0.5,0,0.5", "--knee", "-1.57", "--", "--x", "-1,2"]) == [
-        "bank", "--knee-range=-1.5,-0.7", "--velocities=-0.5,0,0.5", "--knee", "-1.57",
-        "--", "--x", "-1,2"]
+    a = build_parser().parse_args(["sim", "subject", "--torque", "-1e1", "-20", "5"])
+    assert a.torque == [-10.0, -20.0, 5.0]
+    a = build_parser().parse_args(["bank", "build", "--force", "1", "--out", "b.json",
+                                   "--knee-range", "-1.5,-0.7", "--velocities", "-0.5,0"])
+    assert (a.knee_range, a.velocities) == ("-1.5,-0.7", "-0.5,0")
     out = tmp_path / "b.json"
     assert main(["bank", "build", "--force", "200", "--knee-range", "-1.5708,-0.7854",
                  "--out", str(out)]) == 0 and out.is_file()
