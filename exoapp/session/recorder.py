@@ -111,6 +111,10 @@ class Recorder:
         self._dropped_events = 0
         self._events: collections.deque = collections.deque()
         self._manifest_updates: collections.deque = collections.deque()
+        # the writer's manifest writes and close()'s: a writer stuck in one must not
+        # replace the final manifest after close() wrote it
+        self._mlock = threading.Lock()
+        self._final: dict | None = None
 
         self.directory.mkdir(parents=True, exist_ok=True)
         for name in (MANIFEST_FILE, SAMPLES_FILE, EVENTS_FILE):
@@ -281,13 +285,14 @@ class Recorder:
             if not self._failed:
                 self._write_all(self._efd, ("\n".join(lines) + "\n").encode())
         if self._manifest_updates:
-            while self._manifest_updates:
-                self._manifest.update(jsonable(self._manifest_updates.popleft()))
-            if not self._failed:
-                try:
-                    self._write_manifest()
-                except OSError as e:
-                    self._disk_error("manifest write", e)
+            with self._mlock:
+                while self._manifest_updates:
+                    self._manifest.update(jsonable(self._manifest_updates.popleft()))
+                if not self._failed:
+                    try:
+                        self._write_manifest()
+                    except OSError as e:
+                        self._disk_error("manifest write", e)
 
     def _write_all(self, fd: int, data: bytes) -> bool:
         self._busy_since = time.monotonic()
@@ -325,6 +330,9 @@ class Recorder:
 
     def _write_manifest(self) -> None:
         write_json_atomic(self.directory / MANIFEST_FILE, self._manifest)
+        if self._final is not None and self._final is not self._manifest:
+            # close() wrote the final manifest while this write was stuck: it stays last
+            write_json_atomic(self.directory / MANIFEST_FILE, self._final)
 
     # ------------------------------------------------------------------- closing
     @property
@@ -356,7 +364,7 @@ class Recorder:
         files are left open and ``data_complete`` is false.
         """
         if self._closed:
-            return dict(self._manifest)
+            return dict(self._final if self._final is not None else self._manifest)
         self._closed = True
         self._cur = None
         self._stop.set()
@@ -374,7 +382,9 @@ class Recorder:
                 except OSError:
                     pass
         now = time.time()
-        self._manifest.update(jsonable({
+        got = self._mlock.acquire(timeout=1.0)      # not: the writer is stuck in a write
+        final = dict(self._manifest)
+        final.update(jsonable({
             "outcome": str(outcome), "faults": list(faults), "ended_at": iso_time(now),
             "ended_unix_s": now, "ended_cleanly": True,
             "rows_appended": self._appended, "rows_written": self._written,
@@ -383,11 +393,16 @@ class Recorder:
             "data_complete": (not self._failed and not stuck and not self._dropped_events
                               and self._written == self._appended),
         }))
+        self._final = final
         try:
-            self._write_manifest()
+            write_json_atomic(self.directory / MANIFEST_FILE, final)
         except OSError as e:
             self._disk_error("manifest write", e)
-        return dict(self._manifest)
+        finally:
+            if got:
+                self._manifest = final
+                self._mlock.release()
+        return dict(final)
 
     def __enter__(self) -> "Recorder":
         return self

@@ -337,3 +337,35 @@ def test_the_manifest_is_replaced_atomically_and_its_directory_synced(tmp_path, 
     manifest.write_json_atomic(tmp_path / "m.json", {"a": 1})
     assert synced and (tmp_path / "m.json").read_text().startswith("{")
     assert [f.name for f in tmp_path.iterdir()] == ["m.json"]     # no temp file left
+
+
+def test_a_writer_stuck_in_a_manifest_write_cannot_replace_the_final_one(tmp_path,
+                                                                         monkeypatch):
+    """close() with the writer stuck on the disk in a manifest write: when that write
+    finally went through it replaced the final manifest with a stale 'running' one (the
+    report then read the session as killed)."""
+    import json
+    import threading
+
+    from exoapp.session import recorder as R
+
+    real, gate, entered = R.write_json_atomic, threading.Event(), threading.Event()
+
+    def slow(path, obj):
+        if threading.current_thread().name == "exoapp-recorder" and not gate.is_set():
+            obj = json.loads(json.dumps(obj))   # serialized, then stuck in the fsync
+            entered.set()
+            gate.wait(10)           # the disk hangs, then comes back
+        real(path, obj)
+    monkeypatch.setattr(R, "write_json_atomic", slow)
+    rec = Recorder(tmp_path / "s", ["a"], {})
+    rec.append((1.0,))
+    rec.update_manifest(note="an update the writer writes")
+    assert entered.wait(5)
+    m = rec.close("completed", timeout_s=0.3)
+    assert m["outcome"] == "completed"
+    gate.set()                                  # the stuck write now goes through
+    rec._thread.join(5)
+    assert not rec._thread.is_alive()
+    on_disk = json.loads((tmp_path / "s" / "manifest.json").read_text())
+    assert on_disk["outcome"] == "completed" and on_disk["ended_cleanly"] is True
