@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 
 from exoapp.control.controller import Controller, ControllerInput
 from exoapp.io.channels import Command
@@ -77,16 +78,13 @@ class SignalledBackend(FirstOrderBackend):
     def _read(self):
         if not self.sent and self.t >= 0.2:
             self.sent = True
-            import signal
             signal.raise_signal(self.SIG)
         return super()._read()
 
 
 class SigintBackend(SignalledBackend):
-    import signal as _s
-    SIG = _s.SIGINT
+    SIG = signal.SIGINT
 
 
 class SigtermBackend(SignalledBackend):
-    import signal as _s
-    SIG = _s.SIGTERM
+    SIG = signal.SIGTERM
