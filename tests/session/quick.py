@@ -23,13 +23,19 @@ loop_rate_Hz = 500
 '''
 
 
+def sim_backend(protocol):
+    """The simulator a session of ``protocol`` (loaded, on sim_rig at 500 Hz) runs on, for
+    a test to tamper with before it hands it to ``run_session(backend=...)``."""
+    return open_backend("sim", {"device": "sim_rig", "subject": build_subject(protocol),
+                                "plant": {"emg_muscles": ("rectus_femoris",),
+                                          "control_period_s": 0.002,
+                                          "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
+
+
 def run_with_emg_lost(protocol, out_dir, max_duration_s: float = 20):
     """Run ``protocol`` (loaded) on a simulator whose rectus femoris EMG reads NaN from
     t = 0; returns the session result."""
-    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(protocol),
-                                   "plant": {"emg_muscles": ("rectus_femoris",),
-                                             "control_period_s": 0.002,
-                                             "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
+    backend = sim_backend(protocol)
     backend.plant.inject_fault("emg_rectus_femoris_V", "nan", start_s=0.0)
     try:
         return run_session(protocol, backend=backend, out_dir=out_dir,

@@ -594,13 +594,10 @@ def test_a_backend_failure_in_the_stiction_test_is_a_fault_not_an_error(tmp_path
     catch-all: outcome 'error' ('the program failed'), where the same failure in the
     session's loop is a backend_io fault."""
     from exoapp.errors import BackendIOError
-    from exoapp.io.registry import open_backend
-    from exoapp.session.run import build_subject
+    from tests.session.quick import sim_backend
 
     p = load_protocol("quick_demo")
-    backend = open_backend("sim", {"device": "sim_rig", "subject": build_subject(p),
-                                   "plant": {"emg_muscles": ("rectus_femoris",),
-                                             "control_period_s": 0.002}})
+    backend = sim_backend(p)
     real, n = backend._read, [0]
 
     def read():
