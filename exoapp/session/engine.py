@@ -129,11 +129,15 @@ class SessionEngine:
             if self.plant is not None and self.plant.subject is not None else "?"
 
     # ------------------------------------------------------------------ operator path
-    def request(self, trigger: str, reason: str = "operator") -> None:
+    def request(self, trigger: str, reason: str = "operator",
+                faults_seen: int | None = None) -> None:
         """Queue an operator trigger (thread-safe); handled at the start of a tick, after a
         fault latched meanwhile has taken the machine to FAULT. A ``reset`` clears the
-        fault it was asked for only: one latched after the request is not reset by it."""
-        self._ops.append((trigger, reason, len(self.faults)))
+        fault it was asked for only: one latched after the request (or, with
+        ``faults_seen``, after the operator's console was told of its ``faults_seen``-th
+        fault) is not reset by it."""
+        n = len(self.faults)
+        self._ops.append((trigger, reason, n if faults_seen is None else min(faults_seen, n)))
 
     @property
     def state(self) -> State:

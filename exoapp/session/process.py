@@ -32,7 +32,8 @@ from exoapp.session.codes import State
 from exoapp.session.flags import SharedFlag, SharedText
 
 __all__ = ["TELEMETRY_FIELDS", "TCOL", "SessionProcess", "SessionSpec", "UiHook",
-           "ESTOP_REASON", "run_child", "split_trigger", "calibration_abort"]
+           "ESTOP_REASON", "run_child", "split_trigger", "trigger_message",
+           "calibration_abort"]
 
 #: the fault message of the operator's emergency stop
 ESTOP_REASON = "operator emergency stop"
@@ -60,11 +61,23 @@ class SessionSpec:
     rt_priority: int | None = 50   # SCHED_FIFO priority of the loop process (None: off)
 
 
-def split_trigger(message: str) -> tuple[str, str]:
-    """An inbox message ``"trigger"`` or ``"trigger:reason"`` -> (trigger, reason); the
-    reason defaults to "operator" (the front end's stop on a signal names the signal)."""
-    trig, _, reason = str(message).partition(":")
-    return trig, reason or "operator"
+def trigger_message(trigger: str, reason: str | None = None,
+                    faults_seen: int | None = None) -> str:
+    """The inbox message for ``trigger``: ``"trigger[@N][:reason]"``. ``faults_seen``
+    (a reset): how many faults the sender had been told of (events' ``faults``), so a
+    reset is never taken for a fault latched after the operator pressed it."""
+    msg = trigger if faults_seen is None else f"{trigger}@{int(faults_seen)}"
+    return msg if reason is None else f"{msg}:{reason}"
+
+
+def split_trigger(message: str) -> tuple[str, str, int | None]:
+    """An inbox message (:func:`trigger_message`) -> (trigger, reason, faults seen or
+    None); the reason defaults to "operator" (the front end's stop on a signal names the
+    signal)."""
+    head, _, reason = str(message).partition(":")
+    trig, at, seen = head.partition("@")
+    n = int(seen) if at and seen.isdigit() else None
+    return trig, reason or "operator", n
 
 
 class UiHook:
@@ -94,11 +107,11 @@ class UiHook:
                     trig = self.inbox.get_nowait()
                 except (queue.Empty, OSError, EOFError, ValueError):
                     break
-                trig, reason = split_trigger(trig)
+                trig, reason, seen = split_trigger(trig)
                 if trig == "start":
                     self.hold = False
                 else:
-                    self.e.request(trig, reason)
+                    self.e.request(trig, reason, faults_seen=seen)
         if self.hold and self.e.state is State.WAIT_EMG:
             # the operator has not started yet: keep the EMG gate shut (the leg is held)
             self.e.ctx.emg_above_since_s = None

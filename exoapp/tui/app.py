@@ -280,7 +280,7 @@ class ConsoleApp(App):
         if trigger == "reset":
             self.view.hold = True
             self.estop_pending = False
-            self.session.reset()
+            self.session.reset(faults_seen=self.view.faults_seen)
         else:
             self.session.send(trigger)
         return True

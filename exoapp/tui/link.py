@@ -14,7 +14,11 @@ operator at a console needs and the headless child does not give:
   (:func:`load_console_protocol`, also used by the set-up screen to show errors in place).
 * **Events out**: every state transition (trigger, source, destination, the reason, the
   fault cause) goes to the console through a queue, so it can show *why* a state was
-  entered; the loop only appends to an unbounded queue (never blocks).
+  entered; the loop only appends to an unbounded queue (never blocks). Each carries
+  ``faults``, the session's fault count so far; a fault latched while already in FAULT
+  is an event of its own (``kind = "fault"``). The console's ``reset`` names the count it
+  was told of, and the engine refuses it if a fault came after (the operator resets only
+  a fault they were shown, whenever the child reads the operator queue).
 * **Orphan guard**: if the console's process dies (killed terminal), the session aborts by
   itself within a second: valves vented, data kept.
 * **Lockstep waits at wall speed**: with ``realtime=False`` the loop runs as fast as it
@@ -48,6 +52,7 @@ from exoapp.session.process import (
     calibration_abort,
     run_child,
     split_trigger,
+    trigger_message,
 )
 
 __all__ = ["ConsoleSpec", "ConsoleSession", "load_console_protocol"]
@@ -120,6 +125,7 @@ class _OperatorHook(UiHook):
         engine.stop_at_end = False          # a fault waits for the operator (module doc)
         self.auto_start, self.outbox = auto_start, outbox
         self._sent = 0
+        self._faults_told = 0               # faults the console has been told of (events)
         self._ppid = os.getppid()
         self.pace_waits = pace_waits        # lockstep: wait on the operator at wall speed
         self._anchor: tuple[float, float] | None = None   # (session t, wall t) of the wait
@@ -167,7 +173,7 @@ class _OperatorHook(UiHook):
                 trig = self.inbox.get_nowait()
             except (queue.Empty, OSError, EOFError, ValueError):
                 return
-            trig, reason = split_trigger(trig)
+            trig, reason, seen = split_trigger(trig)
             if trig == "start":
                 self.hold = False
                 if e.state is State.IDLE:              # after a fault reset
@@ -177,7 +183,7 @@ class _OperatorHook(UiHook):
             else:
                 if trig == "reset":
                     self.hold = not self.auto_start
-                e.request(trig, reason)
+                e.request(trig, reason, faults_seen=seen)
 
     def _end(self, outcome: str, reason: str) -> None:
         e = self.e
@@ -198,7 +204,13 @@ class _OperatorHook(UiHook):
             d["kind"] = "transition"
             if d["dest"] == "fault":
                 d["cause"] = e.ctx.fault_cause
+            d["faults"] = self._faults_told = len(e.faults)
             self._emit(d)
+        if len(e.faults) > self._faults_told:   # latched while in FAULT: the console is told
+            f = e.faults[-1]
+            self._faults_told = len(e.faults)
+            self._emit({"kind": "fault", "t_s": f["t_s"], "cause": f["cause"],
+                        "reason": f["reason"], "faults": self._faults_told})
         st = e.state
         if st is State.DONE:
             self._end("completed", "all sets done")
@@ -279,10 +291,12 @@ class ConsoleSession(SessionProcess):
                 break
         return out
 
-    def reset(self) -> None:
-        """Operator fault reset: lower the e-stop flag, then ask the engine to reset."""
+    def reset(self, faults_seen: int | None = None) -> None:
+        """Operator fault reset: lower the e-stop flag, then ask the engine to reset the
+        fault(s) the console had been told of (``faults_seen``, the events' ``faults``;
+        None: whatever is latched when the child reads it)."""
         self.clear_estop()
-        self.send("reset")
+        self.send(trigger_message("reset", faults_seen=faults_seen))
 
     def stop(self, timeout: float = 30.0, reason: str | None = None) -> dict | None:
         if not self._started:

@@ -84,6 +84,7 @@ class TelemetryView:
         self.fault_reason: str | None = None     # the last FAULT transition's reason
         self.fault_cause: str | None = None
         self.ended_in_fault = False               # the session ended with a fault on record
+        self.faults_seen = 0                      # faults the session's events told of
         self.hold = True                          # the EMG gate waits for the operator
 
     # ------------------------------------------------------------------ input
@@ -132,7 +133,12 @@ class TelemetryView:
     def event(self, ev: dict) -> None:
         self.events.append(ev)
         del self.events[:-200]
-        if ev.get("kind") == "transition":
+        if isinstance(ev.get("faults"), int):
+            self.faults_seen = max(self.faults_seen, ev["faults"])
+        if ev.get("kind") == "fault":               # latched while already in FAULT
+            self.fault_reason = ev.get("reason") or self.fault_reason
+            self.fault_cause = ev.get("cause") or self.fault_cause
+        elif ev.get("kind") == "transition":
             if ev.get("dest") == "fault":
                 self.fault_reason = ev.get("reason") or None
                 self.fault_cause = ev.get("cause") or None

@@ -32,13 +32,13 @@ def sim_backend(protocol):
                                           "posture_rad": (math.pi / 2, -math.pi / 2, 0)}})
 
 
-def run_with_emg_lost(protocol, out_dir, max_duration_s: float = 20):
+def run_with_emg_lost(protocol, out_dir, max_duration_s: float = 20, wrap_hook=None):
     """Run ``protocol`` (loaded) on a simulator whose rectus femoris EMG reads NaN from
-    t = 0; returns the session result."""
+    t = 0 (``wrap_hook``: as run_session's); returns the session result."""
     backend = sim_backend(protocol)
     backend.plant.inject_fault("emg_rectus_femoris_V", "nan", start_s=0.0)
     try:
         return run_session(protocol, backend=backend, out_dir=out_dir,
-                           max_duration_s=max_duration_s)
+                           max_duration_s=max_duration_s, wrap_hook=wrap_hook)
     finally:
         backend.close()

@@ -97,8 +97,9 @@ class FakeSession:
     def estop(self) -> None:
         self.estops += 1
 
-    def reset(self) -> None:
+    def reset(self, faults_seen: int | None = None) -> None:
         self.sent.append("reset")
+        self.reset_faults_seen = faults_seen
 
     def result(self, timeout: float = 0.0):
         return None if self._alive else self._result
@@ -118,12 +119,20 @@ class FakeSession:
         self._rows.append(block)
 
     def transition(self, trigger: str, source: str, dest: str, reason: str = "",
-                   t_s: float = 0.0, cause: str | None = None) -> None:
+                   t_s: float = 0.0, cause: str | None = None,
+                   faults: int | None = None) -> None:
         ev = {"kind": "transition", "trigger": trigger, "source": source, "dest": dest,
               "reason": reason, "t_s": t_s}
         if cause:
             ev["cause"] = cause
+        if faults is not None:
+            ev["faults"] = faults
         self._events.append(ev)
+
+    def fault(self, reason: str, t_s: float, cause: str, faults: int) -> None:
+        """A fault latched while the session was already in FAULT."""
+        self._events.append({"kind": "fault", "reason": reason, "t_s": t_s, "cause": cause,
+                             "faults": faults})
 
     def finish(self, result: dict) -> None:
         self._result, self._alive = result, False

@@ -50,9 +50,9 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         t = swing[:, TCOL["t_s"]]
         swing[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)
         fake.feed(swing)
-        fake.transition("fault", "rest", "fault", "external: operator emergency stop",
-                        31.0, cause="external")
-        await _settle(pilot)
+        fake.transition("fault", "rest", "fault", "EMG lost", 31.0, cause="emg", faults=1)
+        fake.fault("external: operator emergency stop", 31.0, cause="external", faults=2)
+        await _settle(pilot)                        # the newest fault is the one shown
         assert "FAULT (external)" in str(scr.query_one("#safety-panel").render())
         await pilot.press("r")                      # a reset now would fault again
         assert fake.sent[-1] == "skip_rest"
@@ -62,6 +62,7 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         await _settle(pilot)
         await pilot.press("r")
         assert fake.sent[-1] == "reset"
+        assert fake.reset_faults_seen == 2          # the reset is for the faults shown
         idle = rows(State.IDLE, 33.2, 1.2)          # the relaxed leg swings again
         t = idle[:, TCOL["t_s"]]
         idle[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)
