@@ -37,7 +37,7 @@ def _list(args) -> int:
 def _check(args) -> int:
     from exoapp.session.preflight import backend_preflight
     from exoapp.session.protocol import protocol_to_dict
-    from exoapp.session.run import expected_duration_s
+    from exoapp.session.assemble import expected_duration_s
     from exoapp.tui.link import load_console_protocol   # the file with a --backend override
 
     p = load_console_protocol(args.protocol, backend=args.backend)

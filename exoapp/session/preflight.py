@@ -46,9 +46,9 @@ def backend_preflight(p) -> list[str]:
         raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target muscle "
                           f"'{p.target_muscle}' (has: {', '.join(emg) or 'none'})",
                           file=p.source, key="target_muscle", value=p.target_muscle)
-    from exoapp.session.run import _calibration_values
+    from exoapp.session.assemble import calibration_values
 
-    if not _calibration_values(p).get("mvc_V"):
+    if not calibration_values(p).get("mvc_V"):
         raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
                           "[emg] mvc_V in the calibration file", file=p.source,
                           key="calibration", value=p.calibration)

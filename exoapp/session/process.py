@@ -307,7 +307,7 @@ class SessionProcess:
         if root is None or not root.is_dir():
             return lost
         before = getattr(self, "_before", set())
-        from exoapp.session.run import session_dir_pattern
+        from exoapp.session.assemble import session_dir_pattern
 
         mine = session_dir_pattern(self.spec.subject_name, self.spec.seed)
         dirs = sorted((d for d in root.iterdir() if d.name not in before

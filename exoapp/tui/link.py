@@ -232,7 +232,7 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                    stop_request, conn) -> None:
     """The console's session child: :func:`exoapp.session.process.run_child` with the
     console's protocol overrides, its operator hook and a duration cap."""
-    from exoapp.session.run import expected_duration_s
+    from exoapp.session.assemble import expected_duration_s
 
     outbox.cancel_join_thread()      # never hang at exit on an unread event
     run_child(spec, ring_name, capacity, conn,
