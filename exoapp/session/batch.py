@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
-import queue
 import signal
 import sys
 import threading
@@ -41,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.errors import ExoError, InputError
+from exoapp.session.batch_progress import ProgressBars, drain_progress
 from exoapp.session.flags import SharedFlag
 from exoapp.session.batch_signals import (
     STOP_SIGNALS,
@@ -265,7 +265,7 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))
     q = ctx.Queue(maxsize=1000)
     stop = SharedFlag(ctx)       # lock-free: a signal inside is_set() hung the batch (flags.py)
-    bars = _Bars(subs, p, show_progress)
+    bars = ProgressBars([s.name for s in subs], p, show_progress)
     pool, futs = None, []
     try:
         # no Ctrl-C inside the pool's start: interrupted there, this process dropped the
@@ -279,9 +279,9 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
                                 realtime, backend, emulate, env) for s, k in cohort]
         with bars:
             while not all(f.done() for f in futs):
-                _drain(q, bars)
+                drain_progress(q, bars)
                 time.sleep(0.1)
-            _drain(q, bars)
+            drain_progress(q, bars)
     except KeyboardInterrupt:
         # workers in a session got the same SIGINT (same process group): they vent, close
         # their recordings and return; the stop event stops those that missed it (still
@@ -367,51 +367,3 @@ class _server_import_path:
             else:
                 os.environ[k] = v
         return False
-
-
-def _drain(q, bars) -> None:
-    while True:
-        try:
-            msg = q.get_nowait()
-        except (queue.Empty, OSError, EOFError):
-            return
-        bars.update(*msg)
-
-
-class _Bars:
-    """One rich progress bar per subject (repetitions done over the protocol's total)."""
-
-    def __init__(self, subs, protocol, enabled: bool):
-        self.enabled = enabled
-        self.total = protocol.total_repetitions
-        self.reps = [s.repetitions for s in protocol.sets]
-        self.names = [s.name for s in subs]
-        self.progress = None
-        self.tasks: dict[str, Any] = {}
-
-    def __enter__(self):
-        if not self.enabled:
-            return self
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-        self.progress = Progress(TextColumn("{task.fields[name]}"), BarColumn(),
-                                 TextColumn("{task.description}"), TimeElapsedColumn(),
-                                 transient=False)
-        self.progress.__enter__()
-        for n in self.names:
-            self.tasks[n] = self.progress.add_task("waiting", total=self.total, name=n)
-        return self
-
-    def __exit__(self, *exc):
-        if self.progress is not None:
-            self.progress.__exit__(*exc)
-        return False
-
-    def update(self, name, set_index, n_sets, rep, reps, state, t_s) -> None:
-        if self.progress is None or name not in self.tasks:
-            return
-        done = sum(self.reps[:set_index]) + min(rep, reps)
-        self.progress.update(self.tasks[name], completed=done,
-                             description=f"set {set_index + 1}/{n_sets} "
-                                         f"rep {min(rep + 1, reps)}/{reps} "
-                                         f"{state.lower():<18s} t={t_s:6.1f} s")
