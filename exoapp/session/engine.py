@@ -120,6 +120,7 @@ class SessionEngine:
         self._tau_m_indirect = None
         self._last_F = 0.0
         self.supervisor = None                        # set by the runner (fault reset)
+        self.on_refused = None          # (trigger, state, reason): a front end is told
         lim = device.limits
         self.planner = ForcePlanner(protocol, model=model, leg=leg, linkage=self.link,
                                     inverse=inverse, posture=posture,
@@ -169,6 +170,8 @@ class SessionEngine:
                 # on record too, with the state that refused it
                 self.recorder.event("refused", t, trigger=trig, state=state.name.lower(),
                                     reason=reason)
+            if not ok and self.on_refused is not None:
+                self.on_refused(trig, state, reason)
         self.machine.poll()
         st = self.machine.state
         if st is State.TRACK:

@@ -76,7 +76,7 @@ def split_trigger(message: str) -> tuple[str, str, int | None]:
     signal)."""
     head, _, reason = str(message).partition(":")
     trig, at, seen = head.partition("@")
-    n = int(seen) if at and seen.isdigit() else None
+    n = int(seen) if at and seen.isascii() and seen.isdigit() else None
     return trig, reason or "operator", n
 
 

@@ -206,6 +206,13 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
         res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2, threshold_m=0.006,
                                  max_N=min(400.0, 0.5 * p.limits.max_force_N),
                                  realtime=realtime, abort=abort_calibration, durations=cal_s)
+        ctx.stiction_N = res.stiction_N
+        if recorder is not None:
+            recorder.update_manifest(calibration={"stiction_N": res.stiction_N,
+                                                  "external_load_N": res.external_load_N,
+                                                  "spread_N": res.spread_N,
+                                                  "source": "session"})
+        machine.fire("calibrated", reason=f"stiction {res.stiction_N:.1f} N")
     except CalibrationError as e:
         why = abort_calibration() if abort_calibration is not None else None
         if isinstance(e, CalibrationInterrupted):   # Ctrl-C etc.: vented, kept
@@ -227,12 +234,6 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
         ctx.fault_cause = "backend_io"
         machine.fire("fault", reason=f"{e} (during the stiction test)", cause="backend_io")
         return "fault", tuple(engine.faults) or ({"cause": "backend_io", "reason": str(e)},)
-    ctx.stiction_N = res.stiction_N
-    if recorder is not None:
-        recorder.update_manifest(calibration={"stiction_N": res.stiction_N,
-                                              "external_load_N": res.external_load_N,
-                                              "spread_N": res.spread_N, "source": "session"})
-    machine.fire("calibrated", reason=f"stiction {res.stiction_N:.1f} N")
     return None
 
 

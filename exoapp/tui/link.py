@@ -126,6 +126,7 @@ class _OperatorHook(UiHook):
         self.auto_start, self.outbox = auto_start, outbox
         self._sent = 0
         self._faults_told = 0               # faults the console has been told of (events)
+        engine.on_refused = self._refused
         self._ppid = os.getppid()
         self.pace_waits = pace_waits        # lockstep: wait on the operator at wall speed
         self._anchor: tuple[float, float] | None = None   # (session t, wall t) of the wait
@@ -185,6 +186,18 @@ class _OperatorHook(UiHook):
                     self.hold = not self.auto_start
                 e.request(trig, reason, faults_seen=seen)
 
+    def _refused(self, trigger: str, state: State, reason: str) -> None:
+        """The engine refused an operator trigger: the console is told, with the fault
+        count and the newest fault (a reset for an older fault: the operator now sees the
+        newer one and may reset it; a lost event cannot block the reset for good)."""
+        e = self.e
+        ev = {"kind": "refused", "trigger": trigger, "state": state.name.lower(),
+              "t_s": e.ctx.now_s, "faults": len(e.faults)}
+        if e.faults:
+            ev.update(cause=e.faults[-1]["cause"], fault_reason=e.faults[-1]["reason"])
+        self._faults_told = max(self._faults_told, len(e.faults))
+        self._emit(ev)
+
     def _end(self, outcome: str, reason: str) -> None:
         e = self.e
         if not e.finished:
@@ -202,13 +215,14 @@ class _OperatorHook(UiHook):
             d = hist[self._sent].as_dict()
             self._sent += 1
             d["kind"] = "transition"
-            if d["dest"] == "fault":
+            if d["dest"] == "fault":            # each one is one fault on record
                 d["cause"] = e.ctx.fault_cause
-            d["faults"] = self._faults_told = len(e.faults)
+                self._faults_told = min(self._faults_told + 1, len(e.faults))
+            d["faults"] = self._faults_told
             self._emit(d)
-        if len(e.faults) > self._faults_told:   # latched while in FAULT: the console is told
-            f = e.faults[-1]
-            self._faults_told = len(e.faults)
+        while self._faults_told < len(e.faults):   # latched with no transition (in FAULT)
+            f = e.faults[self._faults_told]
+            self._faults_told += 1
             self._emit({"kind": "fault", "t_s": f["t_s"], "cause": f["cause"],
                         "reason": f["reason"], "faults": self._faults_told})
         st = e.state
@@ -282,7 +296,8 @@ class ConsoleSession(SessionProcess):
         return self._started
 
     def events(self, limit: int = 64) -> list[dict]:
-        """Transition and end events since the last call (never blocks)."""
+        """Transition, fault, refused and end events since the last call (never
+        blocks)."""
         out = []
         for _ in range(limit):
             try:

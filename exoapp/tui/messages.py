@@ -22,7 +22,8 @@ class Telemetry(Message, bubble=False):
 
 
 class SessionEvent(Message, bubble=False):
-    """A state transition (or the end) reported by the session process."""
+    """A state transition, a fault, a refused trigger or the end, reported by the
+    session process."""
 
     def __init__(self, event: dict) -> None:
         super().__init__()

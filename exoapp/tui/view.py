@@ -81,7 +81,7 @@ class TelemetryView:
         self.ui_missed = 0
         self.late_ticks = 0
         self.events: list[dict] = []
-        self.fault_reason: str | None = None     # the last FAULT transition's reason
+        self.fault_reason: str | None = None     # the newest fault's reason (events)
         self.fault_cause: str | None = None
         self.ended_in_fault = False               # the session ended with a fault on record
         self.faults_seen = 0                      # faults the session's events told of
@@ -137,6 +137,9 @@ class TelemetryView:
             self.faults_seen = max(self.faults_seen, ev["faults"])
         if ev.get("kind") == "fault":               # latched while already in FAULT
             self.fault_reason = ev.get("reason") or self.fault_reason
+            self.fault_cause = ev.get("cause") or self.fault_cause
+        elif ev.get("kind") == "refused" and ev.get("fault_reason"):   # the newest fault
+            self.fault_reason = ev["fault_reason"]
             self.fault_cause = ev.get("cause") or self.fault_cause
         elif ev.get("kind") == "transition":
             if ev.get("dest") == "fault":

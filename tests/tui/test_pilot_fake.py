@@ -63,6 +63,13 @@ async def test_start_pause_resume_skip_reset_abort_keys(make_app):
         await pilot.press("r")
         assert fake.sent[-1] == "reset"
         assert fake.reset_faults_seen == 2          # the reset is for the faults shown
+        fake._events.append({"kind": "refused", "trigger": "reset", "state": "fault",
+                             "faults": 3, "cause": "position",
+                             "fault_reason": "position: rod out of range"})
+        await _settle(pilot)                        # a newer fault: refused, and told so
+        assert any("reset refused" in n.message and "rod out of range" in n.message
+                   for n in app._notifications)
+        assert app.view.faults_seen == 3
         idle = rows(State.IDLE, 33.2, 1.2)          # the relaxed leg swings again
         t = idle[:, TCOL["t_s"]]
         idle[:, TCOL["knee_angle_rad"]] = -1.3 + 0.3 * np.sin(2 * np.pi * t / 1.5)

@@ -25,11 +25,13 @@ class _Console:
     faults it was told of; ``late_fault`` latches an e-stop right after the press (before
     the child reads it)."""
 
-    def __init__(self, inner, engine, sup, late_fault: bool):
+    def __init__(self, inner, engine, sup, late_fault: bool, estop_in_wait: bool = False,
+                 lose_fault_events: bool = False):
         self.inbox, self.outbox, self.estop = queue.Queue(), queue.Queue(), threading.Event()
         self.op = _OperatorHook(inner, engine, sup, _Ring(), self.inbox, self.estop,
                                 False, self.outbox)
         self.e, self.late_fault = engine, late_fault
+        self.estop_in_wait, self.lose_fault_events = estop_in_wait, lose_fault_events
         self.events: list[dict] = []
         self.pressed: list[int] = []
         self.aborted = False
@@ -40,9 +42,13 @@ class _Console:
     def before(self, t, s, v):
         while True:
             try:
-                self.events.append(self.outbox.get_nowait())
+                ev = self.outbox.get_nowait()
             except queue.Empty:
                 break
+            if not (self.lose_fault_events and ev.get("kind") == "fault"):
+                self.events.append(ev)
+        if self.estop_in_wait and self.e.state is State.WAIT_EMG and not self.pressed:
+            self.estop.set()                # lands in the tick the EMG fault fires
         seen = max((ev.get("faults", 0) for ev in self.events), default=0)
         in_fault = any(ev.get("dest") == "fault" for ev in self.events)
         if in_fault and (not self.pressed or self.pressed[-1] < seen) and self.op.k % 5 == 1:
@@ -60,11 +66,11 @@ class _Console:
         return self.op.after(*a)
 
 
-def _run(tmp_path, late_fault: bool):
+def _run(tmp_path, late_fault: bool, **kw):
     consoles = []
 
     def wrap(inner, engine, sup):
-        consoles.append(_Console(inner, engine, sup, late_fault))
+        consoles.append(_Console(inner, engine, sup, late_fault, **kw))
         return consoles[0]
     res = run_with_emg_lost(load_protocol("quick_demo"), tmp_path, max_duration_s=8,
                             wrap_hook=wrap)
@@ -102,3 +108,34 @@ def test_trigger_messages_round_trip():
     assert split_trigger(trigger_message("reset", faults_seen=3)) == ("reset", "operator", 3)
     assert split_trigger(trigger_message("abort", "SIGTERM")) == ("abort", "SIGTERM", None)
     assert split_trigger("reset@x:why") == ("reset", "why", None)
+    assert split_trigger("reset@\u00b2") == ("reset", "operator", None)   # not a crash
+    assert split_trigger("reset@1:a:b@c") == ("reset", "a:b@c", 1)
+
+
+def _described(events) -> list[int]:
+    """The fault counts the console was told the fault of (a FAULT transition or a fault
+    event carries the count as of its own fault)."""
+    return [ev["faults"] for ev in events
+            if ev.get("dest") == "fault" or ev.get("kind") == "fault"]
+
+
+def test_two_faults_in_one_tick_are_both_shown_before_a_reset_takes_both(tmp_path):
+    """The EMG fault's transition and an e-stop latched in the same tick: the transition
+    carried the count 2 and the e-stop was never shown, so reset@2 cleared it unseen."""
+    res, con, s = _run(tmp_path, late_fault=False, estop_in_wait=True)
+    assert [f["cause"] for f in s.manifest["faults"]] == ["emg", "external"]
+    assert _described(con.events)[:2] == [1, 2]
+    shown = [ev for ev in con.events if ev.get("kind") == "fault"]
+    assert "emergency stop" in shown[0]["reason"]
+    assert con.pressed[0] == 2 and len(_resets(s)) == 1
+
+
+def test_a_lost_fault_event_cannot_block_the_reset_for_good(tmp_path):
+    """The console that missed the e-stop's event presses for fault 1: refused, and told
+    so with the newer fault, so its next press (for both) is taken."""
+    res, con, s = _run(tmp_path, late_fault=True, lose_fault_events=True)
+    refused = [ev for ev in con.events if ev.get("kind") == "refused"]
+    assert refused and refused[0]["trigger"] == "reset" and refused[0]["faults"] == 2
+    assert "emergency stop" in refused[0]["fault_reason"]
+    assert con.pressed[:2] == [1, 2] and len(_resets(s)) == 1
+    assert res.outcome == "aborted"

@@ -129,6 +129,12 @@ class SessionScreen(Screen):
         self._render_all()
 
     def on_session_event(self, message: M.SessionEvent) -> None:
+        ev = message.event
+        if ev.get("kind") == "refused" and ev.get("trigger") == "reset" \
+                and ev.get("state") == "fault":
+            why = ev.get("fault_reason") or "a newer fault"
+            self.notify(f"reset refused: a fault latched after the press ({why}); "
+                        f"r again resets it", severity="warning", timeout=8)
         self._render_status()
 
     def on_session_started(self, message: M.SessionStarted) -> None:
