@@ -41,6 +41,9 @@ __all__ = ["FeedforwardPIParams", "FeedforwardPIController"]
 
 #: low-pass time constant of the rod acceleration behind ``velocity_lead_s`` (s)
 _ACCEL_FILTER_S = 0.01
+#: the longest lead (velocity, spool) a protocol may set: about the loop's velocity filter
+#: (60 ms in sessions) and far above a spool's time constant (ms)
+MAX_LEAD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -48,12 +51,13 @@ class FeedforwardPIParams(PIParams):
     """All :class:`plugins.pi.PIParams` fields, plus:
 
     feedforward_gain: scale of the model feedforward (1 = full inversion, 0 = plain PI).
-    spool_lead_s: lead time constant undoing the spool lag (s, >= 0; None = the device's
-        spool time constant).
+    spool_lead_s: lead time constant undoing the spool lag (s, in [0, 0.1]; None = the
+        device's spool time constant).
     rate_filter_s: low-pass time constant of the reference differentiation used when the
         reference's rate is unknown, and of the lead's derivative (s, > 0).
-    velocity_lead_s: lead on the rod velocity of the volume-change term (s, >= 0; 0 = off;
-        at most the loop's ``velocity_filter_s``, which undoes that filter's lag).
+    velocity_lead_s: lead on the rod velocity of the volume-change term (s, in [0, 0.1];
+        0 = off; about the loop's ``velocity_filter_s`` at most, which undoes that
+        filter's lag).
     """
 
     feedforward_gain: float = 1.0
@@ -69,12 +73,11 @@ class FeedforwardPIParams(PIParams):
         if not self.rate_filter_s > 0:
             raise ConfigError(f"must be > 0 s, got {self.rate_filter_s!r}",
                               key="rate_filter_s", value=self.rate_filter_s)
-        if not (math.isfinite(self.velocity_lead_s) and self.velocity_lead_s >= 0):
-            raise ConfigError(f"must be >= 0 s, got {self.velocity_lead_s!r}",
-                              key="velocity_lead_s", value=self.velocity_lead_s)
-        if self.spool_lead_s is not None and not self.spool_lead_s >= 0:
-            raise ConfigError(f"must be >= 0 s, got {self.spool_lead_s!r}",
-                              key="spool_lead_s", value=self.spool_lead_s)
+        for key in ("velocity_lead_s", "spool_lead_s"):   # leads amplify noise: ms, not s
+            v = getattr(self, key)
+            if v is not None and not 0.0 <= v <= MAX_LEAD_S:
+                raise ConfigError(f"must be in [0, {MAX_LEAD_S:g}] s, got {v!r}", key=key,
+                                  value=v)
 
 
 class FeedforwardPIController(PIController):

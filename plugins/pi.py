@@ -27,12 +27,16 @@ import math
 from dataclasses import dataclass
 
 from exoapp.control.controller import Controller, ControllerInput
-from exoapp.control.plant import plant_estimate
+from exoapp.control.plant import plant_estimate, resolve_device
 from exoapp.control.stability import check_gains
 from exoapp.errors import ConfigError
 from exoapp.io.channels import Command
 
 __all__ = ["PIParams", "PIController", "PIState"]
+
+
+#: the largest dither amplitude, as a fraction of the device's force limit
+DITHER_MAX_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,8 @@ class PIParams:
     device: device file or shipped name the automatic gains are computed for (None =
         the default device).
     effort_limit_V: output limit on |effort| around the 5 V centre (V, (0, 5]).
-    dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off).
+    dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off; at most 0.1 x the
+        device's force limit).
     dither_frequency_Hz: dither frequency (Hz, > 0).
     dither_fade_speed_m_s: rod speed at which the dither has faded to zero (m/s, >= 0; 0 =
         constant amplitude).
@@ -104,6 +109,12 @@ class PIParams:
         if self.dither_frequency_Hz <= 0.0:
             raise ConfigError(f"must be > 0 Hz, got {self.dither_frequency_Hz!r}",
                               key="dither_frequency_Hz", value=self.dither_frequency_Hz)
+        max_dither = DITHER_MAX_FRACTION * resolve_device(self.device).limits.max_force_N
+        if self.dither_amplitude_N > max_dither:
+            raise ConfigError(f"must be at most {max_dither:g} N ({DITHER_MAX_FRACTION:g} x "
+                              f"the device's force limit; a dither is of the order of the "
+                              f"seals' stiction), got {self.dither_amplitude_N!r}",
+                              key="dither_amplitude_N", value=self.dither_amplitude_N)
         check_gains(self.kp_V_N, self.ki_V_Ns, self.plant_tau_s)
 
 

@@ -41,6 +41,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from exoapp.session.assemble import slug
     from exoapp.session.batch import run_batch
     from exoapp.session.protocol import load_protocol
 
@@ -58,7 +59,7 @@ def run(args) -> int:
         if n.startswith("warning: "):
             print(f"exoapp: {n}", file=sys.stderr)
     out = Path(args.out) if args.out else Path(proto.recording.directory) / (
-        _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{proto.name}")
+        _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{slug(proto.name)}")
     old = _sessions_in(out)
     if old:
         raise InputError(f"--out {out} already holds {old} recorded session(s): give "

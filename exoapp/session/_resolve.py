@@ -160,8 +160,15 @@ def calibration(r: Reader, base: Path, ref: str | None, dev) -> tuple[str | None
     return str(p), cr.number(st, "stiction_N", "stiction", REQUIRED, lo=0.0, unit="N")
 
 
-def controller(r: Reader, data: dict, device_ref: str):
-    """ControllerSpec: the plugin exists, its gains are its Params fields and stable."""
+#: the fastest force-loop crossover a protocol may ask for, times the loop period: the
+#: sampling and the tick's compute delay (about 1.5 periods) cost ``1.5 wc T`` rad of phase,
+#: 43 deg at 0.5, on top of the valves' and the chambers' own lag
+MAX_CROSSOVER_X_PERIOD = 0.5
+
+
+def controller(r: Reader, data: dict, device_ref: str, loop_rate_Hz: float | None = None):
+    """ControllerSpec: the plugin exists, its gains are its Params fields and stable (the
+    PI's root locus, and a crossover the loop rate can sample: MAX_CROSSOVER_X_PERIOD)."""
     from exoapp.control.controller import controller_class
     from exoapp.session.protocol import ControllerSpec
 
@@ -189,6 +196,8 @@ def controller(r: Reader, data: dict, device_ref: str):
             from e
     except (TypeError, ValueError) as e:
         raise r.fail("controller.gains", f"controller '{name}': {e}") from e
+    if loop_rate_Hz is not None:
+        _check_sampled_crossover(r, params, gains, device_ref, loop_rate_Hz)
     resolved = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)} \
         if dataclasses.is_dataclass(params) else dict(gains)
     return ControllerSpec(name, MappingProxyType(gains), MappingProxyType(resolved))
@@ -205,6 +214,24 @@ def _check_pi_gains(params) -> None:
         return
     tau = getattr(params, "plant_tau_s", None) or DEFAULT_TAU_S
     check_gains(kp, ki, tau)
+
+
+def _check_sampled_crossover(r: Reader, params, gains: dict, device_ref: str,
+                             rate_Hz: float) -> None:
+    """The PI's crossover (Kp times the device's force-rate gain) against the loop rate."""
+    kp = getattr(params, "kp_V_N", None)
+    if not isinstance(kp, float) or kp <= 0:
+        return
+    from exoapp.control.plant import plant_estimate
+
+    wc = kp * plant_estimate(device_ref).gain_N_Vs
+    limit = MAX_CROSSOVER_X_PERIOD * rate_Hz
+    if wc > limit:
+        key = "kp_V_N" if "kp_V_N" in gains else "crossover_rad_s"
+        raise r.fail(f"controller.gains.{key}", f"the force loop's crossover {wc:.4g} rad/s "
+                     f"is too fast for loop_rate_Hz = {rate_Hz:g}: at most "
+                     f"{MAX_CROSSOVER_X_PERIOD:g} x the rate, {limit:g} rad/s",
+                     gains.get(key, wc))
 
 
 def profile(r: Reader, key: str, ref: str, dirs: tuple[str, ...], mdl):
@@ -296,7 +323,8 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
         raise r.fail("limits.max_pressure_Pa", f"below the supply {sup.pressure_Pa:g} Pa: "
                      f"every chamber fill would trip the supervisor{hint}", p)
     v = r.number(t, "max_knee_velocity_rad_s", "limits", default_knee_velocity_limit(
-        fastest_rad_s), lo=0.0, lo_open=True, hi=4 * math.pi, unit="rad/s")
+        fastest_rad_s), lo=0.0, lo_open=True, hi=4 * math.pi, unit="rad/s",
+        hint_hi="looks like deg/s: give rad/s (180 deg/s = 3.14 rad/s)")
     if v < fastest_rad_s:
         raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
                      f"{fastest_rad_s:.4g} rad/s", v)

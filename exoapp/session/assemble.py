@@ -17,7 +17,7 @@ from pathlib import Path
 from exoapp.errors import ConfigError
 
 __all__ = ["build_subject", "open_session_backend", "emg_processors", "session_supervisor",
-           "open_recorder", "session_dir_pattern", "sim_emg_muscles",
+           "open_recorder", "session_dir_pattern", "slug", "sim_emg_muscles",
            "supervisor_velocity_filter_s", "controller_gains", "calibration_values",
            "calibration_record", "expected_duration_s"]
 
@@ -108,14 +108,15 @@ def session_supervisor(p, device):
     return SafetySupervisor(limits, linkage=device.linkage, time_base="session")
 
 
-def _slug(text: str) -> str:
+def slug(text: str) -> str:
+    """``text`` as a piece of a folder name (letters, digits, '_', '.', '-')."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "session"
 
 
 def session_dir_pattern(subject_name: str, seed: int) -> re.Pattern:
     """What the name of a session directory of this subject and seed ends with
     (``<stamp>_<protocol>_<subject>_s<seed>[_<n>]``, as :func:`open_recorder` names it)."""
-    return re.compile(rf"_{re.escape(_slug(subject_name))}_s{int(seed)}(_\d+)?$")
+    return re.compile(rf"_{re.escape(slug(subject_name))}_s{int(seed)}(_\d+)?$")
 
 
 def open_recorder(p, base: Path, name: str, seed: int, *, realtime: bool, model, device,
@@ -130,11 +131,11 @@ def open_recorder(p, base: Path, name: str, seed: int, *, realtime: bool, model,
     from exoapp.session.recorder import Recorder
 
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    directory = base / f"{stamp}_{_slug(p.name)}_{_slug(name)}_s{seed}"
+    directory = base / f"{stamp}_{slug(p.name)}_{slug(name)}_s{seed}"
     n = 1
     while directory.exists():
         n += 1
-        directory = base / f"{stamp}_{_slug(p.name)}_{_slug(name)}_s{seed}_{n}"
+        directory = base / f"{stamp}_{slug(p.name)}_{slug(name)}_s{seed}_{n}"
     manifest = {
         "protocol": protocol_to_dict(p), "target_muscle": p.target_muscle,
         "posture": {"hip_rad": posture[0], "ankle_rad": posture[1]},

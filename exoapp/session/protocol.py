@@ -243,6 +243,10 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
                      "(docs/protocols.md)")
     r.no_unknown(data, _TOP)
     name = r.string(data, "name", default=REQUIRED)
+    if any(c in name for c in "/\\") or ".." in name or name.startswith(".") \
+            or not name.isprintable():
+        raise r.fail("name", "names the session folders: letters, digits, spaces, '_', '-' "
+                     "and '.', no '/', '\\', '..' or a leading '.'", name)
     description = r.string(data, "description", default="")
     model, model_ref, notes = R.model(r, base, r.string(data, "model", default=None))
     subject, subject_ref = R.subject(r, base, r.string(data, "subject", default=None))
@@ -273,7 +277,7 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
     dirs = tuple(R.profile_dirs(r, base, r.strings(data, "profile_dirs", default=())))
     cal_path, stiction = R.calibration(r, base, r.string(data, "calibration", default=None),
                                        device)
-    controller = R.controller(r, data, device_ref)
+    controller = R.controller(r, data, device_ref, rate)
     sets = tuple(_set(r, t, i, R, dirs, model, device, muscle, rng, vel, emg, rest)
                  for i, t in enumerate(_set_tables(r, data)))
     notes += R.shadow_warnings(base, [(s, t.get("profile")) for s, t in
@@ -378,8 +382,11 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
         if ref_knee is None:
             ref_knee = srng[0]   # "the value the direct method starts from" (Sec. 9.1)
         elif not srng[0] - _TOL <= ref_knee <= srng[1] + _TOL:
+            deg = math.radians(ref_knee)
+            hint = f" ({ref_knee:g} looks like degrees: {ref_knee:g} deg = {deg:.4g} rad)" \
+                if abs(ref_knee) > 2 * math.pi and srng[0] <= deg <= srng[1] else ""
             raise r.fail(f"{pre}.indirect_reference_rad", f"outside the set's range "
-                         f"[{srng[0]:.4g}, {srng[1]:.4g}] rad", ref_knee)
+                         f"[{srng[0]:.4g}, {srng[1]:.4g}] rad{hint}", ref_knee)
     return SetSpec(
         index=i, profile=prof.name, profile_origin=str(prof.origin),
         profile_sha256=prof.source_sha256,

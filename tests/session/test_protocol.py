@@ -219,6 +219,22 @@ def test_wrong_type_or_value(tmp_path, demo_data, change, key, value):
      "controller.gains.ki_V_Ns", "1.0", ("unstable",)),
     ({"controller__gains__effort_limit_V": 9.0}, "controller.gains.effort_limit_V", "9.0",
      ()),
+    # gains that passed the check and then threw the leg (the supervisor vented at 3 rad/s)
+    ({"controller__gains__dither_amplitude_N": 1e6}, "controller.gains.dither_amplitude_N",
+     "1000000.0", ("at most 300 N",)),
+    ({"controller__gains__velocity_lead_s": 20}, "controller.gains.velocity_lead_s", "20",
+     ("[0, 0.1] s",)),
+    ({"controller__gains__crossover_rad_s": 1e12}, "controller.gains.crossover_rad_s",
+     "1000000000000.0", ("too fast for loop_rate_Hz = 500", "250 rad/s")),
+    ({"controller__gains__kp_V_N": 1.0}, "controller.gains.kp_V_N", "1.0",
+     ("crossover", "too fast")),
+    # the name names the session folders: a path in it wrote them elsewhere
+    ({"name": "x/../../escaped"}, "name", "x/../../escaped", ("no '/'",)),
+    ({"name": ".hidden"}, "name", ".hidden", ("leading '.'",)),
+    ({"limits__max_knee_velocity_rad_s": 172}, "limits.max_knee_velocity_rad_s", "172",
+     ("looks like deg/s",)),
+    ({"sets__1__mode": "indirect", "sets__1__indirect_reference_rad": -70},
+     "sets[1].indirect_reference_rad", "-70", ("-70 looks like degrees", "-1.222 rad")),
 ])
 def test_unknown_names_and_bad_plugin_values(tmp_path, demo_data, change, key, value, words):
     _refused(tmp_path, _with(demo_data, **change), key, value, *words)
