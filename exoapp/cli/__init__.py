@@ -52,7 +52,7 @@ class OneLineParser(argparse.ArgumentParser):
         self._negative_number_matcher = _NEGATIVE_LIKE
 
     def error(self, message: str):  # noqa: D401 - argparse hook
-        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+        self.exit(2, f"exoapp: error: {message} (see '{self.prog} --help')\n")
 
 
 #: what argparse reads as a (negative) value rather than an option

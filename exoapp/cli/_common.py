@@ -84,11 +84,20 @@ def bounded_float(lo: float, hi: float, unit: str = "", hint: str = ""):
     return parse
 
 
+#: the figure formats the ``--plot`` options write (matplotlib, by the name's suffix)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 def check_output_file(path: str | None, option: str, *, overwrite: bool = False,
-                      flag: str | None = "--force") -> None:
-    """Before any long work: ``path`` (an output file given as ``option``) is not a
-    directory, its directory exists, and it does not exist already unless ``overwrite``
-    (given as ``flag``; ``flag=None`` for a file that is merged into, never replaced)."""
+                      flag: str | None = "--force",
+                      suffixes: tuple[str, ...] | None = None) -> None:
+    """Before any long work (or any motion): ``path`` (an output file given as ``option``)
+    is not a directory, has one of ``suffixes`` (if given), its directory exists and can be
+    written (a file is made there and removed), an existing file can be written, and it
+    does not exist already unless ``overwrite`` (given as ``flag``; ``flag=None`` for a
+    file that is merged into, never replaced)."""
+    import os
+    import tempfile
     from pathlib import Path
 
     if path is None:
@@ -96,6 +105,9 @@ def check_output_file(path: str | None, option: str, *, overwrite: bool = False,
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{option} {path}: a directory; give the file's name")
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise InputError(f"{option} {path}: use a {', '.join(suffixes[:-1])} or "
+                         f"{suffixes[-1]} name")
     parent = p.parent
     if not parent.is_dir():
         what = "not a directory" if parent.exists() else "no such directory"
@@ -103,6 +115,16 @@ def check_output_file(path: str | None, option: str, *, overwrite: bool = False,
     if flag is not None and p.exists() and not overwrite:
         raise InputError(f"{option} {path} exists already: give {flag} to overwrite it, "
                          f"or another {option}")
+    try:
+        if p.exists():
+            with open(p, "ab"):         # nothing written: its content and time unchanged
+                pass
+        else:
+            fd, probe = tempfile.mkstemp(dir=parent, prefix=".exoapp-probe-")
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as e:
+        raise InputError(f"{option} {path}: cannot write there: {e.strerror or e}") from None
 
 
 def add_body_args(p: argparse.ArgumentParser) -> None:

@@ -82,6 +82,10 @@ def _build(args) -> int:
         raise InputError(f"--velocities {fast[0]:g}: a knee velocity is within "
                          f"+-{_MAX_VELOCITY_RAD_S:.4g} rad/s (2 pi, 360 deg/s; rad/s, not "
                          "deg/s?)")
+    twice = next((v for i, v in enumerate(vels) if v in vels[:i]), None)
+    if twice is not None:
+        raise InputError(f"--velocities {args.velocities}: {twice:g} rad/s is given twice "
+                         f"(each velocity is one row of the bank)")
     kr = _floats(args.knee_range, "--knee-range")
     if len(kr) != 2:
         raise InputError(f"--knee-range '{args.knee_range}': expected low,high")

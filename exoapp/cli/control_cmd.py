@@ -7,7 +7,8 @@ import math
 import signal
 import sys
 
-from exoapp.cli._common import check_output_file, nonneg_int, positive_float, print_json
+from exoapp.cli._common import (PLOT_SUFFIXES, check_output_file, nonneg_int, positive_float,
+                               print_json)
 
 #: how each calibration drives the simulator (a free rod moves; the valve test holds it)
 _SIM_MECHANICS = {"stiction": "free_rod", "viscous": "free_rod", "valve": "clamped"}
@@ -49,7 +50,7 @@ def register(sub) -> None:
 def _stability(args) -> int:
     from exoapp.control.stability import (DEFAULT_PLANT_GAIN_N_Vs, DEFAULT_TAU_S, analyze,
                                           plot_root_locus)
-    check_output_file(args.plot, "--plot", overwrite=args.force)
+    check_output_file(args.plot, "--plot", overwrite=args.force, suffixes=PLOT_SUFFIXES)
     tau, k = args.tau, args.k
     if args.device is not None and (tau is None or k is None):
         from exoapp.control.plant import plant_estimate

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 
-from exoapp.cli._common import (add_device_arg, bounded_float, check_output_file, finite_float,
-                                load_device_arg, nonneg_int, positive_int, print_json)
+from exoapp.cli._common import (PLOT_SUFFIXES, add_device_arg, bounded_float,
+                                check_output_file, finite_float, load_device_arg,
+                                nonneg_int, positive_int, print_json)
 from exoapp.errors import InputError
 
 
@@ -128,7 +129,8 @@ def _common(p) -> None:
 
 
 def _check_plot(args) -> None:
-    check_output_file(args.plot, "--plot", overwrite=args.overwrite, flag="--overwrite")
+    check_output_file(args.plot, "--plot", overwrite=args.overwrite, flag="--overwrite",
+                      suffixes=PLOT_SUFFIXES)
 
 
 def _pyplot():

@@ -35,8 +35,9 @@ def register(sub) -> None:
                    help="controller parameter override (repeatable; JSON values)")
     p.add_argument("--duration", type=bounded_float(0.01, 3600.0, "s"), default=None,
                    help="run length (s, at most 3600; default: 2 s settling + 4 periods)")
-    p.add_argument("--rate", type=bounded_float(10.0, 20000.0, "Hz"), default=1000.0,
-                   help="loop rate (Hz, default 1000)")
+    p.add_argument("--rate", type=bounded_float(100.0, 20000.0, "Hz"), default=1000.0,
+                   help="loop rate (Hz, 100..20000, as a protocol's loop_rate_Hz from 100: "
+                        "slower, the force loop overshoots; default 1000)")
     p.add_argument("--realtime", action="store_true",
                    help="real-time pacing (default: lockstep, as fast as possible)")
     p.add_argument("--json", action="store_true")

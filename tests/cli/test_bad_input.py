@@ -37,6 +37,24 @@ from exoapp.cli import main
     (["track", "--freq", "1e-6"], 2, "--freq 1e-06"),
     (["track", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
     (["track", "--rate", "0.001"], 2, "argument --rate: '0.001' must be"),
+    (["track", "--rate", "10"], 2, "argument --rate: '10' must be in [100, 20000] Hz"),
+    # a velocity of 1e155 gave a NaN torque (exit 3; with --json an internal error)
+    (["solve", "--muscle", "rectus_femoris", "--force", "375", "--knee", "-1.57",
+      "--knee-velocity", "1e155", "--json"], 2, "not a plausible joint velocity"),
+    (["solve", "--muscle", "rectus_femoris", "--force", "375", "--knee", "-1.57",
+      "--knee-velocity", "57"], 2, "looks like deg/s"),
+    # a plot name matplotlib cannot write was an internal error (exit 1)
+    (["control", "stability", "--kp", "0.0034", "--ki", "0.0256", "--plot", "x.txt"], 2,
+     "--plot x.txt: use a .png, .pdf or .svg name"),
+    (["sim", "step-response", "--plot", "s.txt"], 2, "use a .png, .pdf or .svg name"),
+    (["control", "stability", "--kp", "0.0034", "--ki", "0.0256", "--plot",
+      "/proc/rl.png"], 2, "--plot /proc/rl.png: cannot write there"),
+    # the rig moved for seconds, then the result could not be written
+    (["calibrate", "viscous", "--out", "/proc/cal.toml"], 2,
+     "--out /proc/cal.toml: cannot write there"),
+    (["bank", "build", "--profile", "table4_set1", "--velocities", "0.5,0.5", "--out",
+      "/tmp/never-written.npz"], 2,
+     "0.5 rad/s is given twice"),
     # the option is named, not the simulator's or the tracker's internal key
     (["sim", "subject", "--muscle", "rectus_femoru"], 2,
      "--muscle rectus_femoru: unknown muscle (known: iliopsoas, gluteus"),
