@@ -171,14 +171,19 @@ def read_session(directory) -> SessionData:
         problems.append(f"{missing} rows missing")
     elif manifest.get("data_complete", True) is not True:
         problems.append("the recorder lost data (manifest data_complete false)")
-    events, skipped, first_bad, torn_line = _read_events(d / EVENTS_FILE)
+    ep = d / EVENTS_FILE
+    events, skipped, first_bad, torn_line = _read_events(ep)
+    no_events = not ep.exists()     # the recorder makes it with the samples file
+    if no_events:
+        problems.append(f"no {EVENTS_FILE} (state transitions, repetitions and faults "
+                        f"unknown)")
     if skipped:
         problems.append(f"{EVENTS_FILE}: {skipped} unreadable line"
                         f"{'s' if skipped > 1 else ''} skipped (first: line {first_bad})")
     if torn_line:
         problems.append(f"{EVENTS_FILE}: torn last line ignored")
     complete = (manifest.get("ended_cleanly") is True and truncated == 0 and missing == 0
-                and manifest.get("data_complete", True) is True)
+                and manifest.get("data_complete", True) is True and not no_events)
     return SessionData(d, manifest, columns, data, events, complete, truncated, missing,
                        problems)
 

@@ -221,3 +221,18 @@ def test_cli_export_warns_of_torn_tail_and_garbage_events(session, tmp_path, cap
     assert main(["export", str(session), "--format", "csv", "--out",
                  str(tmp_path / "ok.csv")]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_a_session_without_its_events_file_is_said_incomplete(session, tmp_path, capsys):
+    """events.jsonl deleted: report and export said nothing (problems [], complete); the
+    repetitions, the incomplete sets and the faults come from it."""
+    import shutil
+
+    d = tmp_path / "noev"
+    shutil.copytree(session, d)
+    (d / "events.jsonl").unlink()
+    s = read_session(d)
+    assert not s.complete and any("no events.jsonl" in p for p in s.problems)
+    assert main(["export", str(d), "--format", "csv", "--out", str(tmp_path / "n.csv")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("exoapp: warning:") and "no events.jsonl" in err
