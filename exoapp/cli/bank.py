@@ -89,6 +89,10 @@ def _build(args) -> int:
     kr = _floats(args.knee_range, "--knee-range")
     if len(kr) != 2:
         raise InputError(f"--knee-range '{args.knee_range}': expected low,high")
+    if max(abs(kr[0]), abs(kr[1])) > 2 * math.pi:
+        lo, hi = (math.radians(v) for v in kr)
+        raise InputError(f"--knee-range {args.knee_range}: knee angles are in rad (these "
+                         f"look like degrees: {lo:.4f},{hi:.4f} rad)")
     # checked before the (slow) build
     check_output_file(args.out, "--out", overwrite=args.overwrite, flag="--overwrite")
     if args.muscle not in model.names:

@@ -260,8 +260,10 @@ def load_profile(name_or_path: str | Path, extra_dirs: Iterable[str | Path] = ()
     if pick or text.endswith((".toml", ".py")) or os.sep in text or Path(text).is_file():
         p = Path(path if pick else text)
         if not p.is_file():
-            raise ProfileError("a directory, not a profile file (.toml or .py)"
-                               if p.is_dir() else "profile file not found", file=str(p))
+            why = ("a directory, not a profile file (.toml or .py)" if p.is_dir() else
+                   "not a regular file (a device or a pipe): give a profile file (.toml or "
+                   ".py)" if p.exists() else "profile file not found")
+            raise ProfileError(why, file=str(p))
         profiles = load_profile_file(p, muscle_names)
         known = tuple(muscle_names) if muscle_names is not None else default_muscle_names()
         for prof in profiles:

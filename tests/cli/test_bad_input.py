@@ -52,6 +52,9 @@ from exoapp.cli import main
     # the rig moved for seconds, then the result could not be written
     (["calibrate", "viscous", "--out", "/proc/cal.toml"], 2,
      "--out /proc/cal.toml: cannot write there"),
+    (["profile", "check", "/dev/null"], 2, "not a regular file"),
+    (["bank", "build", "--profile", "table4_set1", "--knee-range", "-90,-45", "--out",
+      "/tmp/never-written.npz"], 2, "look like degrees: -1.5708,-0.7854 rad"),
     (["bank", "build", "--profile", "table4_set1", "--velocities", "0.5,0.5", "--out",
       "/tmp/never-written.npz"], 2,
      "0.5 rad/s is given twice"),
