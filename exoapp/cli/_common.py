@@ -116,9 +116,9 @@ def check_output_file(path: str | None, option: str, *, overwrite: bool = False,
         raise InputError(f"{option} {path} exists already: give {flag} to overwrite it, "
                          f"or another {option}")
     try:
-        if p.exists():
-            with open(p, "ab"):         # nothing written: its content and time unchanged
-                pass
+        if p.exists():      # opened, nothing written (its content and time unchanged; a
+            # FIFO nobody reads is an error, not a hang)
+            os.close(os.open(p, os.O_WRONLY | os.O_APPEND | os.O_NONBLOCK))
         else:
             fd, probe = tempfile.mkstemp(dir=parent, prefix=".exoapp-probe-")
             os.close(fd)
