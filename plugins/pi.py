@@ -35,8 +35,9 @@ from exoapp.io.channels import Command
 __all__ = ["PIParams", "PIController", "PIState"]
 
 
-#: the largest dither amplitude, as a fraction of the device's force limit
-DITHER_MAX_FRACTION = 0.1
+#: the largest dither amplitude, as a fraction of the device's force limit: a session's
+#: own dither, a quarter of the stiction it calibrated (at most the force limit), passes
+DITHER_MAX_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class PIParams:
     device: device file or shipped name the automatic gains are computed for (None =
         the default device).
     effort_limit_V: output limit on |effort| around the 5 V centre (V, (0, 5]).
-    dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off; at most 0.1 x the
+    dither_amplitude_N: dither added to the reference (N, >= 0; 0 = off; at most 0.25 x the
         device's force limit).
     dither_frequency_Hz: dither frequency (Hz, > 0).
     dither_fade_speed_m_s: rod speed at which the dither has faded to zero (m/s, >= 0; 0 =

@@ -84,8 +84,9 @@ def bounded_float(lo: float, hi: float, unit: str = "", hint: str = ""):
     return parse
 
 
-#: the figure formats the ``--plot`` options write (matplotlib, by the name's suffix)
-PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+#: the figure formats the ``--plot`` options write (matplotlib's, by the name's suffix)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff",
+                 ".webp")
 
 
 def check_output_file(path: str | None, option: str, *, overwrite: bool = False,

@@ -55,6 +55,9 @@ def run(args) -> int:
                               ("--knee", args.knee)) if v is None]
     if missing:
         raise InputError(f"missing {', '.join(missing)} (or give --batch FILE.csv)")
+    why = _implausible_velocity(args.knee_velocity)
+    if why:
+        raise InputError(f"--knee-velocity {args.knee_velocity:g}: {why}")
     res = solver.solve(args.muscle, args.force, [args.hip, args.knee, args.ankle],
                        [0.0, args.knee_velocity, 0.0], method=args.method)
     out = result_dict(res, model, device, args.knee, (args.hip, args.knee, args.ankle))
@@ -113,6 +116,19 @@ def _print_human(o: dict) -> None:
                                    if f > 0.05) + " (N)")
 
 
+#: the fastest knee velocity `solve` takes (rad/s): 4 pi, 720 deg/s, the bound of a
+#: protocol's velocity limit; beyond it a value is a typo or degrees (1e155 gave NaN)
+MAX_KNEE_VELOCITY_RAD_S = 4 * math.pi
+
+
+def _implausible_velocity(v: float) -> str | None:
+    if abs(v) <= MAX_KNEE_VELOCITY_RAD_S:
+        return None
+    hint = " (looks like deg/s: give rad/s, 45 deg/s = 0.785 rad/s)" if abs(v) <= 2000 else ""
+    return (f"not a plausible knee velocity: within +-{MAX_KNEE_VELOCITY_RAD_S:.4g} rad/s "
+            f"(4 pi){hint}")
+
+
 COLUMNS = ("muscle", "force", "hip", "knee", "ankle", "knee_velocity")
 
 
@@ -145,6 +161,9 @@ def _batch(args, solver, device) -> int:
                                  "number") from None
             if not math.isfinite(v):
                 raise InputError(f"{path}:{line}: column '{col}' value {raw!r} is not finite")
+            why = _implausible_velocity(v) if col == "knee_velocity" else None
+            if why:
+                raise InputError(f"{path}:{line}: column '{col}' value {raw!r}: {why}")
             vals[col] = v
         jobs.append((line, (row.get("muscle") or "").strip(), vals))
     bad = 0

@@ -60,10 +60,6 @@ class InverseResult:
     qp_solves: int = 0                # how many QPs the method needed (iterative only)
 
 
-#: the fastest plausible joint velocity (rad/s, 360 deg/s; the bound profiles and force
-#: banks use): beyond it a velocity is a typo or degrees, not a motion
-MAX_JOINT_VELOCITY_RAD_S = 2 * math.pi
-
 class InverseSolver:
     """Actuator torque for a desired target-muscle force.
 
@@ -291,13 +287,6 @@ class InverseSolver:
         if qdd is not None:
             _vec3(qdd, "joint accelerations (rad/s^2)")
         self.model.check_posture(q)
-        for joint, v in zip(("hip", "knee", "ankle"), qd):
-            if not abs(v) <= MAX_JOINT_VELOCITY_RAD_S:
-                hint = " (looks like deg/s: give rad/s, 45 deg/s = 0.785 rad/s)" \
-                    if math.isfinite(v) and abs(v) <= 2000 else ""
-                raise InputError(f"{joint} velocity {v:.4g} rad/s is not a plausible joint "
-                                 f"velocity: within +-{MAX_JOINT_VELOCITY_RAD_S:.4g} rad/s "
-                                 f"(2 pi){hint}")
         return q, qd, f_d, j
 
 

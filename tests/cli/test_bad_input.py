@@ -40,13 +40,13 @@ from exoapp.cli import main
     (["track", "--rate", "10"], 2, "argument --rate: '10' must be in [100, 20000] Hz"),
     # a velocity of 1e155 gave a NaN torque (exit 3; with --json an internal error)
     (["solve", "--muscle", "rectus_femoris", "--force", "375", "--knee", "-1.57",
-      "--knee-velocity", "1e155", "--json"], 2, "not a plausible joint velocity"),
+      "--knee-velocity", "1e155", "--json"], 2, "not a plausible knee velocity"),
     (["solve", "--muscle", "rectus_femoris", "--force", "375", "--knee", "-1.57",
       "--knee-velocity", "57"], 2, "looks like deg/s"),
     # a plot name matplotlib cannot write was an internal error (exit 1)
     (["control", "stability", "--kp", "0.0034", "--ki", "0.0256", "--plot", "x.txt"], 2,
-     "--plot x.txt: use a .png, .pdf or .svg name"),
-    (["sim", "step-response", "--plot", "s.txt"], 2, "use a .png, .pdf or .svg name"),
+     "--plot x.txt: use a .png, .pdf, .svg"),
+    (["sim", "step-response", "--plot", "s.txt"], 2, "use a .png, .pdf, .svg"),
     (["control", "stability", "--kp", "0.0034", "--ki", "0.0256", "--plot",
       "/proc/rl.png"], 2, "--plot /proc/rl.png: cannot write there"),
     # the rig moved for seconds, then the result could not be written

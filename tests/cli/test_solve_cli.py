@@ -83,6 +83,11 @@ def test_batch(capsys, tmp_path):
     f.write_text("muscle,force,knee\nrectus_femoris,abc,-1\n")
     rc, out, err = run(capsys, "solve", "--batch", str(f))
     assert rc == 2 and f"{f}:2" in err and "'force'" in err and out == ""
+    # 1e200 rad/s was solved to NaN and crashed the JSON output (internal error, exit 1)
+    f.write_text("muscle,force,knee,knee_velocity\nrectus_femoris,375,-1.57,1e200\n")
+    rc, out, err = run(capsys, "solve", "--batch", str(f))
+    assert rc == 2 and f"{f}:2" in err and "not a plausible knee velocity" in err
+    assert out == "" and "Traceback" not in err
 
 
 def test_model_show_and_check(capsys):

@@ -92,6 +92,20 @@ def test_dither_from_calibration_unless_the_protocol_sets_it():
     assert controller_gains(off, 60.0)["dither_amplitude_N"] == 0.0   # 0 = off, kept
 
 
+def test_the_dither_a_session_derives_passes_the_plugins_own_bound():
+    """The dither cap refused a quarter of a calibrated stiction above 0.4 x the force
+    limit, after the rig had moved: a stiction up to the force limit (what a protocol and
+    a calibration may hold) gives a dither the controller takes."""
+    from exoapp.control.controller import load_controller
+    from exoapp.session.run import controller_gains
+
+    for name in ("thesis_table4", "quick_demo"):
+        p = load_protocol(PROTOCOLS_DIR / f"{name}.toml")
+        gains = controller_gains(p, p.limits.max_force_N)
+        assert load_controller(p.controller.name, **gains).params.dither_amplitude_N \
+            == pytest.approx(0.25 * p.limits.max_force_N)
+
+
 def test_quick_demo_loads_by_name():
     p = load_protocol("quick_demo")
     assert p.source == str(DEMO.resolve()) and len(p.digest) == 16
@@ -221,7 +235,7 @@ def test_wrong_type_or_value(tmp_path, demo_data, change, key, value):
      ()),
     # gains that passed the check and then threw the leg (the supervisor vented at 3 rad/s)
     ({"controller__gains__dither_amplitude_N": 1e6}, "controller.gains.dither_amplitude_N",
-     "1000000.0", ("at most 300 N",)),
+     "1000000.0", ("at most 750 N",)),
     ({"controller__gains__velocity_lead_s": 20}, "controller.gains.velocity_lead_s", "20",
      ("[0, 0.1] s",)),
     ({"controller__gains__crossover_rad_s": 1e12}, "controller.gains.crossover_rad_s",
