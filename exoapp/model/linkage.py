@@ -45,6 +45,10 @@ def _config_error(key: str, value: object, why: str) -> ConfigError:
     return err
 
 
+#: the longest pin distance or cylinder a knee linkage may name (m): beyond it a length is
+#: millimetres or a typo
+MAX_LENGTH_M = 2.0
+
 @dataclass(frozen=True)
 class KneeLinkage:
     """Three-bar knee linkage of thesis Fig. 19 (lengths in m).
@@ -67,6 +71,10 @@ class KneeLinkage:
                 raise _config_error(key, v, "must be a finite number")
             if v <= 0:
                 raise _config_error(key, v, "must be > 0")
+            if v > MAX_LENGTH_M:         # a knee linkage's pins are centimetres apart
+                hint = f" ({v:g} looks like mm: {v:g} mm = {v / 1000:.4g} m)" \
+                    if v / 1000 <= MAX_LENGTH_M else ""
+                raise _config_error(key, v, f"must be at most {MAX_LENGTH_M:g} m{hint}")
             object.__setattr__(self, key, float(v))
         if self.l3_m >= self.l1_m + self.l2_m:
             raise _config_error(

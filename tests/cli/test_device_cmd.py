@@ -30,3 +30,15 @@ def test_device_show_bad_file_is_one_line(tmp_path, capsys):
     assert main(["device", "show", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(bad) in err
+
+
+def test_a_linkage_length_in_millimetres_is_named_as_such(tmp_path, capsys):
+    """l1_m = 400 (mm typed as m) was blamed on limits.knee_max_rad (the rod's reach)."""
+    from exoapp.model.device import DEVICES_DIR
+
+    text = (DEVICES_DIR / "sim_rig.toml").read_text()
+    bad = tmp_path / "mm.toml"
+    bad.write_text(text.replace("l1_m = 0.40", "l1_m = 400", 1))
+    assert main(["device", "show", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "linkage.l1_m" in err and "looks like mm" in err
