@@ -133,7 +133,10 @@ def register(sub) -> None:
                           "--force)")
     pre.add_argument("--force", action="store_true",
                      help="overwrite --plot if it exists already")
-    pre.add_argument("--velocity", action="append", metavar="DEG_S",
+    # the unit in the name (the profile files' rom_deg, max_velocity_deg_s); --velocity,
+    # its first name, still works
+    pre.add_argument("--velocity-deg-s", "--velocity", action="append", metavar="DEG_S",
+                     dest="velocity_deg_s",
                      type=bounded_float(-360.0, 360.0, "deg/s", "a profile's knee speed is "
                                         "at most 2 pi rad/s = 360 deg/s"),
                      help="knee velocity to draw, deg/s (> 0 extending; |v| <= 360; "
@@ -295,7 +298,8 @@ def _preview(args) -> int:
     from exoapp.profile.preview import preview_data
 
     prof = _load(args)
-    vels = None if not args.velocity else [math.radians(v) for v in args.velocity]
+    vels = None if not args.velocity_deg_s else [math.radians(v) for v in
+                                                  args.velocity_deg_s]
     if args.rep < 0 or args.set_index < 0:
         raise InputError("--rep and --set must be >= 0")
     check_output_file(args.plot, "--plot", overwrite=args.force)

@@ -25,7 +25,8 @@ from exoapp.cli import main
     (["tui", "--backend", "bogus"], 2, "--backend 'bogus': unknown backend; known:"),
     (["sim", "subject", "--force", "5000"], 2, "device 'sim_rig' force limit 3000 N"),
     (["sim", "subject", "--torque", "1e30"], 2, "[-500, 500] N m"),
-    (["profile", "preview", "table4_set1", "--velocity", "1e30"], 2, "[-360, 360] deg/s"),
+    (["profile", "preview", "table4_set1", "--velocity-deg-s", "1e30"], 2,
+     "[-360, 360] deg/s"),
     # 1e9 s / 1e-6 Hz / 1e9 cycles asked the simulator for gigabytes (MemoryError, exit 1)
     (["sim", "step-response", "--duration", "1e9"], 2, "argument --duration: '1e9' must be"),
     (["sim", "sweep", "--freq", "1e-6"], 2, "argument --freq: '1e-6' must be in [0.01, 100]"),

@@ -98,8 +98,11 @@ def test_preview(capsys, tmp_path):
     rc, out, err = run(capsys, "preview", "table4_set7", "--plot", str(png))
     assert rc == 0 and png.read_bytes()[:4] == b"\x89PNG" and str(png) in out
     rc, out, _ = run(capsys, "preview", "table4_set7", "--device", "thesis_rig",
-                     "--velocity", "20")
+                     "--velocity-deg-s", "20")
     assert rc == 0 and "extending 20 deg/s" in out and "unattainable" in out
+    rc, out2, _ = run(capsys, "preview", "table4_set7", "--device", "thesis_rig",
+                      "--velocity", "20")            # the option's first name still works
+    assert rc == 0 and out2 == out
     rc, _, err = run(capsys, "preview", "table4_set7", "--plot", str(tmp_path / "p.bmp"))
     assert rc == 2 and ".png" in one_error_line(err)
 
