@@ -16,7 +16,8 @@ from pathlib import Path
 
 from exoapp.errors import ConfigError
 
-__all__ = ["build_subject", "open_session_backend", "emg_processors", "session_supervisor",
+__all__ = ["build_subject", "open_session_backend", "emg_processors", "check_target_emg",
+           "no_mvc_error", "session_supervisor",
            "open_recorder", "session_dir_pattern", "slug", "sim_emg_muscles",
            "supervisor_velocity_filter_s", "controller_gains", "calibration_values",
            "calibration_record", "expected_duration_s"]
@@ -45,11 +46,11 @@ def open_session_backend(p, subject, seed: int, device, posture):
     """(backend, virtual subject or None): the protocol's backend opened with its options;
     on the simulator (or the CAN emulator) with the virtual subject ``subject`` (default
     the protocol's), the EMG channels, the start posture and the loop's period."""
+    from exoapp.io.registry import open_backend
+
     config = dict(p.backend_options)
     emulated = p.backend == "can" and bool(config.get("emulator"))
     if p.backend != "sim" and not emulated:
-        from exoapp.io.registry import open_backend
-
         return open_backend(p.backend, config), None
     vsubj = build_subject(p, subject)
     plant = dict((config.pop("plant", {}) if p.backend == "sim" else config.get("plant", {}))
@@ -61,8 +62,6 @@ def open_session_backend(p, subject, seed: int, device, posture):
         from exoapp.session.emulated import open_emulated_can
 
         return open_emulated_can(device, vsubj, plant, seed, p.loop_rate_Hz, config), vsubj
-    from exoapp.io.registry import open_backend
-
     config.update(device=device, subject=vsubj, seed=int(seed), plant=plant)
     config.setdefault("mechanics", "knee")
     return open_backend(p.backend, config), vsubj
@@ -74,11 +73,7 @@ def emg_processors(p, backend, rate_Hz: float) -> dict:
     refused (ConfigError naming the protocol's ``calibration``)."""
     from exoapp.sim.emg import EnvelopeProcessor, mvc_reference_V
 
-    if p.target_muscle not in backend.emg_muscles:
-        has = ", ".join(backend.emg_muscles) or "none"
-        raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target "
-                          f"muscle '{p.target_muscle}' (has: {has})",
-                          file=p.source, key="target_muscle", value=p.target_muscle)
+    check_target_emg(p, backend.emg_muscles)
     procs = {m: EnvelopeProcessor(rate_Hz) for m in backend.emg_muscles}
     cal = calibration_values(p)
     if cal.get("mvc_V"):
@@ -86,12 +81,26 @@ def emg_processors(p, backend, rate_Hz: float) -> dict:
     elif getattr(backend, "plant", None) is not None and backend.plant.subject is not None:
         mvc = mvc_reference_V(backend.plant.subject.emg, rate_Hz)
     else:
-        raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
-                          "[emg] mvc_V in the calibration file", file=p.source,
-                          key="calibration", value=p.calibration)
+        raise no_mvc_error(p)
     for pr in procs.values():
         pr.mvc_V = mvc
     return procs
+
+
+def check_target_emg(p, channels) -> None:
+    """The backend's EMG ``channels`` include the protocol's target muscle (else a
+    ConfigError naming ``target_muscle``)."""
+    if p.target_muscle not in channels:
+        raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target muscle "
+                          f"'{p.target_muscle}' (has: {', '.join(channels) or 'none'})",
+                          file=p.source, key="target_muscle", value=p.target_muscle)
+
+
+def no_mvc_error(p) -> ConfigError:
+    """Hardware without an MVC level to normalise the EMG by (names ``calibration``)."""
+    return ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
+                       "[emg] mvc_V in the calibration file", file=p.source,
+                       key="calibration", value=p.calibration)
 
 
 def session_supervisor(p, device):

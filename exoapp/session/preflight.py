@@ -41,17 +41,12 @@ def backend_preflight(p) -> list[str]:
     if found is None:
         return [f"backend {p.backend}: driver found; its options are not checked before it "
                 f"opens (at the session's start)"]
-    emg = tuple(found.get("emg_muscles", ()))
-    if p.target_muscle not in emg:
-        raise ConfigError(f"backend '{p.backend}' has no EMG channel for the target muscle "
-                          f"'{p.target_muscle}' (has: {', '.join(emg) or 'none'})",
-                          file=p.source, key="target_muscle", value=p.target_muscle)
-    from exoapp.session.assemble import calibration_values
+    from exoapp.session.assemble import calibration_values, check_target_emg, no_mvc_error
 
+    emg = tuple(found.get("emg_muscles", ()))
+    check_target_emg(p, emg)
     if not calibration_values(p).get("mvc_V"):
-        raise ConfigError("no EMG MVC level for hardware: run an MVC trial and put "
-                          "[emg] mvc_V in the calibration file", file=p.source,
-                          key="calibration", value=p.calibration)
+        raise no_mvc_error(p)
     return [f"backend {p.backend}: checked {found.get('checked', 'its options')}; "
             f"EMG {', '.join(emg)}; MVC level from the calibration file",
             f"backend {p.backend}: not checked: {found.get('not_checked', 'the hardware')}; "
