@@ -15,12 +15,11 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
   subject): 1.4 rad/s after the default 1 s of dither, 4 rad/s after 3 s.
 * ``WAIT_EMG``: the machine holds the leg where it is while the subject engages the target
   muscle: the start load (the force that gives the set's desired muscle force at the start
-  posture) ramped in over ``engage_ramp_s``, plus an impedance about the rod position at
-  entry, ``K (x0 - x) - D xdot`` (``hold_stiffness_N_m``, ``hold_damping_N_s_m``; x low-
-  pass filtered; 5 kN/m: stiffer holds oscillate with the 90 rad/s force loop and the
-  person's reflexes), so the leg stays put whether the subject pushes less or more. The EMG
-  counts only once the start load is fully in. When the target muscle's EMG envelope stays above the
-  threshold (fraction of MVC) for the hold time, tracking starts. A missing (NaN) or
+  posture) ramped in over ``engage_ramp_s``, plus the hold impedance about the rod position
+  at entry (:mod:`exoapp.session.hold`), so the leg stays put whether the subject pushes
+  less or more. The EMG counts only once the start load is fully in. When the target
+  muscle's EMG envelope stays above the threshold (fraction of MVC) for the hold time,
+  tracking starts. A missing (NaN) or
   implausible (above ``emg_max_frac`` x MVC, or stuck flat) EMG is a fault, not a trigger.
 * ``TRACK``: the cylinder force of :mod:`exoapp.session.planner` (direct mode: the
   profile's force through the exact inverse, or the force bank with ``banks``, one
@@ -29,9 +28,8 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
   tracker's latency and hold undone, :class:`~exoapp.control.estimate.KneeEstimator`)
   one control period ahead: the force planned now acts during the next tick (each ms of
   plan latency moved Table 4's mean muscle force by ~0.7 %).
-  A repetition is counted when the knee has covered at least ``REACH_FRACTION`` of the
-  range and come back to the start. Entering TRACK blends from the hold force to the
-  profile's over ``blend_s`` (bumpless transfer).
+  Repetitions are counted by :mod:`exoapp.session.repetitions`. Entering TRACK blends
+  from the hold force to the profile's over ``blend_s`` (bumpless transfer).
 * ``REST``: the force the set ended with fades out over ``unload_s`` while the hold
   impedance keeps the leg (its rest point following the leg, so it lets go too), and the
   virtual subject holds still until 1.5 ``unload_s``, then lets go (``rest_action =
@@ -59,11 +57,10 @@ from exoapp.model.leg import SEATED_HIP_RAD    # the rig's seated posture (re-ex
 from exoapp.session.codes import Mode, State
 from exoapp.session.columns import session_columns
 from exoapp.session.emg_gate import EmgGate
+from exoapp.session.hold import HoldImpedance
 from exoapp.session.planner import ForcePlanner
+from exoapp.session.repetitions import RepetitionCounter
 from exoapp.session.states import SessionMachine
-
-EDGE_TOL_RAD = 0.04          # how close to the start counts as "back"
-REACH_FRACTION = 0.8         # a repetition reaches at least this fraction of the range
 
 
 class SessionEngine:
@@ -80,7 +77,8 @@ class SessionEngine:
         self.backend = backend
         self.plant = getattr(backend, "plant", None)
         self.recorder = recorder
-        self.hold_k, self.hold_d = hold_stiffness_N_m, hold_damping_N_s_m
+        self.hold = HoldImpedance(hold_stiffness_N_m, hold_damping_N_s_m,
+                                  protocol.limits.max_force_N)
         self.engage_ramp_s, self.hold_filter_s = engage_ramp_s, hold_filter_s
         self._xf = math.nan
         # the knee now: the position sensor's latency and hold undone for the force target
@@ -92,9 +90,8 @@ class SessionEngine:
         self._track_t0, self._F_enter = -math.inf, 0.0
         self._relax_at = math.inf
         self._F_start = 0.0
-        self._x_hold = math.nan
         self._xv = math.nan
-        self.rep_timeout_s = rep_timeout_s
+        self.reps = RepetitionCounter(rep_timeout_s)
         self.stop_at_end = stop_at_end
         self.names = model.names
         self.emg_names = tuple(backend.emg_muscles)
@@ -115,8 +112,6 @@ class SessionEngine:
         self.preds = [0.0] * len(self.names)
         self.direction = 0
         self._state_t0 = 0.0
-        self._reached_end = False
-        self._rep_t0 = 0.0
         self._tau_m_indirect = None
         self._last_F = 0.0
         self.supervisor = None                        # set by the runner (fault reset)
@@ -285,7 +280,7 @@ class SessionEngine:
         if dest is State.WAIT_EMG:
             cs = self.current_set()
             self._tau_m_indirect = None
-            self._x_hold = self._xf
+            self.hold.capture(self._xf)
             # the start load at the posture the leg is in: the seals may hold a relaxed leg
             # off the range start after a rest, and a person resuming a paused repetition
             # has not gone back (a load planned for the range start gave the wrong muscle
@@ -304,8 +299,7 @@ class SessionEngine:
                 # first seek the exact start angle (the machine holds the leg where it is)
                 intent.engage(self.knee if math.isfinite(self.knee) else k0)
         elif dest is State.TRACK:
-            self._reached_end = False
-            self._rep_t0 = rec.t_s
+            self.reps.start(rec.t_s)
             if rec.source is not State.TRACK:     # not between repetitions: no force step
                 self.planner.restart()
             if rec.source is State.WAIT_EMG:
@@ -315,7 +309,7 @@ class SessionEngine:
                 intent.start(max(1, self.current_set().repetitions - self.ctx.rep))
         elif dest in (State.REST, State.DITHER):
             self._F_enter = self._last_F
-            self._x_hold = self._xf
+            self.hold.capture(self._xf)
             if intent is not None:
                 # rest: the subject holds still while the machine unloads (its hold spring
                 # following the leg), then lets go (letting go at once, under a set's full
@@ -353,27 +347,23 @@ class SessionEngine:
 
     def _track_progress(self, t: float) -> None:
         cs = self.current_set()
-        lo, hi = cs.range_rad
         k = self.knee
         if not math.isfinite(k):
             return
-        if not self._reached_end and k >= lo + REACH_FRACTION * (hi - lo):
-            self._reached_end = True
-        elif self._reached_end and k <= lo + EDGE_TOL_RAD:
-            self._reached_end = False
-            self._rep_t0 = t
+        reps = self.reps
+        if reps.update(t, k, *cs.range_rad):
             self.machine.fire("rep_done", reason=f"repetition {self.ctx.rep + 1} done")
             return
         intent = self._intent()
-        if intent is not None and intent.done and not self._reached_end \
-                and t - self._rep_t0 > 1.0:
+        if intent is not None and intent.done and not reps.reached_end \
+                and t - reps.t0_s > 1.0:
             # the virtual subject finished its strokes but one was not counted (stopped
             # short of the range): ask for the repetitions still missing
             intent.start(max(1, cs.repetitions - self.ctx.rep))
-        if t - self._rep_t0 > self.rep_timeout_s:
+        if reps.overdue(t):
             self.ctx.fault_cause = "stall"
             self.machine.fire("fault", reason=f"no repetition completed in "
-                              f"{self.rep_timeout_s:g} s (subject blocked?)", cause="stall")
+                              f"{reps.timeout_s:g} s (subject blocked?)", cause="stall")
 
     def _reference(self, st: State, t: float) -> float:
         self.tau_des = self.f_des = self.f_pred = 0.0
@@ -399,9 +389,8 @@ class SessionEngine:
                 intent.relax()
                 self._relax_at = math.inf
             # the hold's rest point follows the leg, so its spring lets go with the load
-            if math.isfinite(self._x_hold) and math.isfinite(self._xf) and self.unload_s > 0:
-                self._x_hold += (self._xf - self._x_hold) * min(1.0, self.period_s
-                                                                / (0.5 * self.unload_s))
+            if self.unload_s > 0:
+                self.hold.follow(self._xf, self.period_s / (0.5 * self.unload_s))
             self.F_des = self._hold_force(self._F_enter * max(0.0, fade))
             return self.F_des
         if st is State.DITHER:     # the hold's damping only: its rest point is the leg
@@ -411,14 +400,9 @@ class SessionEngine:
         return 0.0
 
     def _hold_force(self, feedforward_N: float, spring: bool = True) -> float:
-        """Feedforward plus the hold impedance about ``_x_hold``, within the force limit."""
-        x, v = self._xf, self._xv
-        if not math.isfinite(self._x_hold) or not spring:
-            self._x_hold = x
-        F = feedforward_N + self.hold_k * (self._x_hold - x) \
-            - self.hold_d * (v if math.isfinite(v) else 0.0)
-        lim = self.p.limits.max_force_N
-        return min(max(F, -lim), lim) if math.isfinite(F) else feedforward_N
+        """Feedforward plus the hold impedance (:class:`HoldImpedance`), within the force
+        limit."""
+        return self.hold.force(feedforward_N, self._xf, self._xv, spring)
 
     def _desired_force(self, t: float) -> float:
         """Cylinder force for the current set at the current state (planner.py)."""
@@ -429,7 +413,7 @@ class SessionEngine:
         if cs.mode is Mode.INDIRECT and self._tau_m_indirect is None:
             self._tau_m_indirect = self.planner.indirect_torque(cs)
         plan = self.planner.plan(cs, self.knee, self.knee_v, tau_muscle_Nm=self._tau_m_indirect,
-                                 time_s=t - self._rep_t0, repetition=self.ctx.rep,
+                                 time_s=t - self.reps.t0_s, repetition=self.ctx.rep,
                                  direction=self.direction, now_s=t, lead_s=self.period_s)
         self.preds = plan.predicted_N
         self.f_des, self.f_pred = plan.muscle_desired_N, plan.muscle_predicted_N

@@ -48,12 +48,9 @@ Every error is one line naming the file, the dotted key
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 import tomllib
-import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
@@ -62,7 +59,8 @@ from exoapp.errors import ConfigError
 from exoapp.session import _bank
 from exoapp.session._tomlcheck import REQUIRED, Reader
 from exoapp.session.codes import Mode
-from exoapp.session.states import SessionContext
+from exoapp.session.protocol_spec import (ControllerSpec, EmgSpec, LimitsSpec, Protocol,
+                                          RecordingSpec, SetSpec, protocol_to_dict)
 
 __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec", "Protocol",
            "load_protocol", "protocol_from_dict", "protocol_to_dict", "PROTOCOLS_DIR",
@@ -78,106 +76,6 @@ _SET = ("profile", "label", "mode", "repetitions", "parameters", "rest_s",
         "knee_velocity_rad_s", "range_rad", "threshold_frac_mvc", "indirect_reference_rad")
 _DEG_HINT = "looks like deg/s: give rad/s (45 deg/s = 0.785 rad/s)"
 _TOL = 1e-6
-
-
-@dataclass(frozen=True)
-class SetSpec:
-    """One set, every override resolved. ``parameters`` are the profile's full parameter
-    values (defaults with the protocol's overrides); ``profile_impl`` the loaded plugin."""
-
-    index: int
-    profile: str
-    profile_origin: str
-    profile_sha256: str | None     # of the profile's file (a built-in's module file)
-    label: str
-    mode: Mode
-    repetitions: int
-    parameters: Mapping[str, float]
-    rest_s: float
-    knee_velocity_rad_s: float
-    range_rad: tuple[float, float]
-    threshold_frac_mvc: float
-    indirect_reference_rad: float | None
-    profile_impl: Any = field(default=None, compare=False, repr=False,
-                              metadata={"manifest": False})
-
-
-@dataclass(frozen=True)
-class EmgSpec:
-    threshold_frac_mvc: float
-    hold_s: float
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    """``gains`` as written in the file; ``params`` the plugin's resolved Params fields."""
-
-    name: str
-    gains: Mapping[str, Any]
-    params: Mapping[str, Any]
-
-
-@dataclass(frozen=True)
-class LimitsSpec:
-    max_force_N: float
-    max_pressure_Pa: float
-    max_knee_velocity_rad_s: float
-
-
-@dataclass(frozen=True)
-class RecordingSpec:
-    enabled: bool
-    directory: str
-    flush_interval_s: float
-    emg_muscles: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class Protocol:
-    """A validated protocol (see the module doc); paths are absolute."""
-
-    source: str
-    digest: str
-    name: str
-    description: str
-    subject: str
-    model: str
-    device: str
-    device_name: str
-    calibration: str | None
-    calibration_stiction_N: float | None
-    backend: str
-    backend_options: Mapping[str, Any]
-    target_muscle: str
-    constrained_joints: tuple[str, ...]
-    range_rad: tuple[float, float]
-    knee_velocity_rad_s: float
-    loop_rate_Hz: float
-    inverse_method: str
-    profile_dirs: tuple[str, ...]
-    controller: ControllerSpec
-    emg: EmgSpec
-    dither_s: float
-    rest_s: float
-    rest_action: str
-    limits: LimitsSpec
-    recording: RecordingSpec
-    sets: tuple[SetSpec, ...]
-    notes: tuple[str, ...] = ()
-    bank: Any = None           # session._bank.BankSpec with inverse_method = "bank"
-
-    @property
-    def total_repetitions(self) -> int:
-        return sum(s.repetitions for s in self.sets)
-
-    def session_context(self) -> SessionContext:
-        """A fresh :class:`SessionContext` sized by this protocol (calibrated if the
-        calibration file holds a valid stiction)."""
-        return SessionContext(
-            reps_per_set=tuple(s.repetitions for s in self.sets),
-            rest_s=tuple(s.rest_s for s in self.sets), dither_s=self.dither_s,
-            hold_s=self.emg.hold_s, max_stiction_N=self.limits.max_force_N,
-            stiction_N=self.calibration_stiction_N)
 
 
 def load_protocol(path: str | Path, *, check_feasibility: bool = True) -> Protocol:
@@ -396,26 +294,3 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
         knee_velocity_rad_s=svel, range_rad=srng,
         threshold_frac_mvc=_threshold(r, t, pre, emg.threshold_frac_mvc),
         indirect_reference_rad=ref_knee, profile_impl=prof)
-
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, Mode):
-        return v.name.lower()
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)
-                if f.metadata.get("manifest", True)}
-    if isinstance(v, Mapping):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def protocol_to_dict(p: Protocol) -> dict[str, Any]:
-    """JSON-ready dict of ``p`` as it will run (resolved paths, defaults, per-set values)
-    for the session manifest. Loaded plugin objects are left out."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return _plain(p)
