@@ -56,11 +56,15 @@ class signals_deferred:
 class stop_signals_as_interrupt:
     """For the batch: SIGTERM/SIGHUP to this process raise :class:`BatchTerminated`, so
     they stop the sessions as a Ctrl-C does (they killed the parent and left the workers
-    running unsupervised; main thread only)."""
+    running unsupervised; main thread only). SIGINT raises KeyboardInterrupt even if this
+    process started with it ignored (a shell's background job), as in the control loop and
+    the workers (a SIGINT to the group stopped the sessions while the batch ignored it: it
+    listed them as incomplete, exit 4, instead of 'interrupted', 130)."""
 
     def __enter__(self):
         self._old = {}
         try:
+            self._old[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
             for sig in STOP_SIGNALS:
                 self._old[sig] = signal.signal(sig, self._raise)
         except ValueError:

@@ -32,11 +32,16 @@ def _long_demo(where: Path) -> Path:
     return path
 
 
-def _start(out: Path) -> subprocess.Popen:
+def _start(out: Path, sigint_ignored: bool = False) -> subprocess.Popen:
+    """The batch, started as from a terminal (SIGINT at its default, whatever pytest was
+    started with) or (``sigint_ignored``) as a shell's background job, which starts with
+    SIGINT ignored (a Ctrl-C before the batch takes SIGINT is then lost, as it should)."""
     protocol = _long_demo(out.parent)
+    how = signal.SIG_IGN if sigint_ignored else signal.SIG_DFL
     return subprocess.Popen([str(SCRIPT), "run", str(protocol), "--subjects", "3", "--out",
                              str(out), "--quiet", "--no-report"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, how))
 
 
 def test_a_signal_while_a_worker_waits_for_its_session_is_noted_and_it_does_not_start(
@@ -67,6 +72,9 @@ from multiprocessing import util
 from exoapp.session import batch
 
 which, real, n = int(sys.argv[1]), util.spawnv_passfds, [0]
+# Python's own Ctrl-C handler whatever this was started with: a shell's background job
+# starts with SIGINT ignored, and Python then installs none (the test read "lost")
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def spawn(*args, **kwargs):      # 1: the resource tracker, 2: the forkserver
@@ -157,6 +165,22 @@ def test_ctrl_c_at_any_moment_of_a_batch_exits_130_without_a_traceback(tmp_path,
     assert proc.returncode == 130, err
     assert "Traceback" not in out + err
     assert err.strip().splitlines()[-1].startswith("exoapp: interrupted")
+
+
+@needs_script
+def test_a_batch_started_with_sigint_ignored_still_stops_on_it(tmp_path):
+    """Started as a background job (SIGINT ignored, inherited): the sessions stop on a
+    SIGINT to the group (the control loop takes it whatever it started with), and so does
+    the batch - it ignored it and listed the sessions as incomplete, exit 4, no
+    'interrupted' line."""
+    out = tmp_path / "out"
+    proc = _start(out, sigint_ignored=True)
+    _wait_for_sessions(out)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("exoapp: interrupted")
+    assert _outcomes(out) == [("interrupted", True)] * 3
 
 
 @needs_script
