@@ -41,7 +41,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from exoapp.session.assemble import slug
+    from exoapp.session.assemble import STAMP_FORMAT, slug
     from exoapp.session.batch import run_batch
     from exoapp.session.protocol import load_protocol
 
@@ -59,12 +59,12 @@ def run(args) -> int:
         if n.startswith("warning: "):
             print(f"exoapp: {n}", file=sys.stderr)
     out = Path(args.out) if args.out else Path(proto.recording.directory) / (
-        _dt.datetime.now().strftime("%Y%m%d-%H%M%S") + f"_{slug(proto.name)}")
+        _dt.datetime.now().strftime(STAMP_FORMAT) + f"_{slug(proto.name)}")
     old = _sessions_in(out)
     if old:
         raise InputError(f"--out {out} already holds {old} recorded session(s): give "
                          f"a new directory (its report would mix the two runs)")
-    made = not out.exists()
+    made = _first_missing(out)
     try:
         results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
                             out_dir=out, realtime=args.realtime, perturb=args.perturb,
@@ -108,11 +108,29 @@ def run(args) -> int:
     return 0 if not bad else 4
 
 
-def _drop_if_empty(directory: Path, made: bool) -> None:
-    """Remove the output directory this run made if it stayed empty."""
+def _first_missing(directory: Path) -> Path | None:
+    """The outermost of ``directory`` and its parents that does not exist yet (what the
+    run will create), or None if ``directory`` exists."""
+    if directory.exists():
+        return None
+    top = directory = directory.absolute()
+    while not directory.parent.exists() and directory.parent != directory:
+        directory = top = directory.parent
+    return top
+
+
+def _drop_if_empty(directory: Path, made: Path | None) -> None:
+    """Remove the output directory this run made, and the parents it made with it
+    (``made``: the outermost), if they stayed empty (a refused run left ``sessions/``)."""
+    if made is None:
+        return
+    d = directory.absolute()
     try:
-        if made and directory.is_dir() and not any(directory.iterdir()):
-            directory.rmdir()
+        while d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+            if d == made or made not in d.parents:
+                break
+            d = d.parent
     except OSError:
         pass
 

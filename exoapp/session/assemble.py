@@ -20,7 +20,10 @@ __all__ = ["build_subject", "open_session_backend", "emg_processors", "check_tar
            "no_mvc_error", "session_supervisor",
            "open_recorder", "session_dir_pattern", "slug", "sim_emg_muscles",
            "supervisor_velocity_filter_s", "controller_gains", "calibration_values",
-           "calibration_record", "expected_duration_s"]
+           "calibration_record", "expected_duration_s", "STAMP_FORMAT"]
+
+#: the time at the start of a session (and batch) directory's name
+STAMP_FORMAT = "%Y%m%d-%H%M%S"
 
 
 def build_subject(protocol, base=None):
@@ -129,9 +132,11 @@ def session_dir_pattern(subject_name: str, seed: int) -> re.Pattern:
 
 
 def open_recorder(p, base: Path, name: str, seed: int, *, realtime: bool, model, device,
-                  body, vsubj, procs: dict, banks, posture, emg_muscles):
+                  body, vsubj, procs: dict, banks, posture, emg_muscles,
+                  stamp: str | None = None):
     """(recorder, directory): a new session directory under ``base`` (never an existing
-    one) with the manifest of what the session is run with."""
+    one) with the manifest of what the session is run with; its name starts with ``stamp``
+    (default: now, YYYYmmdd-HHMMSS)."""
     from exoapp.model.device import device_hash
     from exoapp.optimize.bank import digest_of
     from exoapp.session._bank import manifest_record
@@ -139,7 +144,7 @@ def open_recorder(p, base: Path, name: str, seed: int, *, realtime: bool, model,
     from exoapp.session.protocol import protocol_to_dict
     from exoapp.session.recorder import Recorder
 
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    stamp = stamp or _dt.datetime.now().strftime(STAMP_FORMAT)
     directory = base / f"{stamp}_{slug(p.name)}_{slug(name)}_s{seed}"
     n = 1
     while directory.exists():

@@ -29,6 +29,7 @@ from the controller's, to study how direct and indirect control degrade.
 from __future__ import annotations
 
 import dataclasses
+import datetime as _dt
 import multiprocessing as mp
 import os
 import signal
@@ -40,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from exoapp.errors import ExoError, InputError
+from exoapp.session.assemble import STAMP_FORMAT
 from exoapp.session.batch_progress import ProgressBars, drain_progress
 from exoapp.session.flags import SharedFlag
 from exoapp.session.batch_signals import (
@@ -166,7 +168,8 @@ def _progress(engine) -> None:
 
 def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool,
             backend: str | None, emulate: bool = False,
-            environ: dict[str, str] | None = None) -> dict[str, Any]:
+            environ: dict[str, str] | None = None,
+            dir_stamp: str | None = None) -> dict[str, Any]:
     # a Ctrl-C (SIGTERM, SIGHUP) from here on stops the session: in a loop the loop vents,
     # elsewhere it is a KeyboardInterrupt; the recording is kept either way (SIGTERM and
     # SIGHUP killed a worker setting up or between loops, its manifest left 'running').
@@ -180,14 +183,14 @@ def _worker(protocol_path: str, subject, seed: int, out_dir: str, realtime: bool
             raise _NotStarted(f"{getattr(subject, 'name', 'subject')}: interrupted before "
                               f"the session started")
         return _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
-                        environ)
+                        environ, dir_stamp)
     finally:
         _handle_stop_signals(_note_signal)
         _IN_SESSION = False
 
 
 def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
-             environ) -> dict[str, Any]:
+             environ, dir_stamp) -> dict[str, Any]:
     import warnings
 
     if environ is not None:     # the parent's environment now, not the forkserver's
@@ -218,7 +221,8 @@ def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
 
     try:
         res = run_session(p, subject=subject, seed=seed, out_dir=out_dir,
-                          realtime=realtime, progress=named, abort_calibration=_Calibration())
+                          realtime=realtime, progress=named, abort_calibration=_Calibration(),
+                          dir_stamp=dir_stamp)
     except ExoError as e:   # a backend's option error names the protocol's key
         err = backend_option_error(e, p)
         if err is e:
@@ -275,8 +279,11 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
             pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_init,
                                        initargs=(q, stop))
             env = dict(os.environ)
+            # one time in every session folder's name: sorted by name, they are in
+            # subject order (under load S02's started a second before S01's)
+            stamp = _dt.datetime.now().strftime(STAMP_FORMAT)
             futs = [pool.submit(_worker, str(p.source), s, seed * 1000 + k, str(out),
-                                realtime, backend, emulate, env) for s, k in cohort]
+                                realtime, backend, emulate, env, stamp) for s, k in cohort]
         with bars:
             while not all(f.done() for f in futs):
                 drain_progress(q, bars)

@@ -56,7 +56,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
                 realtime: bool = False, backend=None, record: bool | None = None,
                 progress: Callable[[Any], None] | None = None,
                 max_duration_s: float | None = None, on_engine=None,
-                wrap_hook=None, abort_calibration=None) -> SessionResult:
+                wrap_hook=None, abort_calibration=None,
+                dir_stamp: str | None = None) -> SessionResult:
     """Run one session (module doc). ``subject`` a VirtualSubject for the simulator;
     ``backend`` an already configured backend (else built from the protocol);
     ``progress(engine)`` is called about twice a second of session time; ``on_engine``
@@ -64,7 +65,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     ``wrap_hook(engine, supervisor) -> hook`` replaces the tick hook with a wrapper (the
     operator console's telemetry and command path); ``abort_calibration()``, asked every
     tick of the in-session stiction test (before the loop and its hook exist), returns a
-    reason to stop it (the console's emergency stop)."""
+    reason to stop it (the console's emergency stop). ``dir_stamp`` (YYYYmmdd-HHMMSS)
+    starts the session directory's name instead of the time of the session's start (a
+    batch's sessions share the batch's)."""
     from exoapp.control.controller import load_controller
     from exoapp.control.loop import ControlLoop, LoopConfig
     from exoapp.control.signals import LoopTerminated
@@ -118,7 +121,8 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             recorder, directory = open_recorder(
                 p, Path(out_dir or p.recording.directory), name, seed, realtime=realtime,
                 model=model, device=device, body=body, vsubj=vsubj, procs=procs,
-                banks=banks, posture=posture, emg_muscles=backend.emg_muscles)
+                banks=banks, posture=posture, emg_muscles=backend.emg_muscles,
+                stamp=dir_stamp)
         engine = SessionEngine(p, recorder=recorder, model=model, leg=leg, device=device,
                                inverse=inverse, backend=backend, emg_processor=procs,
                                posture=posture, banks=banks)

@@ -173,6 +173,24 @@ def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, caps
     keep.mkdir()
     assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(keep), "--quiet"]) == 2
     assert keep.is_dir()
+    nested = keep / "a" / "b"                    # and so do only the parents the run made
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(nested),
+                 "--quiet"]) == 2
+    assert list(keep.iterdir()) == []
+
+
+def test_a_run_that_cannot_start_leaves_no_sessions_directory_where_the_user_stands(
+        tmp_path, capsys, monkeypatch):
+    """The default output, sessions/DATE_NAME: the run's own folder was removed, the
+    sessions/ it made for it stayed behind."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--quiet"]) == 2
+    assert "nidaq" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "sessions").mkdir()              # one that was there already stays
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--quiet"]) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["sessions"]
+    assert list((tmp_path / "sessions").iterdir()) == []
 
 
 def test_run_refuses_a_bad_profile_path_entry(tmp_path, capsys, monkeypatch):

@@ -314,7 +314,11 @@ repetitions = 2
             env = dict(os.environ, PYTHONHASHSEED="12345")
             assert subprocess.run([sys.executable, "-m", "exoapp.cli", *args], env=env,
                                   capture_output=True).returncode == 0
-        runs.append([read_session(d) for d in sorted(out.iterdir()) if d.is_dir()])
+        # in subject order: a folder's name starts with the second its session started,
+        # and under load S02's can start a second before S01's (the test compared S01
+        # with S02)
+        runs.append(sorted((read_session(d) for d in out.iterdir() if d.is_dir()),
+                           key=lambda s: s.manifest["subject"]["name"]))
     assert [len(r) for r in runs] == [2, 2]
     for a, b in zip(*runs):
         assert a.manifest["outcome"] == b.manifest["outcome"] == "completed"
@@ -641,3 +645,21 @@ def test_a_supervisor_fault_while_already_in_fault_is_on_record(tmp_path):
                       wrap_hook=lambda h, e, sup: Hook(h, e, sup))
     causes = [f["cause"] for f in read_session(res.directory).manifest["faults"]]
     assert causes == ["stall", "velocity_limit"], causes
+
+
+def test_a_batchs_session_folders_share_its_start_time_so_they_sort_by_subject(tmp_path):
+    """One worker runs the sessions one after the other (seconds apart): each folder's name
+    began with its own session's start, so under load S02's could sort before S01's."""
+    proto = _protocol(tmp_path, """
+[[sets]]
+profile = "table4_set3"
+mode = "direct"
+repetitions = 2
+""")
+    out = tmp_path / "out"
+    assert main(["run", str(proto), "--subjects", "3", "--workers", "1", "--out", str(out),
+                 "--quiet", "--no-report"]) == 0
+    names = sorted(d.name for d in out.iterdir() if d.is_dir())
+    assert len(names) == 3 and len({n.split("_", 1)[0] for n in names}) == 1
+    assert [read_session(out / n).manifest["subject"]["name"] for n in names] == \
+        ["S01", "S02", "S03"]
