@@ -92,8 +92,9 @@ class ProfileState:
 
 
 # -- units ---------------------------------------------------------------------------------
-_BASE_UNITS = {"N", "m", "rad", "s", "kg", "1", "rep", "set", "%"}
+_BASE_UNITS = {"N", "m", "rad", "s", "kg", "1", "rep", "set"}
 _NOT_SI = {
+    "%": "give a fraction with unit '1' (60 % = 0.6): a formula gets the value as written",
     "kN": "use N (1 kN = 1000 N)", "lbf": "use N (1 lbf = 4.448 N)",
     "kgf": "use N (1 kgf = 9.807 N)", "deg": "use rad (1 deg = pi/180 rad)",
     "degree": "use rad", "degrees": "use rad", "ms": "use s", "min": "use s",
@@ -104,7 +105,7 @@ _UNIT_TOKEN = re.compile(r"[A-Za-z%]+|\d+|[*/^()\s.-]")
 
 
 def check_unit(unit: object) -> str:
-    """Validate a unit string built from SI tokens (N m rad s kg, 1, rep, set, %, Pa).
+    """Validate a unit string built from SI tokens (N m rad s kg, 1, rep, set, Pa).
 
     ``*``/space/``.`` multiply, ``/`` divides, ``^n`` powers, parentheses group: ``N``,
     ``N/rad``, ``N/(rad/s)``, ``N/rep``, ``1``. Raises :class:`ProfileError` with a hint for
@@ -123,10 +124,19 @@ def check_unit(unit: object) -> str:
                 raise ProfileError(f"unit '{unit}': '{tok}' is not an SI unit: {_NOT_SI[tok]}")
             if tok not in _BASE_UNITS | {"Pa"}:
                 raise ProfileError(f"unit '{unit}': unknown unit '{tok}' (use N, m, rad, s, "
-                                   "kg, Pa, rep, set, % or 1)")
+                                   "kg, Pa, rep, set or 1)")
     if pos != len(unit):
         raise ProfileError(f"unit '{unit}': cannot read '{unit[pos:]}'")
     return unit
+
+
+#: an angle (rad) or angular velocity (rad/s) parameter beyond this reads as degrees
+_MAX_ANGLE = 2.0 * math.pi
+
+
+def _in_unit(x: float, unit: str) -> str:
+    """``x`` with its unit (none shown for a plain number, unit ``1``)."""
+    return f"{x:g}" if unit == "1" else f"{x:g} {unit}"
 
 
 _SUFFIX_UNITS = {"_N": "N", "_rad": "rad", "_s": "s", "_m": "m", "_kg": "kg",
@@ -170,6 +180,13 @@ class ProfileParam:
         if not lo <= hi:
             raise ProfileError(f"parameter '{self.name}': range low {lo:g} above high "
                                f"{hi:g}")
+        if self.unit.replace(" ", "") in ("rad", "rad/s"):
+            d = _finite(self.default, f"parameter '{self.name}' default")
+            worst = max((lo, hi, d), key=abs)
+            if abs(worst) > _MAX_ANGLE:
+                raise ProfileError(
+                    f"parameter '{self.name}': {worst:g} {self.unit} looks like degrees: give "
+                    f"{self.unit} ({worst:g} deg = {math.radians(worst):.4g} rad)")
         object.__setattr__(self, "range", (lo, hi))
         object.__setattr__(self, "default", self.validate(self.default, "default"))
 
@@ -177,8 +194,9 @@ class ProfileParam:
         v = _finite(value, f"parameter '{self.name}' {what}")
         lo, hi = self.range
         if not lo <= v <= hi:
-            raise ProfileError(f"parameter '{self.name}' {what} {v:g} {self.unit} is outside "
-                               f"its range [{lo:g}, {hi:g}] {self.unit}")
+            raise ProfileError(f"parameter '{self.name}' {what} {_in_unit(v, self.unit)} is "
+                               f"outside its range [{lo:g}, {hi:g}]"
+                               + ("" if self.unit == "1" else f" {self.unit}"))
         return v
 
 

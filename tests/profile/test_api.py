@@ -65,14 +65,15 @@ def test_param_validation():
 
 
 @pytest.mark.parametrize("unit", ["N", "1", "N/rad", "N/(rad/s)", "N m", "N*m", "rad/s^2",
-                                  "1/(rad/s)", "%", "N/rep", "Pa"])
+                                  "1/(rad/s)", "N/rep", "Pa"])
 def test_units_accepted(unit):
     assert check_unit(unit) == unit
 
 
 @pytest.mark.parametrize("unit, needle", [("kN", "use N"), ("deg", "use rad"),
                                           ("lbf", "4.448"), ("furlong", "unknown unit"),
-                                          ("", "non-empty"), ("N$", "cannot read")])
+                                          ("", "non-empty"), ("N$", "cannot read"),
+                                          ("%", "fraction with unit '1'")])
 def test_units_refused(unit, needle):
     with pytest.raises(ProfileError, match=needle.replace("(", r"\(")):
         check_unit(unit)
@@ -172,3 +173,27 @@ def test_layering_profile_imports_only_model_and_optimize():
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             for n in names:
                 assert not n.startswith(forbidden), f"{f.name} imports {n}"
+
+
+@pytest.mark.parametrize("unit, rng, default", [("rad", (-90, -45), -60),
+                                                ("rad", (-1.6, -0.7), -60),
+                                                ("rad/s", (0, 45), 30)])
+def test_an_angle_parameter_in_degrees_is_refused_with_the_conversion(unit, rng, default):
+    """A ``rad`` parameter declared as -90..-45 passed, and a formula comparing it with the
+    knee angle (rad) silently lost its ramp."""
+    with pytest.raises(ProfileError, match="looks like degrees"):
+        ProfileParam("plateau_knee", unit, rng, default)
+
+
+def test_angle_parameters_within_a_turn_pass():
+    assert ProfileParam("plateau_knee", "rad", (-1.6, -0.7), -1.0).default == -1.0
+    assert ProfileParam("speed", "rad/s", (0.0, 6.0), 1.0).range == (0.0, 6.0)
+
+
+def test_a_plain_number_is_shown_without_a_unit_when_out_of_range():
+    p = ProfileParam("ramp_end", "1", (0.2, 1.0), 0.6)
+    with pytest.raises(ProfileError) as e:
+        p.validate(60)
+    assert str(e.value) == "parameter 'ramp_end' value 60 is outside its range [0.2, 1]"
+    with pytest.raises(ProfileError, match=r"value 900 N is outside its range \[0, 800\] N"):
+        ProfileParam("base", "N", (0.0, 800.0), 100.0).validate(900)
