@@ -38,6 +38,7 @@ def _check(args) -> int:
     from exoapp.session.preflight import backend_preflight
     from exoapp.session.protocol import protocol_to_dict
     from exoapp.session.assemble import expected_duration_s
+    from exoapp.session.protocol_spec import custom_label
     from exoapp.tui.link import load_console_protocol   # the file with a --backend override
 
     p = load_console_protocol(args.protocol, backend=args.backend)
@@ -80,6 +81,8 @@ def _check(args) -> int:
         par = ", ".join(f"{k}={v:g}" for k, v in s.parameters.items()) or "-"
         print(f"  {s.index + 1:>3}  {s.profile:22s} {s.mode.name.lower():8s} {s.repetitions:>4}  "
               f"{a:+.3f} .. {b:+.3f}  {s.knee_velocity_rad_s:5.2f}  {s.rest_s:6.1f}  {par}")
+        if custom_label(s.label):
+            print(f"       label: {s.label}")
     print(f"  {len(p.sets)} set(s), {p.total_repetitions} repetitions; up to about "
           f"{expected_duration_s(p) / 60:.1f} min of session time a subject")
     for n in p.notes:       # a shadowed profile name is a warning (one line)

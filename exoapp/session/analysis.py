@@ -99,7 +99,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
     curve_err = np.array([a - b for a, b in zip(ach_m, des_m) if a is not None and b is not None])
     curve_rms = float(np.sqrt(np.mean(curve_err ** 2))) if curve_err.size else math.nan
     return {
-        "index": d.index, "profile": d.profile, "mode": d.mode,
+        "index": d.index, "label": d.label or None, "profile": d.profile, "mode": d.mode,
         "parameters": dict(d.parameters), "range_rad": [float(v) for v in d.range_rad],
         "achieved_source": d.achieved_source,
         "n_samples": int(d.angle.size), "n_reps": int(np.unique(d.rep).size),

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from exoapp.session.codes import Direction, Mode, State
+from exoapp.session.protocol_spec import custom_label
 from exoapp.session.samples import SessionData
 
 __all__ = ["SetData", "target_muscle", "extract_sets", "planned_keys", "set_key",
@@ -63,6 +64,8 @@ class SetData:
     unfinished_reps: int = 0
     #: the profile's parameters as run (manifest ``sets[].parameters``)
     parameters: dict = field(default_factory=dict)
+    #: the protocol's own label of the set ("" if it gave none; not part of :attr:`key`)
+    label: str = ""
 
     @property
     def key(self) -> tuple:
@@ -96,7 +99,7 @@ class SetData:
                        cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
                        cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
                        parts[0].range_rad, sum(p.unfinished_reps for p in parts),
-                       dict(parts[0].parameters))
+                       dict(parts[0].parameters), parts[0].label)
 
 
 def _order(key: tuple):
@@ -286,5 +289,6 @@ def extract_sets(s: SessionData, target: str | None = None,
         profile = info.get("profile")
         out.append(SetData(int(idx), None if profile is None else str(profile),
                            mode or "direct", knee_s, desired, achieved, emg, rep, source,
-                           (float(lo), float(hi)), unfinished, _params_of(info)))
+                           (float(lo), float(hi)), unfinished, _params_of(info),
+                           custom_label(info.get("label"))))
     return out

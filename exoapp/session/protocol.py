@@ -60,7 +60,8 @@ from exoapp.session import _bank
 from exoapp.session._tomlcheck import REQUIRED, Reader
 from exoapp.session.codes import Mode
 from exoapp.session.protocol_spec import (ControllerSpec, EmgSpec, LimitsSpec, Protocol,
-                                          RecordingSpec, SetSpec, protocol_to_dict)
+                                          RecordingSpec, SetSpec, default_label,
+                                          protocol_to_dict)
 
 __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec", "Protocol",
            "load_protocol", "protocol_from_dict", "protocol_to_dict", "PROTOCOLS_DIR",
@@ -288,7 +289,7 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
     return SetSpec(
         index=i, profile=prof.name, profile_origin=str(prof.origin),
         profile_sha256=prof.source_sha256,
-        label=r.string(t, "label", pre, f"set {i + 1}: {prof.name} ({mode.name.lower()})"),
+        label=r.string(t, "label", pre, default_label(i + 1, prof.name, mode.name.lower())),
         mode=mode, repetitions=reps, parameters=params,
         rest_s=r.number(t, "rest_s", pre, rest, lo=0.0, hi=3600.0, unit="s"),
         knee_velocity_rad_s=svel, range_rad=srng,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -17,7 +18,21 @@ from exoapp.session.codes import Mode
 from exoapp.session.states import SessionContext
 
 __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec", "Protocol",
-           "protocol_to_dict"]
+           "protocol_to_dict", "default_label", "custom_label"]
+
+_DEFAULT_LABEL = re.compile(r"set \d+: .+ \((direct|indirect)\)")
+
+
+def default_label(index: int, profile: str, mode: str) -> str:
+    """A set's label when the protocol gives none (``index`` from 1)."""
+    return f"set {index}: {profile} ({mode})"
+
+
+def custom_label(label) -> str:
+    """``label`` if the protocol gave it, "" for none or the default (which says nothing
+    the set's number, profile and mode do not)."""
+    label = "" if label is None else str(label).strip()
+    return "" if _DEFAULT_LABEL.fullmatch(label) else label
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,8 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
           "abs. error median / p90 (%) | EMG mean | EMG SD |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in res["sets"]:
-        L.append(f"| {e['index']} | {_profile(e)} | {e['mode']} | {e['n_reps']} | "
+        name = f"{e['index']}: {e['label']}" if e.get("label") else e["index"]
+        L.append(f"| {name} | {_profile(e)} | {e['mode']} | {e['n_reps']} | "
                  f"{fmt(e['force_desired_mean_N'], 4)} | "
                  f"{fmt(e['force_achieved_mean_N'], 4)} | "
                  f"{fmt(e['force_achieved_sd_N'])} | {fmt(e['rms_error_N'])} | "

@@ -20,6 +20,8 @@ def test_check_shows_what_runs_and_writes_nothing(capsys, tmp_path, monkeypatch)
     out = capsys.readouterr().out
     assert "protocol thesis_table4: ok" in out and "100 repetitions" in out
     assert "   10  table4_set3            indirect   10" in out
+    # the protocol's own labels are shown (set 10's), the default ones are not
+    assert "label: set 3 repeated, indirect control" in out and out.count("label:") == 1
     assert "crossover_rad_s = 90.0" in out and "0.1 x MVC for 0.5 s" in out
     assert list(tmp_path.iterdir()) == []            # no sessions/ directory, nothing
     assert main(["protocol", "check", "quick_demo", "--json"]) == 0

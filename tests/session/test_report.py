@@ -346,3 +346,19 @@ def test_an_interrupted_report_leaves_no_half_written_new_folder(single, tmp_pat
     with pytest.raises(KeyboardInterrupt):
         write_report(root / "subject1", kept)
     assert kept.is_dir()
+
+
+def test_a_sets_own_label_is_in_the_report_and_a_default_one_is_not(tmp_path):
+    """A physiologist's ``label = "heavier plateau"`` was only in the manifest."""
+    specs = [SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3]),
+             SetSpec(2, "constant_200", "direct", 300.0, 4.0, [0.2, 0.3])]
+    planned = [{"index": 1, "profile": "constant_200", "mode": "direct",
+                "label": "set 1: constant_200 (direct)"},
+               {"index": 2, "profile": "constant_200", "mode": "direct",
+                "label": "heavier plateau"}]
+    write_session(tmp_path / "s", specs, planned=planned)
+    summary = write_report(tmp_path / "s", tmp_path / "out", figures=False)
+    sets = _by_index(summary["combined"]["sets"])
+    assert sets[1]["label"] is None and sets[2]["label"] == "heavier plateau"
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "| 2: heavier plateau | constant_200 |" in md and "| 1 | constant_200 |" in md
