@@ -38,10 +38,18 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
-    from exoapp.session.samples import read_session
+    from exoapp.session.export import track_mask
+    from exoapp.session.samples import SAMPLES_FILE, read_session
 
     s = read_session(args.session)
     line = s.warning_line()
+    # nothing to export is an error, not empty files and exit 0
+    if len(s) == 0:
+        raise InputError(f"{s.directory / SAMPLES_FILE}: no samples to export"
+                         + (f" ({line})" if line else ""))
+    if args.track_only and not track_mask(s).any():
+        raise InputError(f"--track-only: {s.directory} has no tracking samples (the session "
+                         f"never reached TRACK)")
     if line:
         print(f"exoapp: warning: {line} ({len(s)} rows exported)", file=sys.stderr)
     try:

@@ -111,7 +111,8 @@ def _run(args) -> int:
     from exoapp.session.report_md import pair_label
 
     for sess in summary["sessions"]:
-        if sess["outcome"] != "completed" or sess["sets_not_run"] or sess["faults"]:
+        if sess["outcome"] != "completed" or sess["sets_not_run"] or sess["faults"] \
+                or sess.get("sets_without_samples"):
             print(f"session {sess['name']}: {outcome_text(sess)}")
     groups = summary["groups"]
     for g in groups:

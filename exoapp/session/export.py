@@ -47,7 +47,7 @@ from exoapp.session.codes import State
 from exoapp.session.samples import SessionData, read_session
 
 __all__ = ["CSV_NAME", "STO_NAMES", "export_csv", "export_sto", "into_directory",
-           "sto_table"]
+           "sto_table", "track_mask"]
 
 ANGLE_NAMES = ("hip_flexion", "knee_angle", "ankle_angle")
 #: the file names an export into a directory writes
@@ -79,7 +79,7 @@ def export_csv(session_dir, out_path, *, track_only: bool = False) -> int:
     """Write every recorded column to ``out_path`` (CSV; a directory: :data:`CSV_NAME` in
     it, see :func:`into_directory`). Returns the number of rows."""
     s = _session(session_dir)
-    data = s.data[_track_mask(s)] if track_only else s.data
+    data = s.data[track_mask(s)] if track_only else s.data
     out = _target(out_path, CSV_NAME)
     with open(out, "w", encoding="utf-8", newline="\n") as f:
         f.write(",".join(s.columns) + "\n")
@@ -118,7 +118,7 @@ def sto_table(session, which: str = "forces", *, source: str = "predicted",
         raise InputError(f"session {s.directory}: the 'true' values are all NaN (a "
                          "hardware session?); export source='predicted'")
     t = s.column("t_s")
-    keep = _track_mask(s) if track_only else np.ones(n, bool)
+    keep = track_mask(s) if track_only else np.ones(n, bool)
     keep &= np.isfinite(t)
     if drop_nan and n:
         keep &= ~np.isnan(values).any(axis=1)
@@ -160,7 +160,8 @@ def _held(s: SessionData, column: str, default, n: int) -> np.ndarray:
     return np.full(n, v if math.isfinite(v) else 0.0)
 
 
-def _track_mask(s: SessionData) -> np.ndarray:
+def track_mask(s: SessionData) -> np.ndarray:
+    """The rows recorded in state TRACK."""
     return s.column("state") == int(State.TRACK)
 
 

@@ -59,8 +59,8 @@ class SetData:
     rep: np.ndarray               # repetition key (int; unique across pooled sessions)
     achieved_source: str = "predicted"
     range_rad: tuple[float, float] = KNEE_RANGE_RAD
-    #: repetitions left out because they never finished (no ``rep_done`` on record: the
-    #: session was stopped, faulted or killed during them)
+    #: repetitions left out because they did not finish within the recorded samples (the
+    #: session was stopped, faulted or killed during them, or the recording is cut short)
     unfinished_reps: int = 0
     #: the profile's parameters as run (manifest ``sets[].parameters``)
     parameters: dict = field(default_factory=dict)

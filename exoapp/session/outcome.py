@@ -2,9 +2,10 @@
 
 :func:`session_outcome` reads the manifest's ``outcome``, ``ended_cleanly``, ``faults``
 (each ``{"cause", "reason"}`` or a string) and ``alarm`` (the recorder's), and compares the
-sets the protocol planned (manifest ``sets``) with the samples: a set with no tracking
-sample was not run (a fault, a Ctrl-C or a kill before it); a set that ran but finished
-fewer repetitions (``rep_done`` events) than planned is incomplete.
+sets the protocol planned (manifest ``sets``) with the samples and the events: a set with
+no tracking sample was not run (a fault, a Ctrl-C or a kill before it) - unless the events
+have it tracking, then it ran and its samples are lost (the recording cut short); a set
+that ran but finished fewer repetitions (``rep_done`` events) than planned is incomplete.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ def _fault(f) -> dict:
 
 def session_outcome(s: SessionData) -> dict:
     """``{"outcome", "ended_cleanly", "faults": [{"cause", "message", "t_s"?}], "alarm",
-    "sets_planned", "sets_not_run", "sets_incomplete": [{"index", "repetitions_done",
-    "repetitions_planned"}]}`` (set numbers 1-based, as the report's)."""
+    "sets_planned", "sets_not_run", "sets_without_samples", "sets_incomplete": [{"index",
+    "repetitions_done", "repetitions_planned"}]}`` (set numbers 1-based, as the
+    report's)."""
     m = s.manifest
     faults = m.get("faults")
     meta = set_meta(s)
@@ -49,11 +51,12 @@ def session_outcome(s: SessionData) -> dict:
     if len(s) and s.has_column("state") and s.has_column("set_index"):
         col = s.column("set_index")[s.column("state") == int(State.TRACK)]
         ran = {int(i) for i in np.unique(col[np.isfinite(col)])}
+    tracked = _tracking_on_record(s)
     done = reps_done(s)
     incomplete = []
     for i, info in sorted(meta.items()):
         planned = info.get("repetitions")
-        if i in ran and done is not None and isinstance(planned, int) \
+        if (i in ran or i in tracked) and done is not None and isinstance(planned, int) \
                 and done.get(i, 0) < planned:
             incomplete.append({"index": i, "repetitions_done": done.get(i, 0),
                                "repetitions_planned": planned})
@@ -63,9 +66,22 @@ def session_outcome(s: SessionData) -> dict:
         "faults": [_fault(f) for f in faults] if isinstance(faults, list) else [],
         "alarm": m.get("alarm") if isinstance(m.get("alarm"), str) else None,
         "sets_planned": sorted(meta),
-        "sets_not_run": [i for i in sorted(meta) if i not in ran],
+        "sets_not_run": [i for i in sorted(meta) if i not in ran and i not in tracked],
+        "sets_without_samples": [i for i in sorted(meta) if i not in ran and i in tracked],
         "sets_incomplete": incomplete,
     }
+
+
+def _tracking_on_record(s: SessionData) -> set[int]:
+    """Set numbers (1-based) the events show tracking (a transition into TRACK)."""
+    out = set()
+    for e in s.events or []:
+        if isinstance(e, dict) and e.get("kind") == "transition" and e.get("dest") == "track":
+            try:
+                out.add(int(e.get("set_index")) + 1)
+            except (TypeError, ValueError):
+                pass
+    return out
 
 
 def set_ranges_text(indices) -> str:
@@ -97,6 +113,10 @@ def outcome_text(o: dict) -> str:
     if o["sets_not_run"]:
         parts.append(f"{set_ranges_text(o['sets_not_run'])} not run (of "
                      f"{len(o['sets_planned'])} planned)")
+    if o.get("sets_without_samples"):
+        lost = o["sets_without_samples"]
+        parts.append(f"{set_ranges_text(lost)} ran but {'its' if len(lost) == 1 else 'their'}"
+                     f" tracking samples are not in the recording (cut short)")
     for e in o["sets_incomplete"]:
         parts.append(f"set {e['index']}: {e['repetitions_done']} of "
                      f"{e['repetitions_planned']} repetitions finished")

@@ -18,7 +18,8 @@ session per (virtual) subject, each with all the sets). Output directory (defaul
 - ``summary.json``: the same numbers, machine-readable: ``{"format": "exoapp-report",
   "version": 1, "sessions": [{"name", "directory", "complete", "problems", "protocol",
   "target_muscle", "perturbed", "outcome", "ended_cleanly", "faults": [{"cause",
-  "message", "t_s"}], "alarm", "sets_planned", "sets_not_run", "sets_incomplete", "sets",
+  "message", "t_s"}], "alarm", "sets_planned", "sets_not_run", "sets_without_samples",
+  "sets_incomplete", "sets",
   "ttests", "pairs_basis", "direct_indirect"}], "groups": [{"protocol", "sessions",
   "combined"}], "combined": {...}, "figures": [...]}``; ``combined`` (the sets, t-tests
   and direct/indirect keys, ``n_sessions``, ``protocol``) is the only group's pool, None

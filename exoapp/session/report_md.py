@@ -80,8 +80,9 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
         if cut:
             L += ["", "Left out: " + ", ".join(f"set {i}: {n} unfinished repetition(s)"
                                                for i, n in cut)
-                  + " (no 'rep_done' on record: the session stopped, faulted or was killed "
-                    "during them; their samples are in the recording, not in these numbers)."]
+                  + " (not finished within the recorded samples: the session stopped, "
+                    "faulted or was killed during them, or the recording is cut short; "
+                    "what samples they have are in the recording, not in these numbers)."]
     L += ["", "One-tailed t-tests on per-repetition means (H1: the set with the lower "
           "desired force has the lower mean). " + _BASIS.get(res.get("pairs_basis"), ""),
           "",
@@ -127,6 +128,7 @@ def _ended(s: dict) -> str | None:
     if "outcome" not in s:
         return None
     plain = s["outcome"] == "completed" and not s["faults"] and not s["sets_not_run"] \
+        and not s.get("sets_without_samples") \
         and not s["sets_incomplete"] and not s.get("alarm")
     return None if plain else outcome_text(s)
 

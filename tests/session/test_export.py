@@ -190,9 +190,9 @@ def _damaged_copy(session, dest, what):
     elif what == "events":
         with open(dest / "events.jsonl", "ab") as f:
             f.write(b'garbage\n{"t_s": 1, "kind": "ok"}\n[1, 2]\n')
-    elif what == "torn":
+    elif what == "torn":        # a frame cut short after the intact ones (a kill -9)
         p = dest / "samples.bin"
-        p.write_bytes(p.read_bytes()[:-100])
+        p.write_bytes(p.read_bytes() + p.read_bytes()[-200:-100])
     return dest
 
 
@@ -236,3 +236,47 @@ def test_a_session_without_its_events_file_is_said_incomplete(session, tmp_path,
     assert main(["export", str(d), "--format", "csv", "--out", str(tmp_path / "n.csv")]) == 0
     err = capsys.readouterr().err
     assert err.startswith("exoapp: warning:") and "no events.jsonl" in err
+
+
+@pytest.mark.parametrize("damage", ["deleted", "empty", "header only"])
+def test_a_session_with_no_samples_is_an_error_not_empty_files(session, tmp_path, capsys,
+                                                               damage):
+    """No samples.bin, a 0-byte one or one with its header only: 'wrote ... (0 rows)',
+    exit 0 (an analyst's script went on with empty files)."""
+    import shutil
+
+    from exoapp.session.samples import file_header
+
+    d = tmp_path / "nos"
+    shutil.copytree(session, d)
+    sp = d / "samples.bin"
+    cols = read_session(session).columns
+    if damage == "deleted":
+        sp.unlink()
+    else:
+        sp.write_bytes(b"" if damage == "empty" else file_header(cols))
+    for fmt in ("csv", "sto"):
+        out = tmp_path / f"o_{fmt}"
+        assert main(["export", str(d), "--format", fmt, "--out", f"{out}/"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"{sp}: no samples to export" in err, err
+        assert not out.exists()
+
+
+def test_track_only_of_a_session_that_never_tracked_is_an_error(tmp_path, capsys):
+    from exoapp.session.codes import State
+
+    d = tmp_path / "s"
+    write_session(d, [SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3])])
+    s = read_session(d)
+    rows = s.data.copy()
+    rows[:, s.index("state")] = float(int(State.WAIT_EMG))
+    d2 = tmp_path / "never"
+    rec = Recorder(d2, s.columns, {"protocol": {"name": "x"}})
+    for r in rows:
+        rec.append(r)
+    rec.close("aborted")
+    assert main(["export", str(d2), "--format", "csv", "--track-only",
+                 "--out", str(tmp_path / "t.csv")]) == 2
+    assert "no tracking samples" in capsys.readouterr().err
+    assert not (tmp_path / "t.csv").exists()

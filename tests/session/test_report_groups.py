@@ -232,3 +232,29 @@ def test_report_refuses_to_write_into_a_session_directory(tmp_path, capsys):
     assert not (tmp_path / "report").exists() and not (tmp_path / "S01" / "report").exists()
     assert main(["report", str(tmp_path / "S01"), "--no-figures"]) == 0   # the default
     assert (tmp_path / "S01" / "report" / "report.md").is_file()
+
+
+def test_a_recording_cut_short_says_its_sets_ran_not_that_they_did_not(tmp_path, capsys):
+    """samples.bin cut to its first part (its events intact): the report said 'set 2 not
+    run' and blamed the left-out repetition on a missing 'rep_done'; the events have set 2
+    tracking and every repetition done."""
+    import shutil
+
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path / "run", seed=2)
+    assert res.outcome == "completed"
+    cut = tmp_path / "cut"
+    shutil.copytree(res.directory, cut)
+    sp = cut / "samples.bin"
+    sp.write_bytes(sp.read_bytes()[:int(0.3 * sp.stat().st_size)])
+    summary = write_report(cut, tmp_path / "rep", figures=False)
+    (s,) = summary["sessions"]
+    assert s["sets_not_run"] == [] and s["sets_without_samples"] == [2]
+    assert s["sets_incomplete"] == []            # the events count both sets' repetitions
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "set 2 ran but its tracking samples are not in the recording (cut short)" in md
+    assert "not run" not in md and "no 'rep_done' on record" not in md
+    assert main(["report", str(cut), "--no-figures", "--out", str(tmp_path / "r2")]) == 0
+    assert "set 2 ran but its tracking samples" in capsys.readouterr().out
