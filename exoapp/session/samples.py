@@ -153,6 +153,7 @@ def read_session(directory) -> SessionData:
         problems.append("did not end cleanly" + (f" (outcome '{outcome}': killed, or "
                                                  "still recording)"
                                                  if outcome == "running" else ""))
+    problems += _manifest_problems(manifest)
     columns: tuple[str, ...] = tuple(manifest.get("columns", ()))
     data = np.empty((0, len(columns)))
     truncated = missing = 0
@@ -186,6 +187,27 @@ def read_session(directory) -> SessionData:
                 and manifest.get("data_complete", True) is True and not no_events)
     return SessionData(d, manifest, columns, data, events, complete, truncated, missing,
                        problems)
+
+
+def _manifest_problems(m: dict) -> list[str]:
+    """The manifest keys the report reads that are there but malformed (each would be
+    ignored: the sets' profiles and modes unknown, the t-tests chosen by position)."""
+    out = []
+    sets = m.get("sets")
+    if sets is not None and not (isinstance(sets, list) and all(
+            isinstance(e, dict) and isinstance(e.get("index"), int) for e in sets)):
+        out.append(f"{MANIFEST_FILE}: key 'sets' is not a list of sets with an 'index' "
+                   f"({_short(sets)}): the sets' profiles and modes are unknown")
+    for key in ("protocol", "subject"):
+        v = m.get(key)
+        if v is not None and not isinstance(v, dict):
+            out.append(f"{MANIFEST_FILE}: key '{key}' is not a table ({_short(v)}): ignored")
+    return out
+
+
+def _short(v) -> str:
+    text = json.dumps(v) if not isinstance(v, str) else repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _not_a_file(path: Path) -> None:

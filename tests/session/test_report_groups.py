@@ -258,3 +258,26 @@ def test_a_recording_cut_short_says_its_sets_ran_not_that_they_did_not(tmp_path,
     assert "not run" not in md and "no 'rep_done' on record" not in md
     assert main(["report", str(cut), "--no-figures", "--out", str(tmp_path / "r2")]) == 0
     assert "set 2 ran but its tracking samples" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("sets", "oops", "key 'sets' is not a list of sets with an 'index' ('oops')"),
+    ("sets", [{"profile": "table4_set1"}], "key 'sets' is not a list of sets"),
+    ("protocol", None, None), ("protocol", [1, 2], "key 'protocol' is not a table ([1, 2])")])
+def test_a_malformed_manifest_key_the_report_reads_is_warned_of(tmp_path, capsys, key,
+                                                                value, words):
+    """"sets": "oops" was ignored without a word: every set 'profile n/a', the t-tests
+    chosen by position instead of by profile."""
+    d = tmp_path / "s"
+    write_session(d, [SetSpec(1, "table4_set1", "direct", 200.0, 2.0, [0.2, 0.3])])
+    m = json.loads((d / "manifest.json").read_text())
+    m[key] = value
+    (d / "manifest.json").write_text(json.dumps(m))
+    s = read_session(d)
+    assert main(["report", str(d), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    if words is None:               # absent is not malformed (null: not written)
+        assert not any(key in p for p in s.problems) and "warning" not in err
+    else:
+        assert any(words in p for p in s.problems), s.problems
+        assert words in err and err.count("\n") == 1
