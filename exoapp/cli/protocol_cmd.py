@@ -81,7 +81,7 @@ def _check(args) -> int:
         par = ", ".join(f"{k}={v:g}" for k, v in s.parameters.items()) or "-"
         print(f"  {s.index + 1:>3}  {s.profile:22s} {s.mode.name.lower():8s} {s.repetitions:>4}  "
               f"{a:+.3f} .. {b:+.3f}  {s.knee_velocity_rad_s:5.2f}  {s.rest_s:6.1f}  {par}")
-        if custom_label(s.label):
+        if custom_label(s.label, s.label_given):
             print(f"       label: {s.label}")
     print(f"  {len(p.sets)} set(s), {p.total_repetitions} repetitions; up to about "
           f"{expected_duration_s(p) / 60:.1f} min of session time a subject")

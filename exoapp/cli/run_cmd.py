@@ -64,17 +64,20 @@ def run(args) -> int:
     if old:
         raise InputError(f"--out {out} already holds {old} recorded session(s): give "
                          f"a new directory (its report would mix the two runs)")
-    made = _first_missing(out)
+    # the run writes to the resolved path: 'typo/../data' made a 'typo' and, refused,
+    # removed an empty 'data' the user had, as one the run had made
+    target = out.resolve()
+    made = _first_missing(target)
     try:
         results = run_batch(proto.source, subjects=args.subjects, seed=args.seed,
-                            out_dir=out, realtime=args.realtime, perturb=args.perturb,
+                            out_dir=target, realtime=args.realtime, perturb=args.perturb,
                             workers=args.workers, backend=args.backend,
                             emulate=args.emulate, with_nominal=args.with_nominal,
                             show_progress=not args.quiet and sys.stderr.isatty())
     except KeyboardInterrupt as e:      # Ctrl-C, or SIGTERM/SIGHUP (BatchTerminated)
-        where = f"; sessions recorded so far are in {out}" if _sessions_in(out) else \
+        where = f"; sessions recorded so far are in {out}" if _sessions_in(target) else \
             "; no session had started"
-        _drop_if_empty(out, made)
+        _drop_if_empty(target, made)
         signum = getattr(e, "signum", None)
         what = "interrupted" if signum is None else f"stopped by {signal.Signals(signum).name}"
         try:
@@ -83,7 +86,7 @@ def run(args) -> int:
             pass
         return 130 if signum is None else 128 + signum
     except BaseException:           # e.g. a backend that cannot open: nothing was recorded
-        _drop_if_empty(out, made)
+        _drop_if_empty(target, made)
         raise
     bad = 0
     for r in results:
@@ -102,18 +105,18 @@ def run(args) -> int:
     elif not args.no_report:
         from exoapp.session.report import write_report
 
-        summary = write_report(out)
-        print(f"report: {summary.get('report_md') or Path(out) / 'report' / 'report.md'}")
+        summary = write_report(target)
+        print(f"report: {summary.get('report_md') or target / 'report' / 'report.md'}")
         _print_summary(summary)
     return 0 if not bad else 4
 
 
 def _first_missing(directory: Path) -> Path | None:
-    """The outermost of ``directory`` and its parents that does not exist yet (what the
-    run will create), or None if ``directory`` exists."""
+    """The outermost of ``directory`` (resolved: no '..') and its parents that does not
+    exist yet (what the run will create), or None if ``directory`` exists."""
     if directory.exists():
         return None
-    top = directory = directory.absolute()
+    top = directory
     while not directory.parent.exists() and directory.parent != directory:
         directory = top = directory.parent
     return top
@@ -124,7 +127,7 @@ def _drop_if_empty(directory: Path, made: Path | None) -> None:
     (``made``: the outermost), if they stayed empty (a refused run left ``sessions/``)."""
     if made is None:
         return
-    d = directory.absolute()
+    d = directory
     try:
         while d.is_dir() and not any(d.iterdir()):
             d.rmdir()

@@ -130,8 +130,9 @@ def check_unit(unit: object) -> str:
     return unit
 
 
-#: an angle (rad) or angular velocity (rad/s) parameter beyond this reads as degrees
-_MAX_ANGLE = 2.0 * math.pi
+#: an angle (rad) or angular velocity (rad/s) parameter beyond this reads as degrees (the
+#: protocols' knee velocity limits go up to 4 pi rad/s)
+_MAX_ANGLE = {"rad": 2.0 * math.pi, "rad/s": 4.0 * math.pi}
 
 
 def _in_unit(x: float, unit: str) -> str:
@@ -180,13 +181,15 @@ class ProfileParam:
         if not lo <= hi:
             raise ProfileError(f"parameter '{self.name}': range low {lo:g} above high "
                                f"{hi:g}")
-        if self.unit.replace(" ", "") in ("rad", "rad/s"):
+        unit = self.unit.replace(" ", "")
+        if unit in _MAX_ANGLE:
             d = _finite(self.default, f"parameter '{self.name}' default")
             worst = max((lo, hi, d), key=abs)
-            if abs(worst) > _MAX_ANGLE:
+            if abs(worst) > _MAX_ANGLE[unit]:
+                deg = unit.replace("rad", "deg")
                 raise ProfileError(
-                    f"parameter '{self.name}': {worst:g} {self.unit} looks like degrees: give "
-                    f"{self.unit} ({worst:g} deg = {math.radians(worst):.4g} rad)")
+                    f"parameter '{self.name}': {worst:g} {self.unit} looks like {deg}: give "
+                    f"{unit} ({worst:g} {deg} = {math.radians(worst):.4g} {unit})")
         object.__setattr__(self, "range", (lo, hi))
         object.__setattr__(self, "default", self.validate(self.default, "default"))
 

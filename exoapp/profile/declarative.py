@@ -12,7 +12,7 @@ Schema (unknown keys are errors; docs/profiles.md is the guide)::
     sets = 1                      # optional (default 1)
 
     [parameters.base_N]           # optional, one table per tunable parameter
-    unit = "N"                    # SI: N, m, rad, s, kg, 1, rep, set, %, and / * ^
+    unit = "N"                    # SI: N, m, rad, s, kg, Pa, 1, rep, set, and / * ^
     range = [0, 1000]
     default = 200
     description = "..."

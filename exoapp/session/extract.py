@@ -118,6 +118,11 @@ def target_muscle(s: SessionData) -> str:
     return emg[0] if len(emg) == 1 else "rectus_femoris"
 
 
+def _label_of(info: dict) -> str:
+    given = info.get("label_given")
+    return custom_label(info.get("label"), given if isinstance(given, bool) else None)
+
+
 def set_meta(s: SessionData) -> dict[int, dict]:
     """Set number (1-based) -> the manifest's ``sets`` entry (profile, mode, ...)."""
     out = {}
@@ -290,5 +295,5 @@ def extract_sets(s: SessionData, target: str | None = None,
         out.append(SetData(int(idx), None if profile is None else str(profile),
                            mode or "direct", knee_s, desired, achieved, emg, rep, source,
                            (float(lo), float(hi)), unfinished, _params_of(info),
-                           custom_label(info.get("label"))))
+                           _label_of(info)))
     return out

@@ -290,6 +290,7 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
         index=i, profile=prof.name, profile_origin=str(prof.origin),
         profile_sha256=prof.source_sha256,
         label=r.string(t, "label", pre, default_label(i + 1, prof.name, mode.name.lower())),
+        label_given="label" in t,
         mode=mode, repetitions=reps, parameters=params,
         rest_s=r.number(t, "rest_s", pre, rest, lo=0.0, hi=3600.0, unit="s"),
         knee_velocity_rad_s=svel, range_rad=srng,

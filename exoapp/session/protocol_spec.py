@@ -20,6 +20,7 @@ from exoapp.session.states import SessionContext
 __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec", "Protocol",
            "protocol_to_dict", "default_label", "custom_label"]
 
+#: a default label in a manifest written before ``label_given`` was
 _DEFAULT_LABEL = re.compile(r"set \d+: .+ \((direct|indirect)\)")
 
 
@@ -28,11 +29,14 @@ def default_label(index: int, profile: str, mode: str) -> str:
     return f"set {index}: {profile} ({mode})"
 
 
-def custom_label(label) -> str:
-    """``label`` if the protocol gave it, "" for none or the default (which says nothing
-    the set's number, profile and mode do not)."""
+def custom_label(label, given: bool | None = None) -> str:
+    """``label`` if the protocol gave it (``given``), "" if not: the default says nothing
+    the set's number, profile and mode do not. ``given`` None (a manifest from before it
+    was recorded): a label of the default's form counts as the default."""
     label = "" if label is None else str(label).strip()
-    return "" if _DEFAULT_LABEL.fullmatch(label) else label
+    if given is None:
+        return "" if _DEFAULT_LABEL.fullmatch(label) else label
+    return label if given else ""
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,7 @@ class SetSpec:
     range_rad: tuple[float, float]
     threshold_frac_mvc: float
     indirect_reference_rad: float | None
+    label_given: bool = False      # the protocol gave ``label`` (else it is the default)
     profile_impl: Any = field(default=None, compare=False, repr=False,
                               metadata={"manifest": False})
 

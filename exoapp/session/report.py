@@ -230,5 +230,6 @@ def _check_pairs(pairs, ran: set[int], path, label: str) -> None:
         missing = [i for i in (a, b) if i not in ran]
         if missing:
             have = ", ".join(str(i) for i in sorted(ran)) or "none with tracking samples"
-            raise InputError(f"{label} {a}-{b}: set {missing[0]} did not run in {path} "
-                             f"(its sets: {have})")
+            raise InputError(f"{label} {a}-{b}: set {missing[0]} has no tracking samples in "
+                             f"{path} (not run, or its samples lost; sets with samples: "
+                             f"{have})")

@@ -34,6 +34,11 @@ def _pct(v) -> str:
     return "n/a" if v is None else f"{v:.1f}"
 
 
+def _cell(text: str) -> str:
+    """Free text (a protocol's label) as one markdown table cell."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
 def _profile(e: dict) -> str:
     params = e.get("parameters") or {}
     extra = ", ".join(f"{k}={fmt(v)}" for k, v in sorted(params.items()))
@@ -59,7 +64,7 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
           "abs. error median / p90 (%) | EMG mean | EMG SD |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in res["sets"]:
-        name = f"{e['index']}: {e['label']}" if e.get("label") else e["index"]
+        name = f"{e['index']}: {_cell(e['label'])}" if e.get("label") else e["index"]
         L.append(f"| {name} | {_profile(e)} | {e['mode']} | {e['n_reps']} | "
                  f"{fmt(e['force_desired_mean_N'], 4)} | "
                  f"{fmt(e['force_achieved_mean_N'], 4)} | "

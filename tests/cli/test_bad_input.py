@@ -177,6 +177,11 @@ def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, caps
     assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(nested),
                  "--quiet"]) == 2
     assert list(keep.iterdir()) == []
+    # through a missing folder and back: the run neither makes 'typo' nor, refused,
+    # removes the user's empty 'mine' as if it had made it
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--out",
+                 str(tmp_path / "typo" / ".." / "mine" / "run1"), "--quiet"]) == 2
+    assert keep.is_dir() and not (tmp_path / "typo").exists()
 
 
 def test_a_run_that_cannot_start_leaves_no_sessions_directory_where_the_user_stands(

@@ -181,13 +181,18 @@ def test_layering_profile_imports_only_model_and_optimize():
 def test_an_angle_parameter_in_degrees_is_refused_with_the_conversion(unit, rng, default):
     """A ``rad`` parameter declared as -90..-45 passed, and a formula comparing it with the
     knee angle (rad) silently lost its ramp."""
-    with pytest.raises(ProfileError, match="looks like degrees"):
+    with pytest.raises(ProfileError, match="looks like deg") as e:
         ProfileParam("plateau_knee", unit, rng, default)
+    worst = max((*rng, default), key=abs)
+    conv = f"({worst:g} deg = " if unit == "rad" else f"({worst:g} deg/s = "
+    assert conv in str(e.value) and str(e.value).endswith(f" {unit})")
 
 
 def test_angle_parameters_within_a_turn_pass():
     assert ProfileParam("plateau_knee", "rad", (-1.6, -0.7), -1.0).default == -1.0
     assert ProfileParam("speed", "rad/s", (0.0, 6.0), 1.0).range == (0.0, 6.0)
+    # a fast knee speed is not degrees: the protocols' velocity limits go to 4 pi rad/s
+    assert ProfileParam("speed", "rad/s", (0.0, 8.0), 4.0).default == 4.0
 
 
 def test_a_plain_number_is_shown_without_a_unit_when_out_of_range():

@@ -312,7 +312,7 @@ def test_report_never_replaces_a_users_own_report_md(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("pairs, words", [
-    ("1-9", "--pairs 1-9: set 9 did not run in"),    # was silently ignored
+    ("1-9", "--pairs 1-9: set 9 has no tracking samples in"),    # was silently ignored
     ("1-1", "--pairs 1-1: a set compared with itself"),   # was tested against itself
     ("2-1,3-3", "--pairs 3-3"),
 ])
@@ -353,12 +353,24 @@ def test_a_sets_own_label_is_in_the_report_and_a_default_one_is_not(tmp_path):
     specs = [SetSpec(1, "constant_200", "direct", 200.0, 4.0, [0.2, 0.3]),
              SetSpec(2, "constant_200", "direct", 300.0, 4.0, [0.2, 0.3])]
     planned = [{"index": 1, "profile": "constant_200", "mode": "direct",
-                "label": "set 1: constant_200 (direct)"},
+                "label": "set 1: constant_200 (direct)", "label_given": False},
                {"index": 2, "profile": "constant_200", "mode": "direct",
-                "label": "heavier plateau"}]
+                "label": "heavier | plateau", "label_given": True}]
     write_session(tmp_path / "s", specs, planned=planned)
     summary = write_report(tmp_path / "s", tmp_path / "out", figures=False)
     sets = _by_index(summary["combined"]["sets"])
-    assert sets[1]["label"] is None and sets[2]["label"] == "heavier plateau"
+    assert sets[1]["label"] is None and sets[2]["label"] == "heavier | plateau"
     md = (tmp_path / "out" / "report.md").read_text()
-    assert "| 2: heavier plateau | constant_200 |" in md and "| 1 | constant_200 |" in md
+    # a '|' in the label stays in its cell
+    assert "| 2: heavier \\| plateau | constant_200 |" in md and "| 1 | constant_200 |" in md
+
+
+def test_which_labels_are_the_protocols_own():
+    from exoapp.session.protocol_spec import custom_label
+
+    # one the protocol gave is shown even in the default's form; the default never
+    assert custom_label("set 1: warm-up (direct)", True) == "set 1: warm-up (direct)"
+    assert custom_label("set 1: table4_set1 (direct)", False) == ""
+    # a manifest from before label_given: a label of the default's form is the default
+    assert custom_label("set 1: table4_set1 (direct)", None) == ""
+    assert custom_label("heavier plateau", None) == "heavier plateau"
