@@ -254,6 +254,7 @@ class ConsoleApp(App):
         rate = getattr(self.protocol, "loop_rate_Hz", 1000.0) if self.protocol else 1000.0
         self.view = TelemetryView(nominal_Hz=rate)
         self._ended = False
+        self.estop_pending = False
         self.session = self.session_factory(self.session_spec())
         self._start_worker(self.session)
 
@@ -357,6 +358,9 @@ class ConsoleApp(App):
                 pass
         self.session, self.session_screen, self._ended = None, None, False
         self.session_result, self._shut = None, False
+        # an e-stop of the last session is not one of the next (its safety panel said
+        # "E-STOP raised: venting" all through the next session's tracking)
+        self.estop_pending = False
         self.switch_to(SetupScreen())
 
     def update_config(self, **changes) -> None:

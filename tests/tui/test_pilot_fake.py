@@ -363,3 +363,38 @@ async def test_resizing_keeps_the_session_screen_whole(make_app):
                 lines = [c.render_line(y) for y in range(c.size.height)]
                 assert all(line.cell_length == c.size.width for line in lines)
         assert isinstance(app.screen, SessionScreen)
+
+
+@run_async
+async def test_an_estop_of_the_last_session_is_not_shown_in_the_next(make_app):
+    """E-stop, the session ends in FAULT, a new one starts: its safety panel said 'E-STOP
+    raised: venting' through the whole next session (the flag was cleared by a reset
+    only)."""
+    from exoapp.tui.screens.session import SessionScreen
+
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        await pilot.press("ctrl+e")
+        await _settle(pilot)
+        assert "E-STOP raised" in str(app.screen.query_one("#safety-panel").render())
+        fake.finish({"outcome": "fault", "directory": "/data/sessions/S01",
+                     "faults": [{"cause": "external", "reason": "operator e-stop"}],
+                     "sim_time_s": 3.0})
+        for _ in range(40):
+            await pilot.pause(0.05)
+            if isinstance(app.screen, SummaryScreen):
+                break
+        assert isinstance(app.screen, SummaryScreen)
+        second = tracking_fake()
+        app.session_factory = lambda spec: second
+        await pilot.press("n")                      # a new session: set-up, then ...
+        await _settle(pilot)
+        app.switch_to(SessionScreen())              # ... its session screen
+        await _settle(pilot)
+        await pilot.press("s")
+        await _settle(pilot)
+        assert second.started
+        text = str(app.screen.query_one("#safety-panel").render())
+        assert "E-STOP" not in text and "OK" in text, text
