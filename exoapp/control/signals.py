@@ -77,10 +77,12 @@ def vent_and_restore(old_handlers: dict | None, vent) -> None:
 
 
 def signal_number(e: BaseException) -> int:
-    """The signal a KeyboardInterrupt (SIGINT) or :class:`LoopTerminated` stands for."""
+    """The signal a KeyboardInterrupt (SIGINT, unless it names another in ``signum``, as
+    a batch's does) or :class:`LoopTerminated` stands for."""
     if isinstance(e, LoopTerminated) and e.args:
         return int(e.args[0])
-    return int(signal.SIGINT)
+    signum = getattr(e, "signum", None)
+    return int(signum) if isinstance(signum, int) else int(signal.SIGINT)
 
 
 def raise_for_signal(signum: int):

@@ -126,7 +126,8 @@ def _note_signal(signum, frame) -> None:
 
 
 def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+    # SIGTERM/SIGHUP outside a loop: a KeyboardInterrupt that names its signal (signum)
+    raise BatchTerminated(signum)
 
 
 def _handle_stop_signals(handler) -> None:
@@ -151,7 +152,10 @@ def _stop_if_asked(holder) -> None:
         return
     if (_STOP is not None and _STOP.is_set()) or _parent_gone():
         holder._stop_sent = True
-        os.kill(os.getpid(), signal.SIGINT)
+        # the signal that stopped the batch, so the session records it (a SIGHUP to the
+        # batch was on record as "signal: SIGINT: loop stopped")
+        sig = _STOP.value if _STOP is not None and _STOP.is_set() else signal.SIGINT
+        os.kill(os.getpid(), sig if sig in (signal.SIGINT, *STOP_SIGNALS) else signal.SIGINT)
 
 
 def _progress(engine) -> None:
@@ -289,11 +293,12 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
                 drain_progress(q, bars)
                 time.sleep(0.1)
             drain_progress(q, bars)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         # workers in a session got the same SIGINT (same process group): they vent, close
         # their recordings and return; the stop event stops those that missed it (still
-        # starting, or only this process was signalled) and those not started yet
-        stop.set()
+        # starting, or only this process was signalled) and those not started yet, with
+        # the signal that stopped the batch
+        stop.set(getattr(e, "signum", None) or signal.SIGINT)
         for f in futs:
             try:
                 f.result(timeout=30)

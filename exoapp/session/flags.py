@@ -25,15 +25,20 @@ __all__ = ["SharedFlag", "SharedText"]
 
 class SharedFlag:
     """A lock-free boolean in shared memory (module doc); the ``multiprocessing.Event``
-    calls a session uses: ``set``, ``clear``, ``is_set``."""
+    calls a session uses: ``set``, ``clear``, ``is_set``; ``set(n)`` stores a small
+    number with it (1..255: a batch's stop says which signal stopped it), ``value``."""
 
     __slots__ = ("_v",)
 
     def __init__(self, ctx) -> None:
         self._v = ctx.RawValue(ctypes.c_ubyte, 0)
 
-    def set(self) -> None:
-        self._v.value = 1
+    def set(self, value: int = 1) -> None:
+        self._v.value = value if 0 < value < 256 else 1
+
+    @property
+    def value(self) -> int:
+        return self._v.value
 
     def clear(self) -> None:
         self._v.value = 0

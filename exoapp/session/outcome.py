@@ -20,7 +20,7 @@ __all__ = ["session_outcome", "set_ranges_text", "outcome_text"]
 
 _WHAT = {
     "completed": "completed",
-    "interrupted": "interrupted (Ctrl-C or a signal stopped it)",
+    "interrupted": "interrupted (Ctrl-C, a signal or the loss of its console stopped it)",
     "aborted": "aborted (stopped by the operator)",
     "fault": "FAULT (a safety fault stopped it)",
     "timeout": "timeout (it ran into the session's time cap)",

@@ -25,6 +25,7 @@ the outcome, and the backend closed.
 
 from __future__ import annotations
 
+import signal
 import time
 import warnings
 from dataclasses import dataclass
@@ -70,7 +71,7 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     batch's sessions share the batch's)."""
     from exoapp.control.controller import load_controller
     from exoapp.control.loop import ControlLoop, LoopConfig
-    from exoapp.control.signals import LoopTerminated
+    from exoapp.control.signals import LoopTerminated, signal_number
     from exoapp.model.device import load_device
     from exoapp.model.leg import LegModel
     from exoapp.model.muscles import ModelWarning, load_model
@@ -166,6 +167,10 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
             recorder.update_manifest(inverse=manifest_record(p, banks, engine.planner))
         if run.stopped_by == "signal":
             outcome = "interrupted"
+            if recorder is not None and supervisor.fault is not None:
+                # on record with the events too (they ended at the last transition)
+                recorder.event("fault", engine.ctx.now_s, cause="signal",
+                               reason=str(supervisor.fault))
         elif run.stopped_by == "session":
             outcome = engine.outcome
         elif run.stopped_by == "duration":
@@ -175,9 +180,21 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         faults = tuple(engine.faults)
         if supervisor.fault is not None and not faults:
             faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
+        elif run.stopped_by == "signal" and supervisor.fault is not None:
+            # a signal in FAULT (after an e-stop): the signal is on record too
+            faults += ({"cause": "signal", "reason": str(supervisor.fault),
+                        "t_s": engine.ctx.now_s},)
         return result(outcome, faults, sim_t)
-    except (KeyboardInterrupt, LoopTerminated):   # outside a loop: vented (each loop's
-        outcome = "interrupted"                     # exit, close())
+    except (KeyboardInterrupt, LoopTerminated) as e:   # outside a loop: vented (each
+        outcome = "interrupted"                          # loop's exit, close())
+        name = signal.Signals(signal_number(e)).name
+        why = f"signal: {name}: stopped outside the control loop, valves vented"
+        faults = tuple(engine.faults) if engine is not None else ()
+        if not any(str(f.get("cause")) == "signal" for f in faults if isinstance(f, dict)):
+            faults += ({"cause": "signal", "reason": why},)
+            if recorder is not None:
+                recorder.event("fault", engine.ctx.now_s if engine is not None else 0.0,
+                               cause="signal", reason=why)
         raise
     except BaseException as e:      # on record as what it was, then it goes on
         outcome = "error"

@@ -156,8 +156,13 @@ class _OperatorHook(UiHook):
         self.k += 1
         if self.k % 5 == 0:
             self._operator()
-        if self.k % 250 == 0 and os.getppid() != self._ppid:
-            self._end("aborted" if self.e.state is not State.FAULT else "fault",
+        if self.k % 250 == 0 and os.getppid() != self._ppid and not self.e.finished:
+            # nobody stopped it: not an operator's abort (it was on record as one); the
+            # loop vents as the session ends, and the manifest's faults say why
+            e = self.e
+            e.faults.append({"t_s": e.ctx.now_s, "cause": "console",
+                             "reason": "the console went away (killed or crashed)"})
+            self._end("interrupted" if e.state is not State.FAULT else "fault",
                       "the console went away")
         e = self.e
         if self.hold and e.state is State.WAIT_EMG:

@@ -231,6 +231,15 @@ def test_sigterm_or_sighup_stops_the_batch_like_ctrl_c(tmp_path, sig, to_group):
     assert proc.returncode == 128 + sig, err
     assert "Traceback" not in err
     assert _outcomes(out) == [("interrupted", True)] * 3
+    # each session names the signal that stopped the batch (one to the batch alone
+    # reaches the sessions as the batch's stop: it was on record as SIGINT)
+    # (in the manifest's faults, or the events' reasons: a stiction test stopped)
+    for m in sorted(out.glob("*/manifest.json")):
+        reasons = [f.get("reason", "") for f in json.loads(m.read_text())["faults"]]
+        reasons += [json.loads(ln).get("reason", "")
+                    for ln in (m.parent / "events.jsonl").read_text().splitlines()]
+        assert any(signal.Signals(sig).name in r for r in reasons), reasons
+        assert not any("SIGINT" in r for r in reasons), reasons
 
 
 @needs_script

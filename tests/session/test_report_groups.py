@@ -131,7 +131,7 @@ def test_an_interrupted_session_lists_the_sets_never_run(tmp_path):
     assert s["faults"] == [{"cause": "signal", "message": "signal: SIGINT: loop stopped"}]
     md = (tmp_path / "rep" / "report.md").read_text()
     top = md.split("## ")[0]
-    assert "outcome interrupted (Ctrl-C or a signal stopped it)" in top
+    assert "outcome interrupted (Ctrl-C, a signal or the loss of its console stopped it)" in top
     assert "sets 2-10 not run (of 10 planned)" in top
     # a completed session says that it completed, and nothing more
     write_session(tmp_path / "ok", [SetSpec(1, "table4_set1", "direct", 200.0, 2.0,

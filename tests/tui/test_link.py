@@ -65,7 +65,9 @@ def test_a_killed_console_leaves_no_session_running(tmp_path):
         if p.poll() is None:
             p.kill()
     assert manifest is not None, "the orphaned session did not end and close its data"
-    assert manifest["outcome"] == "aborted"
+    # nobody stopped it: interrupted, and why, not an operator's abort (it was 'aborted')
+    assert manifest["outcome"] == "interrupted"
+    assert [f["cause"] for f in manifest["faults"]] == ["console"]
     ends = [json.loads(line) for line in next(out.glob("*/events.jsonl")).read_text()
             .splitlines() if '"end"' in line]
     assert ends and ends[-1]["reason"] == "the console went away"
