@@ -280,6 +280,12 @@ class SessionProcess:
         """An operator trigger (start, pause, resume, skip_rest, abort, reset)."""
         self.inbox.put(trigger)
 
+    def abort(self, reason: str = "operator") -> None:
+        """The operator's abort, also during the in-session stiction test (which reads no
+        inbox: the abort waited for the test's end, seconds of moving the rod)."""
+        self.stop_request.put(reason)
+        self.send("abort")
+
     def estop(self) -> None:
         """Emergency stop: vents within one control tick (shared flag)."""
         self.estop_flag.set()

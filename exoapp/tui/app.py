@@ -282,6 +282,8 @@ class ConsoleApp(App):
             self.view.hold = True
             self.estop_pending = False
             self.session.reset(faults_seen=self.view.faults_seen)
+        elif trigger == "abort" and hasattr(self.session, "abort"):
+            self.session.abort()        # the stiction test stops on it too
         else:
             self.session.send(trigger)
         return True

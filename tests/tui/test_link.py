@@ -272,3 +272,26 @@ def test_lockstep_waits_on_the_operator_at_wall_speed(tmp_path):
     assert State(int(state)) is State.WAIT_EMG           # still held: nobody pressed s
     assert 0.5 < (sim1 - sim0) / (wall1 - wall0) < 1.2, (sim1 - sim0, wall1 - wall0)
     assert res["outcome"] == "aborted"
+
+
+def test_an_abort_during_the_stiction_test_stops_it_at_once(tmp_path):
+    """'a' during the in-session stiction test (real time: seconds of rod motion): the test
+    ran to its end, then the session went to DITHER and only then aborted."""
+    from exoapp.tui.link import ConsoleSession, ConsoleSpec
+
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path), realtime=True))
+    s.start()
+    try:
+        t0 = time.monotonic()
+        while not list(tmp_path.glob("*/events.jsonl")) and time.monotonic() - t0 < 60:
+            time.sleep(0.05)
+        time.sleep(0.3)                 # into the stiction test (it takes ~3 s)
+        s.abort()
+        res = s.result(30)
+    finally:
+        s.close()
+    assert res is not None and res["outcome"] == "aborted", res
+    ev = [e for e in _events(next(tmp_path.glob("*/"))) if e.get("kind") == "transition"]
+    assert [(e["source"], e["dest"]) for e in ev] == [("idle", "calibrate_stiction"),
+                                                        ("calibrate_stiction", "aborted")]
+    assert ev[-1]["reason"] == "operator (during the stiction test)"
