@@ -51,3 +51,25 @@ async def test_summary_paths_fit_at_80_columns(make_app, tmp_path, monkeypatch):
             assert w.size.height == len(_lines(w)), (w.id, w.size, _lines(w))
             assert w.region.right <= 80
         assert Path(f"sessions/{NAME}").resolve() == d    # the shell finds it from here
+
+
+@run_async
+async def test_a_session_with_no_samples_offers_no_export_that_would_fail(make_app, tmp_path):
+    """E-stopped in its stiction test (which records no sample): the summary offered
+    'exoapp export ... --format csv', which then failed ('no samples to export')."""
+    import json
+
+    d = tmp_path / NAME
+    d.mkdir()
+    (d / "manifest.json").write_text(json.dumps({"rows_written": 0, "outcome": "fault"}))
+    result = {"outcome": "fault", "directory": str(d), "faults": [], "sim_time_s": 0.0}
+    app, _ = make_app(SummaryScreen(result, None, None))
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.pause(0.2)
+        text = str(app.screen.query_one("#export").render())
+    assert "nothing to export" in text and "--format" not in text
+    (d / "manifest.json").write_text(json.dumps({"rows_written": 120, "outcome": "fault"}))
+    app, _ = make_app(SummaryScreen(result, None, None))
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.pause(0.2)
+        assert "--format csv" in str(app.screen.query_one("#export").render())

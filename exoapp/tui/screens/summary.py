@@ -51,6 +51,17 @@ def _inside(path: Path, folder: Path) -> str | None:
         return None
 
 
+def recorded_rows(directory) -> int | None:
+    """The samples the session's recorder wrote (its final manifest), None if unknown."""
+    import json
+
+    try:
+        n = json.loads((Path(directory) / "manifest.json").read_text()).get("rows_written")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return n if isinstance(n, int) else None
+
+
 def _f(v, fmt: str = ".1f") -> str:
     return "n/a" if v is None else format(v, fmt)
 
@@ -148,7 +159,13 @@ class SummaryScreen(Screen):
                 yield Static(head + "\n" + "\n".join(
                     f"  {escape(str(Path(rel) / f) if rel is not None else str(f))}"
                     for f in figs), id="figures")
-            if d:
+            if d and recorded_rows(d) == 0:
+                # an export of it fails: no sample was recorded (e.g. stopped in the
+                # stiction test, which records none)
+                yield Static("[b]export[/b]\n  nothing to export: no sample was recorded "
+                             "(the session ended before its control loop ran); its events "
+                             "and manifest are in the data folder", id="export")
+            elif d:
                 e = escape(_shell_arg(shown_path(d)))
                 yield Static("[b]export[/b]\n"
                              f"  exoapp export {e} --format csv\n"
