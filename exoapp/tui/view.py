@@ -262,10 +262,17 @@ class TelemetryView:
             return f"tracking set {c['set']}, repetition {c['rep']} of {c['reps']}"
         if st is State.REST:
             rest = c["rest_s"]
-            more = c["set"] < c["sets"]
             left = f"{rest:.1f} s left" if math.isfinite(rest) else "resting"
-            return f"rest after set {c['set']}: {left}" + (" (n: skip)" if more else "")
+            if not self.more_sets():    # no rest after the last set: the load fades out
+                return f"unloading after the last set: {left}, then done"
+            return f"rest after set {c['set']}: {left} (n: skip)"
         return _REASONS.get(st, "")
+
+    def more_sets(self) -> bool:
+        """A set is left after the current one (a REST then is a rest between sets, not
+        the unloading after the last)."""
+        c = self.counters()
+        return c["set"] < c["sets"]
 
     def last_reason(self) -> str:
         """The last transition's trigger and the reason it gave."""

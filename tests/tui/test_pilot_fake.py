@@ -398,3 +398,23 @@ async def test_an_estop_of_the_last_session_is_not_shown_in_the_next(make_app):
         assert second.started
         text = str(app.screen.query_one("#safety-panel").render())
         assert "E-STOP" not in text and "OK" in text, text
+
+
+@run_async
+async def test_the_unloading_after_the_last_set_is_not_called_a_rest(make_app):
+    """After the last set the session unloads, then DONE (no rest): the screen said 'rest
+    after set 2: 0.8 s left', and n there was refused with no word."""
+    app, fake = make_app("session", fake=tracking_fake())
+    async with app.run_test(size=(160, 48)) as pilot:
+        await pilot.press("s")
+        await _settle(pilot)
+        fake.feed(rows(State.REST, 40.0, 0.3, set_index=1, n_sets=2, rep=1, rest_s=0.8))
+        await _settle(pilot)
+        scr = app.screen
+        state = str(scr.query_one("#state-panel").render())
+        assert "unloading after the last set" in state and "rest after" not in state
+        assert "unload 0." in str(scr.query_one("#progress-panel").render())
+        sent = list(fake.sent)
+        await pilot.press("n")
+        assert fake.sent == sent                     # nothing to skip: not sent, said
+        assert any("no rest after the last set" in n.message for n in app._notifications)

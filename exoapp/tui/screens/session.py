@@ -42,8 +42,10 @@ def progress_text(v: TelemetryView) -> str:
     if not c["sets"]:
         return "set -/-\nrep -/-\nrest -"
     rest = c["rest_s"]
+    last = v.state is State.REST and not v.more_sets()      # unloading, not resting
     return (f"set {c['set']}/{c['sets']}\nrep {min(c['rep'], c['reps'])}/{c['reps']}\n"
-            + (f"rest {rest:.1f} s" if math.isfinite(rest) else "rest -"))
+            + ("unload" if last else "rest")
+            + (f" {rest:.1f} s" if math.isfinite(rest) else " -"))
 
 
 def health_text(v: TelemetryView, lockstep: bool = False) -> str:
@@ -243,7 +245,10 @@ class SessionScreen(Screen):
             self._refuse(f"cannot pause in {state_label(st)}")
 
     def action_skip_rest(self) -> None:
-        if self.app.view.state is State.REST:
+        v = self.app.view
+        if v.state is State.REST and not v.more_sets():
+            self._refuse("no rest after the last set: the load fades out, then done")
+        elif v.state is State.REST:
             self.app.send("skip_rest")
         else:
             self._refuse("not resting")
