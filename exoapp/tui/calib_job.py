@@ -70,6 +70,10 @@ def _child(kind, device, backend, options, seed, conn) -> None:
         pass
 
 
+def _stopped(kind: str) -> dict:
+    return {"kind": kind, "error": "stopped by the operator (valves vented)"}
+
+
 class CalibrationJob:
     """One calibration routine in a spawned child; poll :meth:`result`."""
 
@@ -84,6 +88,7 @@ class CalibrationJob:
                                  args=(kind, device, backend, dict(options or {}), seed,
                                        child))
         self._result: dict | None = None
+        self._cancelled = False
 
     def start(self) -> "CalibrationJob":
         self._proc.start()
@@ -99,8 +104,8 @@ class CalibrationJob:
             try:
                 self._result = self._parent.recv()
             except EOFError:
-                self._result = {"kind": self.kind, "error": "calibration process ended "
-                                "without a result"}
+                self._result = _stopped(self.kind) if self._cancelled else {
+                    "kind": self.kind, "error": "calibration process ended without a result"}
         if self._result is None and not self._proc.is_alive() and self._proc.exitcode \
                 is not None and not self._parent.poll(0):
             self._result = {"kind": self.kind, "error": f"calibration process exited "
@@ -110,11 +115,13 @@ class CalibrationJob:
     def cancel(self) -> None:
         """E-stop / abort: SIGTERM (the loop vents on its way out). Never waits: call
         :meth:`reap` from a worker to make sure the process is gone."""
+        # the result first: a poll between the SIGTERM and it read the child's end as
+        # "calibration process ended without a result" (an e-stop not said as one)
+        self._cancelled = True
+        if self._result is None:
+            self._result = _stopped(self.kind)
         if self._proc.is_alive():
             self._proc.terminate()
-        if self._result is None:
-            self._result = {"kind": self.kind, "error": "stopped by the operator "
-                            "(valves vented)"}
 
     def reap(self, timeout: float = 2.0) -> None:
         """Wait for the process to end (kill it after ``timeout``); blocking."""

@@ -169,6 +169,27 @@ def test_calibration_job_runs_and_is_stopped_by_cancel():
     assert not slow.alive
 
 
+def test_a_poll_racing_a_cancel_reads_the_stop_not_a_lost_result():
+    """The screen's poll read the child's end, between cancel()'s SIGTERM and its result,
+    as 'calibration process ended without a result' (one e-stop in three)."""
+    from exoapp.tui.calib_job import CalibrationJob
+
+    class Ended:                        # the pipe of a child that died without a word
+        def poll(self, timeout=0.0):
+            return True
+
+        def recv(self):
+            raise EOFError
+
+    job = CalibrationJob("valve")       # never started: nothing runs
+    job._parent = Ended()
+    job._cancelled = True               # cancel() had begun (its flag comes first)
+    assert job.result()["error"] == "stopped by the operator (valves vented)"
+    job = CalibrationJob("valve")
+    job._parent = Ended()               # not cancelled: a child that really died
+    assert "ended without a result" in job.result()["error"]
+
+
 def test_estop_during_the_in_session_stiction_test_ends_it(tmp_path):
     """Before the session loop (and its hook) runs, the stiction test itself reads the
     e-stop flag: the session ends in a fault with cause 'external', on record, vented."""
