@@ -116,6 +116,12 @@ OPERATOR_TRIGGERS = ("calibrate", "start", "skip_rest", "pause", "resume", "abor
 #: fault checks; the engine fires ``calibrated``/``calibration_failed`` (its stiction
 #: routine), ``rep_done`` (knee back at the start of the range) and ``fault`` itself
 AUTO_TRIGGERS = ("dither_done", "emg_ok", "rest_over")
+#: a guard of every transition of each automatic trigger: poll() evaluates it first and
+#: skips the machine's trigger (~20 us a call, most ticks of WAIT_EMG and REST) when it is
+#: false; the guards are pure, so the outcome is the same
+_AUTO_GUARD = {"dither_done": "dither_elapsed", "emg_ok": "emg_held", "rest_over": "rest_elapsed"}
+assert all(_AUTO_GUARD[t["trigger"]] in t.get("conditions", ())
+           for t in TRANSITIONS if t["trigger"] in AUTO_TRIGGERS)
 
 
 class UnknownTrigger(KeyError):
@@ -291,6 +297,7 @@ class SessionMachine:
         # asking the machine (transitions' get_triggers scans every event each call)
         self._by_state: dict[State, frozenset[str]] = {
             st: frozenset(self._machine.get_triggers(st.name)) for st in S}
+        self._auto_guard = {trig: getattr(self._model, g) for trig, g in _AUTO_GUARD.items()}
 
     @property
     def state(self) -> State:
@@ -334,7 +341,7 @@ class SessionMachine:
             return "fault"
         here = self._by_state[self.state]
         for trig in AUTO_TRIGGERS:
-            if trig in here and self.fire(trig, reason):
+            if trig in here and self._auto_guard[trig](None) and self.fire(trig, reason):
                 return trig
         return None
 
