@@ -129,7 +129,9 @@ class FeedforwardPIController(PIController):
                  + kb * psi(self._ps, pb, t, vb.discharge_coefficient))
         if g <= 0.0:
             return math.copysign(1.0, need) if need else 0.0
-        return max(-1.0, min(1.0, need / g))
+        r = need / g                     # max(-1, min(1, r)), per tick as conditionals
+        r = r if r < 1.0 else 1.0
+        return r if r > -1.0 else -1.0
 
     def _step(self, inp: ControllerInput) -> Command:
         p = self.params

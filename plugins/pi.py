@@ -131,13 +131,18 @@ class PIState:
         advances by ``Ki e dt`` unless that would push a saturated output further."""
         p = kp * error_N
         candidate = self.integral_V + ki * error_N * dt_s
-        candidate = max(-limit_V, min(limit_V, candidate))
+        # per tick: max(-lim, min(lim, c)) as conditionals (the same result, NaN included:
+        # min(hi, c) is ``c if c < hi else hi``, max(lo, c) ``c if c > lo else lo``)
+        lo = -limit_V
+        candidate = candidate if candidate < limit_V else limit_V
+        candidate = candidate if candidate > lo else lo
         u = extra_V + p + candidate
-        if (u > limit_V and error_N > 0.0) or (u < -limit_V and error_N < 0.0):
+        if (u > limit_V and error_N > 0.0) or (u < lo and error_N < 0.0):
             candidate = self.integral_V          # conditional integration: hold
             u = extra_V + p + candidate
         self.integral_V = candidate
-        return max(-limit_V, min(limit_V, u))
+        u = u if u < limit_V else limit_V
+        return u if u > lo else lo
 
 
 class PIController(Controller):
@@ -155,7 +160,9 @@ class PIController(Controller):
         amp = p.dither_amplitude_N
         if amp > 0.0 and p.dither_fade_speed_m_s > 0.0:
             v = inp.rod_velocity_m_s
-            amp *= max(0.0, 1.0 - abs(v) / p.dither_fade_speed_m_s) if math.isfinite(v) else 1.0
+            if math.isfinite(v):         # amp *= max(0, 1 - |v| / fade), per tick inline
+                m = 1.0 - abs(v) / p.dither_fade_speed_m_s
+                amp *= m if m > 0.0 else 0.0
         if amp > 0.0:
             ref += amp * math.sin(2.0 * math.pi * p.dither_frequency_Hz * inp.t_s)
         if p.viscous_coefficient_N_s_m > 0.0 and math.isfinite(inp.rod_velocity_m_s):

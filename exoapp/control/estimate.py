@@ -40,17 +40,19 @@ class VelocityEstimator:
         self._t_filter = math.nan
 
     def update(self, t_s: float, x: float) -> float:
-        if not (math.isfinite(x) and math.isfinite(t_s)):
+        isfinite = math.isfinite           # three calls a tick: locals
+        if not (isfinite(x) and isfinite(t_s)):
             return self.value
-        if math.isnan(self._x):
+        x0 = self._x
+        if x0 != x0:                       # NaN: the first reading
             self._x = x
             self._t_change = self._t_last = self._t_filter = t_s
             return self.value
         if t_s <= self._t_last:
             return self.value
         self._t_last = t_s
-        if x != self._x:
-            raw = (x - self._x) / (t_s - self._t_change)
+        if x != x0:
+            raw = (x - x0) / (t_s - self._t_change)
             self._x, self._t_change = x, t_s
         elif t_s - self._t_change > self.hold_s:
             raw = 0.0
@@ -86,7 +88,11 @@ class PositionPredictor:
         if not math.isfinite(v):
             return x
         age = t_s - self._t_change if math.isfinite(t_s) else 0.0
-        age = min(max(age, 0.0), self.max_age_s)
+        # min(max(age, 0), max_age) per tick as conditionals (max(a, b) is ``b if b > a
+        # else a``, min(a, b) ``b if b < a else a``: the same result, NaN included)
+        age = 0.0 if 0.0 > age else age
+        m = self.max_age_s
+        age = m if m < age else age
         return x + v * (age + self.latency_s)
 
 
@@ -121,7 +127,11 @@ class KneeEstimator:
         if math.isfinite(x):
             if not math.isfinite(self.rod_filtered_m):
                 self.rod_filtered_m = x
-            dt = max(0.0, s.t_s - self._t_prev) if math.isfinite(self._t_prev) else 0.0
+            if math.isfinite(self._t_prev):      # max(0, t - t_prev), per tick inline
+                dt = s.t_s - self._t_prev
+                dt = dt if dt > 0.0 else 0.0
+            else:
+                dt = 0.0
             a = dt / (dt + self.hold_filter_s) if self.hold_filter_s > 0 else 1.0
             self.rod_filtered_m += a * (x - self.rod_filtered_m)
         self._t_prev = s.t_s

@@ -87,9 +87,14 @@ class Command:
 
     def clamped(self) -> "Command":
         """This command with both voltages clipped to the valves' 0-10 V range."""
-        a = min(VALVE_MAX_V, max(VALVE_MIN_V, self.valve_a_V))
-        b = min(VALVE_MAX_V, max(VALVE_MIN_V, self.valve_b_V))
-        if a == self.valve_a_V and b == self.valve_b_V:
+        # per tick: conditionals, not min(max()) (the same result, NaN -> 0 V included:
+        # max(lo, x) is ``x if x > lo else lo``, min(hi, x) ``x if x < hi else hi``)
+        va, vb = self.valve_a_V, self.valve_b_V
+        a = va if va > VALVE_MIN_V else VALVE_MIN_V
+        a = a if a < VALVE_MAX_V else VALVE_MAX_V
+        b = vb if vb > VALVE_MIN_V else VALVE_MIN_V
+        b = b if b < VALVE_MAX_V else VALVE_MAX_V
+        if a == va and b == vb:
             return self
         return Command(a, b, source=self.source)
 
@@ -97,8 +102,12 @@ class Command:
     def from_effort(effort_V: float, source: str = "controller") -> "Command":
         """The thesis' two-valve split of a signed effort (V) around the 5 V centre:
         positive charges A and vents B, negative the reverse (clipped to 0-10 V)."""
-        a = min(VALVE_MAX_V, max(VALVE_MIN_V, CENTRE_VOLTAGE_V + effort_V))
-        b = min(VALVE_MAX_V, max(VALVE_MIN_V, CENTRE_VOLTAGE_V - effort_V))
+        a = CENTRE_VOLTAGE_V + effort_V      # per tick: clamped as in clamped()
+        a = a if a > VALVE_MIN_V else VALVE_MIN_V
+        a = a if a < VALVE_MAX_V else VALVE_MAX_V
+        b = CENTRE_VOLTAGE_V - effort_V
+        b = b if b > VALVE_MIN_V else VALVE_MIN_V
+        b = b if b < VALVE_MAX_V else VALVE_MAX_V
         return Command(a, b, source=source)
 
 

@@ -181,7 +181,8 @@ def opening_fraction(valve: ValveParams, spool_V: float) -> float:
 def voltage_for_opening(valve: ValveParams, fraction: float) -> float:
     """Command (V) giving signed opening ``fraction`` in [-1, 1] (inverse of
     :func:`opening_fraction`; 0 -> 5 V)."""
-    f = max(-1.0, min(1.0, fraction))
+    f = fraction if fraction < 1.0 else 1.0      # max(-1, min(1, f)): per tick, inline
+    f = f if f > -1.0 else -1.0
     if f == 0.0:
         return CENTRE_VOLTAGE_V
     db = valve.dead_band_V
