@@ -140,8 +140,9 @@ class SessionEngine:
         return self.machine.state
 
     def current_set(self):
-        i = min(self.ctx.set_index, len(self.p.sets) - 1)
-        return self.p.sets[i]
+        sets = self.p.sets
+        i, last = self.ctx.set_index, len(sets) - 1
+        return sets[last if last < i else i]      # min(i, last): a few calls a tick
 
     # ------------------------------------------------------------------ the tick
     def before(self, t: float, s, rod_v: float):
@@ -418,5 +419,8 @@ class SessionEngine:
         self.preds = plan.predicted_N
         self.f_des, self.f_pred = plan.muscle_desired_N, plan.muscle_predicted_N
         lim = self.p.limits.max_force_N
-        self.tau_des, self.F_des = plan.torque_Nm, min(max(plan.force_N, -lim), lim)
-        return self.F_des
+        F = plan.force_N
+        F = -lim if -lim > F else F            # min(max(F, -lim), lim), per tick inline
+        self.tau_des = plan.torque_Nm
+        self.F_des = F = lim if lim < F else F
+        return F

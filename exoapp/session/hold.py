@@ -41,4 +41,7 @@ class HoldImpedance:
         F = feedforward_N + self.stiffness_N_m * (self.x_hold_m - x_m) \
             - self.damping_N_s_m * (v_m_s if math.isfinite(v_m_s) else 0.0)
         lim = self.max_force_N
-        return min(max(F, -lim), lim) if math.isfinite(F) else feedforward_N
+        if not math.isfinite(F):
+            return feedforward_N
+        F = -lim if -lim > F else F             # min(max(F, -lim), lim), per tick inline
+        return lim if lim < F else F

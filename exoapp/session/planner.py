@@ -163,8 +163,13 @@ class ForcePlanner:
     def _angles(self, cs, knee: float) -> tuple[float, float]:
         """(the profile's argument: the knee within the set's range, the physics' knee:
         where the leg is, within the model's and the device's range)."""
+        # min(max(knee, lo), hi) twice a tick, as conditionals (max(a, b) is ``b if b > a
+        # else a``, min(a, b) ``b if b < a else a``: the same result, NaN included)
         lo, hi = cs.range_rad
-        return min(max(knee, lo), hi), min(max(knee, self._knee_lo), self._knee_hi)
+        kq = lo if lo > knee else knee
+        lo, hi_p = self._knee_lo, self._knee_hi
+        kp = lo if lo > knee else knee
+        return (hi if hi < kq else kq), (hi_p if hi_p < kp else kp)
 
     def _at_rest(self, cs, k0: float | None) -> tuple[float, float, float]:
         """(physics knee, passive torque, actuator torque) giving the set's desired muscle
