@@ -285,10 +285,14 @@ class SafetySupervisor:
         if lim.max_lateness_s is not None and lateness > lim.max_lateness_s:
             return "overrun", (f"tick started {lateness * 1e3:.3f} ms late > "
                                f"{lim.max_lateness_s * 1e3:.3f} ms")
-        for ch in _REQUIRED:
-            v = getattr(s, ch)
-            if not math.isfinite(v):
-                return "sensor_nonfinite", f"channel '{ch}' value {v!r}"
+        isfinite = math.isfinite
+        # per tick: the channels of _REQUIRED by name (the loop only to name a bad one)
+        if not (isfinite(s.t_s) and isfinite(s.pressure_a_Pa) and isfinite(s.pressure_b_Pa)
+                and isfinite(s.force_N) and isfinite(s.rod_position_m)):
+            for ch in _REQUIRED:
+                v = getattr(s, ch)
+                if not isfinite(v):
+                    return "sensor_nonfinite", f"channel '{ch}' value {v!r}"
         if math.isinf(s.knee_angle_rad):
             return "sensor_nonfinite", f"channel 'knee_angle_rad' value {s.knee_angle_rad!r}"
         knee = self._knee(s)                 # measured, or from the rod (once a tick)
@@ -327,10 +331,13 @@ class SafetySupervisor:
         lim = self.limits
         if lim.pressure_range_Pa is not None:
             lo, hi = lim.pressure_range_Pa
-            for ch in ("pressure_a_Pa", "pressure_b_Pa"):
-                v = getattr(s, ch)
-                if not lo <= v <= hi:
-                    return "sensor_range", f"channel '{ch}' value {v!r} outside [{lo}, {hi}]"
+            # per tick: both channels by name first (the loop only to name a bad one)
+            if not (lo <= s.pressure_a_Pa <= hi and lo <= s.pressure_b_Pa <= hi):
+                for ch in ("pressure_a_Pa", "pressure_b_Pa"):
+                    v = getattr(s, ch)
+                    if not lo <= v <= hi:
+                        return "sensor_range", (f"channel '{ch}' value {v!r} outside "
+                                                f"[{lo}, {hi}]")
         if lim.force_range_N is not None:
             lo, hi = lim.force_range_N
             if not lo <= s.force_N <= hi:
@@ -344,7 +351,8 @@ class SafetySupervisor:
         if lim.max_force_N is not None and abs(s.force_N) > lim.max_force_N:
             return "force_limit", (f"channel 'force_N' value {s.force_N:.1f} beyond "
                                    f"+-{lim.max_force_N}")
-        if lim.max_pressure_Pa is not None:
+        if lim.max_pressure_Pa is not None and (s.pressure_a_Pa > lim.max_pressure_Pa
+                                                or s.pressure_b_Pa > lim.max_pressure_Pa):
             for ch in ("pressure_a_Pa", "pressure_b_Pa"):
                 v = getattr(s, ch)
                 if v > lim.max_pressure_Pa:

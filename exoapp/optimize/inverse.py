@@ -160,9 +160,17 @@ class InverseSolver:
             return -passive_act - float(res.muscle_torque_Nm[self.act]), res.forces_N.tolist()
         theta = q[self.act]
         h, fmax = self._h, self._fmax
-        f_d = min(max(f_d, 0.0), fmax[j])
+        # min(max(f_d, 0), fmax_j) as conditionals (max(a, b) is ``b if b > a else a``,
+        # min(a, b) ``b if b < a else a``: the same result, NaN included); per tick
+        f_d = 0.0 if 0.0 > f_d else f_d
+        fm_j = fmax[j]
+        f_d = fm_j if fm_j < f_d else f_d
         arms = [(i, fn(theta)) for i, fn in self._row_entries]
-        a_j = next((a for i, a in arms if i == j), 0.0)
+        a_j = 0.0
+        for i, a in arms:           # the target's arm (the first entry of row j)
+            if i == j:
+                a_j = a
+                break
         forces = [0.0] * n
         if a_j == 0.0:
             return -passive_act, forces
