@@ -47,7 +47,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from exoapp.control.controller import Controller, ControllerInput
+from exoapp.control.controller import Controller, make_input
 from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.record import TickLog
 from exoapp.control.reference import Reference, make_reference
@@ -311,7 +311,7 @@ class ControlLoop:
             except (Exception, SystemExit) as e:
                 err = e
         elif err is None:
-            inp = ControllerInput(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
+            inp = make_input(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
                                   s.rod_position_m, self.rod_velocity_m_s, rate)
             try:
                 cmd = self.controller.step(inp)

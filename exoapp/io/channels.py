@@ -108,7 +108,34 @@ class Command:
         b = CENTRE_VOLTAGE_V - effort_V
         b = b if b > VALVE_MIN_V else VALVE_MIN_V
         b = b if b < VALVE_MAX_V else VALVE_MAX_V
-        return Command(a, b, source=source)
+        return _make_command(a, b, source)
 
+
+def _command_factory():
+    """A fast ``Command(a, b, source)`` for :meth:`Command.from_effort` (once a tick): the
+    slots filled through their descriptors (the frozen dataclass's ``__init__`` goes
+    through ``object.__setattr__`` per field, ~2x slower). Used only while ``Command`` is
+    the plain slotted dataclass this relies on (checked here, and against the constructor
+    in tests); else the constructor."""
+    try:
+        ok = (tuple(Command.__slots__) == ("valve_a_V", "valve_b_V", "source")
+              and not hasattr(Command, "__post_init__"))
+        s_a, s_b, s_src = (getattr(Command, n).__set__ for n in Command.__slots__)
+    except (AttributeError, TypeError, ValueError):
+        ok = False
+    if not ok:
+        return lambda a, b, source: Command(a, b, source=source)
+    new = object.__new__
+
+    def make(a: float, b: float, source: str) -> Command:
+        c = new(Command)
+        s_a(c, a)
+        s_b(c, b)
+        s_src(c, source)
+        return c
+    return make
+
+
+_make_command = _command_factory()
 
 SAFE_COMMAND = Command(VENT_VOLTAGE_V, VENT_VOLTAGE_V, source="safe")

@@ -219,3 +219,14 @@ def test_feedforward_velocity_lead_follows_an_accelerating_rod():
     assert ul.valve_a_V == pytest.approx(ua.valve_a_V, abs=1e-4)
     with pytest.raises(ConfigError, match="velocity_lead_s"):
         load_controller("feedforward_pi", velocity_lead_s=-0.01)
+
+
+def test_fast_input_and_command_factories_equal_constructors():
+    from exoapp.control.controller import ControllerInput, make_input
+    from exoapp.io.channels import Command, _make_command
+    args = (0.5, 0.002, 120.0, 118.5, 3e5, 2e5, 0.03, -0.01, 40.0)
+    assert make_input is not ControllerInput      # the fast path is in use
+    assert make_input(*args) == ControllerInput(*args)
+    c = _make_command(6.5, 3.5, "pi")
+    assert c == Command(6.5, 3.5, source="pi") and c.source == "pi"
+    assert Command.from_effort(1.5, source="pi") == Command(6.5, 3.5, source="pi")
