@@ -158,6 +158,8 @@ class Fault:
         return f"{self.cause}: {self.message}" + (f" ({'; '.join(where)})" if where else "")
 
 
+#: channels that must be finite (SafetySupervisor._check tests them by name too, per tick:
+#: keep both in step)
 _REQUIRED = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m")
 
 

@@ -57,6 +57,10 @@ def _override(**kw):
 @pytest.mark.parametrize("cause, action, limits", [
     ("sensor_nonfinite", _override(force_N=math.nan), None),
     ("sensor_nonfinite", _override(pressure_b_Pa=math.inf), None),
+    # every channel the supervisor requires finite (it tests them by name per tick)
+    ("sensor_nonfinite", _override(pressure_a_Pa=math.nan), None),
+    ("sensor_nonfinite", _override(rod_position_m=-math.inf), None),
+    ("sensor_nonfinite", _override(t_s=math.nan), None),
     ("sensor_range", _override(pressure_a_Pa=2.0e6), None),
     ("sensor_range", _override(force_N=-5000.0), None),
     ("force_limit", _override(force_N=500.0), None),
