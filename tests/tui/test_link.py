@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -316,3 +317,28 @@ def test_an_abort_during_the_stiction_test_stops_it_at_once(tmp_path):
     assert [(e["source"], e["dest"]) for e in ev] == [("idle", "calibrate_stiction"),
                                                         ("calibrate_stiction", "aborted")]
     assert ev[-1]["reason"] == "operator (during the stiction test)"
+
+
+def test_a_signal_while_faulted_is_on_record_too(tmp_path):
+    """E-stop, then the terminal closes (SIGHUP to the session child) in FAULT: the session
+    ended 'interrupted' with only the e-stop on record, no word of the signal."""
+    from exoapp.tui.link import ConsoleSession, ConsoleSpec
+
+    s = ConsoleSession(ConsoleSpec("quick_demo", out_dir=str(tmp_path), realtime=False))
+    s.start()
+    try:
+        _wait_running(s)
+        s.estop()
+        d = next(tmp_path.glob("*/"))
+        t0 = time.monotonic()
+        while not any(e.get("dest") == "fault" for e in _events(d)) \
+                and time.monotonic() - t0 < 30:
+            time.sleep(0.05)
+        os.kill(s._proc.pid, signal.SIGHUP)
+        res = s.result(timeout=30)
+    finally:
+        s.close()
+    assert res is not None and res["outcome"] == "interrupted", res
+    causes = [f["cause"] for f in json.loads((d / "manifest.json").read_text())["faults"]]
+    assert causes[0] == "external" and "signal" in causes, causes
+    assert any(e.get("kind") == "fault" and e.get("cause") == "signal" for e in _events(d))
