@@ -165,12 +165,14 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         sim_t = run.duration_s
         if recorder is not None and banks:   # the ticks the rate limit lowered
             recorder.update_manifest(inverse=manifest_record(p, banks, engine.planner))
+        # the signal's own words (in FAULT the supervisor keeps the first fault, not it)
+        sig_why = f"signal: {signal.Signals(run.signum).name}: loop stopped, valves vented" \
+            if run.stopped_by == "signal" and run.signum else None
         if run.stopped_by == "signal":
             outcome = "interrupted"
-            if recorder is not None and supervisor.fault is not None:
+            if recorder is not None and sig_why:
                 # on record with the events too (they ended at the last transition)
-                recorder.event("fault", engine.ctx.now_s, cause="signal",
-                               reason=str(supervisor.fault))
+                recorder.event("fault", engine.ctx.now_s, cause="signal", reason=sig_why)
         elif run.stopped_by == "session":
             outcome = engine.outcome
         elif run.stopped_by == "duration":
@@ -180,10 +182,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
         faults = tuple(engine.faults)
         if supervisor.fault is not None and not faults:
             faults = ({"cause": supervisor.fault.cause, "reason": str(supervisor.fault)},)
-        elif run.stopped_by == "signal" and supervisor.fault is not None:
+        elif sig_why and not any(f.get("cause") == "signal" for f in faults):
             # a signal in FAULT (after an e-stop): the signal is on record too
-            faults += ({"cause": "signal", "reason": str(supervisor.fault),
-                        "t_s": engine.ctx.now_s},)
+            faults += ({"cause": "signal", "reason": sig_why, "t_s": engine.ctx.now_s},)
         return result(outcome, faults, sim_t)
     except (KeyboardInterrupt, LoopTerminated) as e:   # outside a loop: vented (each
         outcome = "interrupted"                          # loop's exit, close())

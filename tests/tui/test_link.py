@@ -339,6 +339,8 @@ def test_a_signal_while_faulted_is_on_record_too(tmp_path):
     finally:
         s.close()
     assert res is not None and res["outcome"] == "interrupted", res
-    causes = [f["cause"] for f in json.loads((d / "manifest.json").read_text())["faults"]]
-    assert causes[0] == "external" and "signal" in causes, causes
+    faults = json.loads((d / "manifest.json").read_text())["faults"]
+    assert faults[0]["cause"] == "external", faults
+    (sig,) = [f for f in faults if f["cause"] == "signal"]
+    assert sig["reason"] == "signal: SIGHUP: loop stopped, valves vented", sig
     assert any(e.get("kind") == "fault" and e.get("cause") == "signal" for e in _events(d))
