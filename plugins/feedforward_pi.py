@@ -33,7 +33,8 @@ from exoapp.control.controller import ControllerInput
 from exoapp.control.plant import resolve_device
 from exoapp.errors import ConfigError
 from exoapp.io.channels import Command
-from exoapp.model.pneumatics import R_AIR_J_kgK, chamber_volumes, psi
+from exoapp.model.pneumatics import (_CHOKED_K, _EXP_B, _INV_GAMMA, _UNCHOKED_K, CRITICAL_RATIO,
+                                     R_AIR_J_kgK)
 from exoapp.model.valve import CENTRE_VOLTAGE_V, voltage_for_opening
 from plugins.pi import PIController, PIParams, PIState
 
@@ -80,6 +81,18 @@ class FeedforwardPIParams(PIParams):
                                   value=v)
 
 
+def _flux(pu: float, pd: float, srt: float, cf: float) -> float:
+    """:func:`~exoapp.model.pneumatics.psi` with ``sqrt(R T)`` given (``srt``): the same
+    arithmetic, for the per-tick feedforward."""
+    if pd >= pu or pu <= 0.0:
+        return 0.0
+    r = pd / pu
+    scale = cf * pu / srt
+    if r <= CRITICAL_RATIO:
+        return scale * _CHOKED_K
+    return scale * _UNCHOKED_K * r ** _INV_GAMMA * math.sqrt(1.0 - r ** _EXP_B)
+
+
 class FeedforwardPIController(PIController):
     """Model-inverting feedforward + PI; see the module doc."""
 
@@ -97,6 +110,13 @@ class FeedforwardPIController(PIController):
         self._temp = cyl.temperature_K
         self._ps, self._patm = dev.supply.pressure_Pa, dev.supply.atmosphere_Pa
         self._va, self._vb = dev.valve_a, dev.valve_b
+        # per tick (opening_for_rate): the constant factors and psi's sqrt(R T), once
+        va, vb = self._va, self._vb
+        self._ka0 = self._nrt * self._aa * va.max_area_m2
+        self._kb0 = self._nrt * self._ab * vb.max_area_m2
+        self._cda, self._cdb = va.discharge_coefficient, vb.discharge_coefficient
+        self._srt = math.sqrt(R_AIR_J_kgK * self._temp)
+        self._vol = (cyl.stroke_m, cyl.dead_volume_a_m3, cyl.dead_volume_b_m3)
         lead = self.params.spool_lead_s
         self._lead = max(dev.valve_a.time_constant_s, dev.valve_b.time_constant_s) \
             if lead is None else lead
@@ -113,20 +133,20 @@ class FeedforwardPIController(PIController):
     def opening_for_rate(self, force_rate_N_s: float, pa: float, pb: float, x: float,
                          xdot: float) -> float:
         """Signed valve opening in [-1, 1] giving ``force_rate_N_s`` (module doc)."""
-        cyl = self.device.cylinder
-        vol_a, vol_b = chamber_volumes(cyl, x)
+        # per tick: chamber_volumes and psi inlined (_flux), constants from __init__
+        stroke, dva, dvb = self._vol
+        xc = 0.0 if x < 0.0 else stroke if x > stroke else x
         aa, ab, n = self._aa, self._ab, self._n
+        vol_a, vol_b = dva + aa * xc, dvb + ab * (stroke - xc)
         d = -n * pa * aa * aa * xdot / vol_a - n * pb * ab * ab * xdot / vol_b
         need = force_rate_N_s - d
-        va, vb, t = self._va, self._vb, self._temp
-        ka = self._nrt * aa * va.max_area_m2 / vol_a
-        kb = self._nrt * ab * vb.max_area_m2 / vol_b
+        ka = self._ka0 / vol_a
+        kb = self._kb0 / vol_b
+        flux, srt, ps, patm = _flux, self._srt, self._ps, self._patm
         if need >= 0.0:
-            g = (ka * psi(self._ps, pa, t, va.discharge_coefficient)
-                 + kb * psi(pb, self._patm, t, vb.discharge_coefficient))
+            g = ka * flux(ps, pa, srt, self._cda) + kb * flux(pb, patm, srt, self._cdb)
         else:
-            g = (ka * psi(pa, self._patm, t, va.discharge_coefficient)
-                 + kb * psi(self._ps, pb, t, vb.discharge_coefficient))
+            g = ka * flux(pa, patm, srt, self._cda) + kb * flux(ps, pb, srt, self._cdb)
         if g <= 0.0:
             return math.copysign(1.0, need) if need else 0.0
         r = need / g                     # max(-1, min(1, r)), per tick as conditionals
