@@ -246,6 +246,23 @@ class LegModel:
         """:meth:`passive_torque` as a plain tuple (no array: the per-tick path)."""
         return self._passive(q, qd, pelvis_acc)
 
+    def knee_passive(self, q: Vec, wk: float) -> float:
+        """``passive_tuple(q, (0, wk, 0))[1]``: the same arithmetic (zero terms kept, for
+        identical signed zeros) in one call, for the planner's per-tick use."""
+        sin, cos = math.sin, math.cos
+        qk, qa = float(q[1]), float(q[2])
+        p2 = self.pelvis_angle_rad + float(q[0]) + qk
+        p3 = p2 + qa + self._delta
+        g = self.g_mps2 + 0.0
+        st = (self._G2 * (g * sin(p2) + 0.0 * cos(p2))
+              + self._G3 * (g * sin(p3) + 0.0 * cos(p3)))
+        w2 = 0.0 + wk
+        w3 = w2 + 0.0
+        e23 = self._K23 * sin(qa + self._delta)
+        c2 = self._K12 * sin(qk) * 0.0 - e23 * (w3 * w3)
+        c3 = self._K13 * sin(qk + qa + self._delta) * 0.0 + e23 * (w2 * w2)
+        return st + (c2 + c3)
+
     def passive_torque(self, q: Vec, qd: Vec, pelvis_acc: Vec = (0.0, 0.0)) -> np.ndarray:
         """p = gravity + velocity + pelvis terms (N m, joint-torque convention).
 

@@ -123,7 +123,7 @@ class ForcePlanner:
         ahead = knee + v * lead_s
         kq, kp = self._angles(cs, ahead)
         q = (self.hip, kp, self.ankle)
-        p_act = self.leg.passive_tuple(q, (0.0, v, 0.0))[1] + self._damping * v
+        p_act = self.leg.knee_passive(q, v) + self._damping * v
         f_a = self.profile_force(cs, kq, v, time_s, repetition, direction)
         f_d = f_a if ahead == knee else self.profile_force(
             cs, self._angles(cs, knee)[0], v, time_s, repetition, direction)

@@ -306,3 +306,12 @@ def test_forward_dynamics_is_fast(leg):
         leg.forward_dynamics(q, qd, tau)
     per_call = (time.perf_counter() - t0) / n
     assert per_call < 2e-4  # 1 kHz loop budget is 1e-3 s for everything
+
+
+def test_knee_passive_is_passive_tuple_knee_term(leg):
+    for q in [(0.1, -1.2, 0.3), (0.0, 0.0, 0.0), (0.2, -0.4, -0.1)]:
+        for wk in (0.0, -0.0, 0.7, -2.5, math.nan):
+            want = leg.passive_tuple(q, (0.0, wk, 0.0))[1]
+            got = leg.knee_passive(q, wk)
+            assert got == want or (math.isnan(got) and math.isnan(want))
+            assert math.copysign(1.0, got) == math.copysign(1.0, want)
