@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from exoapp.sim.kernel import I_Q, I_W
-from exoapp.sim.single_joint import so_single_joint
+from exoapp.optimize.static_opt import single_joint_multiplier
 from exoapp.sim.state import PlantState
 
 __all__ = ["PlantTruth"]
@@ -130,9 +130,19 @@ class PlantTruth:
         knee, w = self._knee_state()
         # + the impedance torque (impedance_torque_Nm, here without a kernel sync)
         tau = m.tau_muscle[1] + (m.k_imp[1] * (knee - m.q_ref[1]) + m.b_imp[1] * w)
-        f = so_single_joint([fn(knee) for fn in ns._k_fns], ns._k_h, ns._k_fmax, tau)
-        for i, v in zip(ns._k_idx, f):
-            forces[i] = v
+        h, fmax = ns._k_h, ns._k_fmax
+        arms = [fn(knee) for fn in ns._k_fns]
+        # so_single_joint's optimum inlined (per tick, for the record): the same arithmetic
+        lam = single_joint_multiplier(arms, h, fmax, tau)
+        j = 0
+        for i in ns._k_idx:
+            a = arms[j]
+            if lam != 0.0 and a * lam > 0.0:
+                u = a * h[j] * lam
+                forces[i] = u if u < fmax[j] else fmax[j]
+            else:
+                forces[i] = 0.0
+            j += 1
         return tuple(forces)
 
     def activation(self, name: str) -> float:
