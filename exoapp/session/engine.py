@@ -172,7 +172,7 @@ class SessionEngine:
         st = self.machine.state
         if st is State.TRACK:
             self._track_progress(t)
-        st = self.machine.state
+            st = self.machine.state
         self._apply_state_end(st)
         ref = self._reference(st, t)
         if not self.machine.actuator_allowed() or not math.isfinite(ref):

@@ -333,13 +333,14 @@ class SessionMachine:
         a fault cause (or calibration became invalid where force depends on it), else the
         first automatic trigger that executes. Returns the trigger fired, or None."""
         c = self.context
-        if c.fault_cause is not None and self.state is not S.FAULT:
+        st = self._model.state             # self.state, read once (per tick)
+        if c.fault_cause is not None and st is not S.FAULT:
             return "fault" if self.fire("fault", reason or c.fault_cause) else None
-        if self.state in _NEEDS_CALIBRATION and not c.calibration_valid():
+        if st in _NEEDS_CALIBRATION and not c.calibration_valid():
             self.fire("fault", reason or "calibration no longer valid",
                       cause="calibration_invalid")
             return "fault"
-        here = self._by_state[self.state]
+        here = self._by_state[st]
         for trig in AUTO_TRIGGERS:
             if trig in here and self._auto_guard[trig](None) and self.fire(trig, reason):
                 return trig
