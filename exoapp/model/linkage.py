@@ -81,13 +81,17 @@ class KneeLinkage:
                 "l3_m", self.l3_m,
                 f"cannot be assembled: the retracted cylinder must be shorter than the "
                 f"largest pin distance l1 + l2 = {self.l1_m + self.l2_m!r} m")
+        # the geometry's constant products, once (several calls a tick; the same values)
+        l1, l2 = self.l1_m, self.l2_m
+        object.__setattr__(self, "_ss", l1 * l1 + l2 * l2)
+        object.__setattr__(self, "_tc", 2.0 * l1 * l2)
+        object.__setattr__(self, "_nb", -l1 * l2)
 
     # ------------------------------------------------------------------ geometry
     def pin_distance(self, knee_rad: float) -> float:
         """Pin-to-pin distance D = l3 + X (m) at knee angle ``knee_rad``."""
-        l1, l2 = self.l1_m, self.l2_m
-        # cos(thetaC) = cos(pi + knee) = -cos(knee)
-        return math.sqrt(l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * math.cos(knee_rad))
+        # l1^2 + l2^2 + 2 l1 l2 cos(knee): cos(thetaC) = cos(pi + knee) = -cos(knee)
+        return math.sqrt(self._ss + self._tc * math.cos(knee_rad))
 
     def rod_length(self, knee_rad: float) -> float:
         """Rod extension X (m) from fully retracted at knee angle ``knee_rad`` (Eq. 18).
@@ -105,11 +109,11 @@ class KneeLinkage:
         unless ``clamp`` is true, which returns the nearest end (0 or -pi) instead (for noisy
         measurements near full extension).
         """
-        l1, l2 = self.l1_m, self.l2_m
         d = self.l3_m + rod_length_m
-        c = (l1 * l1 + l2 * l2 - d * d) / (2.0 * l1 * l2)  # cos(thetaC)
+        c = (self._ss - d * d) / self._tc                  # cos(thetaC)
         if c > 1.0 or c < -1.0:
             if not clamp and abs(c) > 1.0 + 1e-12:
+                l1, l2 = self.l1_m, self.l2_m
                 raise InputError(
                     f"rod length {rod_length_m!r} m is outside the linkage's reach "
                     f"(pin distance {d!r} m not in [{abs(l1 - l2)!r}, {l1 + l2!r}] m)")
@@ -121,7 +125,9 @@ class KneeLinkage:
 
         Derived from Eq. 18 directly (erratum 4): ``B = -l1 l2 sin(knee) / D``.
         """
-        return -self.l1_m * self.l2_m * math.sin(knee_rad) / self.pin_distance(knee_rad)
+        # -l1 l2 sin(knee) / pin_distance(knee), inlined (per tick)
+        return self._nb * math.sin(knee_rad) / math.sqrt(self._ss
+                                                          + self._tc * math.cos(knee_rad))
 
     def moment_arm_law_of_cosines(self, knee_rad: float) -> float:
         """The thesis' Eq. 19 form ``l2 sin(acos((l2^2 + D^2 - l1^2) / (2 l2 D)))`` (m).
