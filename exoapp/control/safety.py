@@ -273,12 +273,15 @@ class SafetySupervisor:
         lim = self.limits
         if err is not None:
             return "plugin_error", f"controller raised {type(err).__name__}: {err}"
-        if cmd is None or not isinstance(cmd, Command):
-            return "plugin_output", f"controller returned {type(cmd).__name__}"
-        if not _is_plain(cmd):
+        isfinite = math.isfinite
+        # per tick: _is_plain(cmd) and cmd.is_finite() inline (the messages only off it)
+        if not (type(cmd) is Command and type(cmd.valve_a_V) is float
+                and type(cmd.valve_b_V) is float):
+            if cmd is None or not isinstance(cmd, Command):
+                return "plugin_output", f"controller returned {type(cmd).__name__}"
             return "plugin_output", (f"command voltages are not numbers: valve_a_V="
                                      f"{cmd.valve_a_V!r}, valve_b_V={cmd.valve_b_V!r}")
-        if not cmd.is_finite():
+        if not (isfinite(cmd.valve_a_V) and isfinite(cmd.valve_b_V)):
             return "plugin_output", (f"non-finite command valve_a_V={cmd.valve_a_V!r}, "
                                      f"valve_b_V={cmd.valve_b_V!r}")
         if lim.plugin_budget_s is not None and elapsed > lim.plugin_budget_s:
@@ -287,7 +290,6 @@ class SafetySupervisor:
         if lim.max_lateness_s is not None and lateness > lim.max_lateness_s:
             return "overrun", (f"tick started {lateness * 1e3:.3f} ms late > "
                                f"{lim.max_lateness_s * 1e3:.3f} ms")
-        isfinite = math.isfinite
         # per tick: the channels of _REQUIRED by name (the loop only to name a bad one)
         if not (isfinite(s.t_s) and isfinite(s.pressure_a_Pa) and isfinite(s.pressure_b_Pa)
                 and isfinite(s.force_N) and isfinite(s.rod_position_m)):
