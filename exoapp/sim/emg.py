@@ -238,7 +238,8 @@ class EnvelopeProcessor:
         if not math.isfinite(x):
             self.bad_samples += 1
             x = 0.0
-        self._to_lists()
+        if not self._scalar:            # per sample: _to_lists() only when it has work
+            self._to_lists()
         for (b0, b1, b2, _, a1, a2), z in zip(self._bp, self._zbp):
             y = b0 * x + z[0]
             z[0] = b1 * x - a1 * y + z[1]
@@ -265,7 +266,11 @@ class EnvelopeProcessor:
 
     def update_mvc(self, x: float) -> float:
         """Envelope after one sample as a fraction of MVC."""
-        return self.update(x) / self._mvc()
+        y = self.update(x)
+        m = self.mvc_V                  # self._mvc() inline (per tick)
+        if not m:
+            raise ConfigError("EMG envelope: MVC level not set (calibrate() first)")
+        return y / m
 
     def calibrate(self, raw_mvc, settle_s: float = 0.5) -> float:
         """Set ``mvc_V`` to the mean envelope of a raw MVC recording (after ``settle_s``
