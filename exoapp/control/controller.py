@@ -23,6 +23,7 @@ from importlib import metadata
 from typing import Any, ClassVar
 
 from exoapp.errors import ConfigError, ExoError
+from exoapp.fastinit import fast_constructor
 from exoapp.io.channels import Command
 
 __all__ = ["ControllerInput", "ControllerError", "Controller", "ENTRY_POINT_GROUP",
@@ -59,42 +60,8 @@ class ControllerInput:
     force_ref_rate_N_s: float = math.nan
 
 
-def _input_factory():
-    """A fast ``ControllerInput(...)`` (all nine fields, positionally) for the loop's tick:
-    the slots filled through their descriptors (the frozen dataclass's ``__init__`` goes
-    through ``object.__setattr__`` per field, ~2x slower). Used only while
-    ``ControllerInput`` is the plain slotted dataclass this relies on (checked here, and
-    against the constructor in tests); else the constructor."""
-    names = tuple(f.name for f in dataclasses.fields(ControllerInput))
-    try:
-        ok = (len(names) == 9 and tuple(ControllerInput.__slots__) == names
-              and not hasattr(ControllerInput, "__post_init__"))
-        sets = [getattr(ControllerInput, n).__set__ for n in names]
-    except (AttributeError, TypeError):
-        ok = False
-    if not ok:
-        return ControllerInput
-    new = object.__new__
-    s_t, s_dt, s_ref, s_f, s_pa, s_pb, s_x, s_v, s_rate = sets
-
-    def make(t_s, dt_s, force_ref_N, force_N, pressure_a_Pa, pressure_b_Pa, rod_position_m,
-             rod_velocity_m_s, force_ref_rate_N_s):
-        inp = new(ControllerInput)
-        s_t(inp, t_s)
-        s_dt(inp, dt_s)
-        s_ref(inp, force_ref_N)
-        s_f(inp, force_N)
-        s_pa(inp, pressure_a_Pa)
-        s_pb(inp, pressure_b_Pa)
-        s_x(inp, rod_position_m)
-        s_v(inp, rod_velocity_m_s)
-        s_rate(inp, force_ref_rate_N_s)
-        return inp
-    return make
-
-
 #: ``ControllerInput(...)`` with all nine fields given positionally, fast (the loop's)
-make_input = _input_factory()
+make_input = fast_constructor(ControllerInput)
 
 
 class Controller:

@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from exoapp.fastinit import fast_constructor
+
 #: both valves fully to exhaust: both chambers vented, zero actuator force
 VENT_VOLTAGE_V = 0.0
 #: closed centre of the valves (air trapped, force held)
@@ -111,31 +113,7 @@ class Command:
         return _make_command(a, b, source)
 
 
-def _command_factory():
-    """A fast ``Command(a, b, source)`` for :meth:`Command.from_effort` (once a tick): the
-    slots filled through their descriptors (the frozen dataclass's ``__init__`` goes
-    through ``object.__setattr__`` per field, ~2x slower). Used only while ``Command`` is
-    the plain slotted dataclass this relies on (checked here, and against the constructor
-    in tests); else the constructor."""
-    try:
-        ok = (tuple(Command.__slots__) == ("valve_a_V", "valve_b_V", "source")
-              and not hasattr(Command, "__post_init__"))
-        s_a, s_b, s_src = (getattr(Command, n).__set__ for n in Command.__slots__)
-    except (AttributeError, TypeError, ValueError):
-        ok = False
-    if not ok:
-        return lambda a, b, source: Command(a, b, source=source)
-    new = object.__new__
-
-    def make(a: float, b: float, source: str) -> Command:
-        c = new(Command)
-        s_a(c, a)
-        s_b(c, b)
-        s_src(c, source)
-        return c
-    return make
-
-
-_make_command = _command_factory()
+#: ``Command(a, b, source)`` (positionally), fast: :meth:`Command.from_effort`, once a tick
+_make_command = fast_constructor(Command)
 
 SAFE_COMMAND = Command(VENT_VOLTAGE_V, VENT_VOLTAGE_V, source="safe")

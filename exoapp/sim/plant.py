@@ -36,6 +36,7 @@ import math
 import warnings
 
 from exoapp.errors import ConfigError, InputError
+from exoapp.fastinit import fast_constructor
 from exoapp.io.channels import Command, Sample
 from exoapp.model.device import Device, load_device
 from exoapp.model.leg import LegModel
@@ -59,38 +60,8 @@ from exoapp.sim.subject import VirtualSubject
 __all__ = ["SimPlant"]
 
 
-def _sample_factory():
-    """A fast ``Sample(...)`` for the hot path: fill the slots through their descriptors
-    (a frozen dataclass's ``__init__`` goes through ``object.__setattr__`` per field, ~2x
-    slower). Used only if ``Sample`` is the plain slotted dataclass this relies on
-    (checked here, and against the constructor in tests); else the constructor."""
-    names = ("t_s", "pressure_a_Pa", "pressure_b_Pa", "force_N", "rod_position_m",
-             "knee_angle_rad", "emg_V", "seq")
-    try:
-        ok = (tuple(Sample.__slots__) == names and not hasattr(Sample, "__post_init__"))
-        sets = [getattr(Sample, n).__set__ for n in names]
-    except (AttributeError, TypeError):
-        ok = False
-    if not ok:
-        return Sample
-    new = object.__new__
-    st, spa, spb, sf, sx, sk, se, sq = sets
-
-    def make(t, pa, pb, f, x, k, emg, seq):
-        s = new(Sample)
-        st(s, t)
-        spa(s, pa)
-        spb(s, pb)
-        sf(s, f)
-        sx(s, x)
-        sk(s, k)
-        se(s, emg)
-        sq(s, seq)
-        return s
-    return make
-
-
-_make_sample = _sample_factory()
+#: ``Sample(...)`` (every field, positionally), fast: once a tick
+_make_sample = fast_constructor(Sample)
 
 #: ticks between re-evaluations of the substep count (contact changes act at once)
 _RESUB_TICKS = 8
