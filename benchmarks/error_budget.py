@@ -110,10 +110,16 @@ def _planned_inertia(engine, oracle: float) -> None:
     mkk = plant.mech.mkk
     passive = leg.passive_tuple
 
+    knee = leg.knee_passive
+
     def with_inertia(q, qd, pelvis_acc=(0.0, 0.0)):
         p = passive(q, qd, pelvis_acc)
         return (p[0], p[1] + oracle * mkk * plant.state().qdd_rad_s2[1], p[2])
+
+    def knee_with_inertia(q, wk):       # the planner's per-tick form of the knee term
+        return knee(q, wk) + oracle * mkk * plant.state().qdd_rad_s2[1]
     leg.passive_tuple = with_inertia
+    leg.knee_passive = knee_with_inertia
 
 
 def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float = 0.0,
