@@ -132,24 +132,14 @@ class Backend:
         if self._state not in (BusState.CONFIGURED, BusState.ACTIVE):
             raise BusStateError(f"backend '{self.name}': cannot sync while "
                                 f"{self._state.value}")
-        try:                                # per tick: the hook called here (cf. _call)
-            self._sync(t_s)
-        except ExoError:
-            raise
-        except Exception as e:
-            raise self._failure("sync", e) from e
+        self._call("sync", self._sync, t_s)
 
     def read(self) -> Sample:
         """One reading of every input channel."""
         if self._state not in (BusState.CONFIGURED, BusState.ACTIVE):
             raise BusStateError(f"backend '{self.name}': cannot read while "
                                 f"{self._state.value}")
-        try:                                # per tick: the hook called here (cf. _call)
-            sample = self._read()
-        except ExoError:
-            raise
-        except Exception as e:
-            raise self._failure("read", e) from e
+        sample = self._call("read", self._read)
         if not isinstance(sample, Sample):
             raise BackendIOError(f"backend '{self.name}': read() returned "
                                  f"{type(sample).__name__}, not a Sample")
@@ -187,12 +177,7 @@ class Backend:
     # ------------------------------------------------------------------ internals
     def _write_locked(self, command: Command) -> None:
         with self._lock:
-            try:                            # per tick: the hook called here (cf. _call)
-                self._write(command)
-            except ExoError:
-                raise
-            except Exception as e:
-                raise self._failure("write", e) from e
+            self._call("write", self._write, command)
             self.last_command = command
 
     def _call(self, what: str, fn, *args):
@@ -200,17 +185,11 @@ class Backend:
             return fn(*args)
         except ExoError:
             raise
-        except Exception as e:
-            raise self._failure(what, e) from e
-
-    def _failure(self, what: str, e: Exception) -> Exception:
-        """What a hook's exception ``e`` (not an ExoError: those pass as they are) in
-        ``what`` is raised as (``from e``): a timeout as :class:`BackendTimeout`, anything
-        else (vendor errors) as :class:`BackendIOError`."""
-        if isinstance(e, TimeoutError):
-            return BackendTimeout(f"backend '{self.name}': {what} timed out: {e}")
-        return BackendIOError(f"backend '{self.name}': {what} failed: "
-                              f"{type(e).__name__}: {e}")
+        except TimeoutError as e:
+            raise BackendTimeout(f"backend '{self.name}': {what} timed out: {e}") from e
+        except Exception as e:  # vendor errors
+            raise BackendIOError(f"backend '{self.name}': {what} failed: "
+                                 f"{type(e).__name__}: {e}") from e
 
     # ------------------------------------------------------------------ hooks
     def _configure(self, config: dict[str, Any]) -> None:
