@@ -64,7 +64,12 @@ def _set(d: dict, dotted: str, value) -> None:
         d[key] = value
 
 
-_DELETE = object()
+class _Deleted:
+    def __repr__(self) -> str:   # a stable test id (pytest-xdist compares them)
+        return "<deleted>"
+
+
+_DELETE = _Deleted()
 
 # (dotted key to change, new value, text the message must contain besides file and key)
 BAD = [
