@@ -19,7 +19,7 @@ REPO = PACKAGE.parent
 
 # lower number = lower layer; ``errors`` is shared by all
 RANK = {
-    "errors": 0, "__init__": 0, "fastinit": 0,
+    "errors": 0, "__init__": 0, "fastinit": 0, "shipped": 0,
     "model": 1,
     "optimize": 2,
     "io": 3, "sim": 3, "profile": 3,    # the simulator is a backend; io.sim_backend wraps it

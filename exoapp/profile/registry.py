@@ -6,8 +6,9 @@ same name are reported as shadowed):
 1. directories given by the caller (``--profile-dir``);
 2. the directories in the environment variable ``EXOAPP_PROFILE_PATH`` (``os.pathsep``
    separated);
-3. the shipped ``profiles/`` directory at the top of the exoapp checkout (found relative to
-   the package, so it works from any working directory);
+3. the shipped ``profiles/`` directory: at the top of the exoapp checkout (found relative to
+   the package, so it works from any working directory), or a wheel's installed copy
+   (:mod:`exoapp.shipped`);
 4. installed packages exposing the entry-point group ``exoapp.profiles``: each entry point
    names a :class:`~exoapp.profile.api.Profile` subclass (or instance, or a module holding
    them), e.g. in the package's ``pyproject.toml``::
@@ -41,6 +42,7 @@ from typing import Iterable
 
 from exoapp.errors import ExoError, InputError, ProfileError
 from exoapp.profile.api import Profile
+from exoapp.shipped import shipped_dir
 
 __all__ = ["ENV_VAR", "ENTRY_POINT_GROUP", "ProfileEntry", "LoadProblem", "Discovery",
            "shipped_profile_dir", "shipped_profiles", "profile_dirs", "check_profile_dirs",
@@ -50,7 +52,7 @@ __all__ = ["ENV_VAR", "ENTRY_POINT_GROUP", "ProfileEntry", "LoadProblem", "Disco
 ENV_VAR = "EXOAPP_PROFILE_PATH"
 ENTRY_POINT_GROUP = "exoapp.profiles"
 #: what an "unknown profile" error adds: where a name is looked up
-NOT_FOUND_HINT = (f"by name, profiles are found in the exoapp checkout's profiles/ and in "
+NOT_FOUND_HINT = (f"by name, profiles are found in exoapp's shipped profiles/, in "
                   f"the directories of --profile-dir, {ENV_VAR} or a protocol's "
                   f"profile_dirs (else give the file's path)")
 _SHADOWED = "profile '{}' ignored: the name is taken by "
@@ -121,10 +123,9 @@ def default_muscle_names() -> tuple[str, ...]:
 
 
 def shipped_profile_dir() -> Path | None:
-    """The checkout's top-level ``profiles/`` directory, if this is a checkout."""
-    import exoapp
-
-    d = Path(exoapp.__file__).resolve().parent.parent / "profiles"
+    """The shipped ``profiles/`` directory (the checkout's, or a wheel's installed copy:
+    :mod:`exoapp.shipped`), if there is one."""
+    d = shipped_dir("profiles")
     return d if d.is_dir() else None
 
 

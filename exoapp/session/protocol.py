@@ -59,6 +59,7 @@ from exoapp.errors import ConfigError
 from exoapp.session import _bank
 from exoapp.session._tomlcheck import REQUIRED, Reader
 from exoapp.session.codes import Mode
+from exoapp.shipped import shipped_dir
 from exoapp.session.protocol_spec import (ControllerSpec, EmgSpec, LimitsSpec, Protocol,
                                           RecordingSpec, SetSpec, default_label,
                                           protocol_to_dict)
@@ -67,8 +68,8 @@ __all__ = ["SetSpec", "EmgSpec", "ControllerSpec", "LimitsSpec", "RecordingSpec"
            "load_protocol", "protocol_from_dict", "protocol_to_dict", "PROTOCOLS_DIR",
            "backend_option_error"]
 
-#: the shipped protocols (top of the checkout, like ``profiles/``)
-PROTOCOLS_DIR = Path(__file__).resolve().parent.parent.parent / "protocols"
+#: the shipped protocols (top of the checkout, like ``profiles/``; a wheel's installed copy)
+PROTOCOLS_DIR = shipped_dir("protocols")
 _TOP = ("name", "description", "subject", "model", "device", "calibration", "backend",
         "backend_options", "target_muscle", "constrained_joints", "range_rad",
         "knee_velocity_rad_s", "loop_rate_Hz", "inverse_method", "profile_dirs", "controller",
