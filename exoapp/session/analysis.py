@@ -33,6 +33,15 @@ the EMG in direct and in indirect mode, and the ratio direct / indirect (the the
 EMG spread 18% lower, ratio 0.82; a perfect model: force ratio 0). Also the SD of the
 binned mean curve (``force_curve_sd``), which leaves out the repetition-to-repetition
 noise. The spread is about the mean, so it is meant for constant profiles (as Fig. 33-34).
+
+Pooled sessions (a batch's "All sessions", :meth:`SetData.pool`): the per-sample numbers
+(RMS, median, mean, SD, t-tests) take every sample or repetition of every session. The
+spread is *within* sessions: each sample about its own session's mean (a pooled SD about
+one grand mean would count the subjects' different biases -- large when their true models
+differ, ``--perturb`` -- as unsteadiness). The mean-curve error and the curve's SD are each
+session's own, combined as their quadratic mean (a curve averaged over subjects would let
+opposite biases cancel). The t-tests count the repetitions of different subjects as
+independent samples (each session's own tests are in its section).
 """
 
 from __future__ import annotations
@@ -80,6 +89,28 @@ def _curve(x: np.ndarray, y: np.ndarray, edges: np.ndarray):
     return means, sds
 
 
+def _qmean(values: list[float]) -> float:
+    """The quadratic mean of per-session values (the value itself for one session)."""
+    v = [x for x in values if math.isfinite(x)]
+    if not v:
+        return math.nan
+    return v[0] if len(v) == 1 else float(np.sqrt(np.mean(np.square(v))))
+
+
+def _session_curves(d: SetData, edges: np.ndarray) -> tuple[float, float]:
+    """The RMS error (N) of the binned mean curve vs the desired one, and the SD of that
+    curve: each session's own, then their quadratic mean (module doc: pooled sessions)."""
+    errs, sds = [], []
+    for ix in d.session_slices():
+        ach_m, _ = _curve(d.angle[ix], d.achieved[ix], edges)
+        des_m, _ = _curve(d.angle[ix], d.desired[ix], edges)
+        vals = np.array([v for v in ach_m if v is not None])
+        err = np.array([a - b for a, b in zip(ach_m, des_m) if a is not None and b is not None])
+        errs.append(float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan)
+        sds.append(_sd(vals))
+    return _qmean(errs), _qmean(sds)
+
+
 def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
     """The per-set numbers of the summary (JSON-ready; None where undefined)."""
     knee_range = d.range_rad if knee_range is None else knee_range
@@ -95,9 +126,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
     ach_m, ach_sd = _curve(d.angle, d.achieved, edges)
     des_m, _ = _curve(d.angle, d.desired, edges)
     emg_m, emg_sd = _curve(d.angle, d.emg, edges)
-    curve_vals = np.array([v for v in ach_m if v is not None])
-    curve_err = np.array([a - b for a, b in zip(ach_m, des_m) if a is not None and b is not None])
-    curve_rms = float(np.sqrt(np.mean(curve_err ** 2))) if curve_err.size else math.nan
+    curve_rms, curve_sd = _session_curves(d, edges)
     return {
         "index": d.index, "label": d.label or None, "profile": d.profile, "mode": d.mode,
         "parameters": dict(d.parameters), "range_rad": [float(v) for v in d.range_rad],
@@ -107,7 +136,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
         "force_desired_mean_N": _f(mean_des),
         "force_achieved_mean_N": _f(ach.mean()) if ach.size else None,
         "force_achieved_sd_N": _f(_sd(ach)),
-        "force_curve_sd_N": _f(_sd(curve_vals)),
+        "force_curve_sd_N": _f(curve_sd),
         "rms_error_N": _f(rms),
         "rms_error_pct": _f(100 * rms / mean_des) if mean_des else None,
         "curve_rms_error_pct": _f(100 * curve_rms / mean_des) if mean_des else None,
@@ -146,8 +175,21 @@ def ttest(a: SetData, b: SetData, measure: str = "emg", equal_var: bool = True) 
 
 
 def _spread(parts: list[SetData], attr: str) -> float:
-    v = np.concatenate([getattr(p, attr) for p in parts])
-    return _sd(v[np.isfinite(v)])
+    """SD of the samples about their own session's mean (ddof: one per session), over
+    every session pooled in ``parts`` (module doc)."""
+    dev, n = [], 0
+    for p in parts:
+        x = getattr(p, attr)
+        for ix in p.session_slices():
+            v = x[ix]
+            v = v[np.isfinite(v)]
+            if v.size > 1:
+                dev.append(v - v.mean())
+                n += 1
+    if not dev:
+        return math.nan
+    r = np.concatenate(dev)
+    return float(np.sqrt(np.sum(r ** 2) / (r.size - n))) if r.size > n else math.nan
 
 
 def _ratio(a: float, b: float) -> float | None:

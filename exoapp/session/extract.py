@@ -66,6 +66,14 @@ class SetData:
     parameters: dict = field(default_factory=dict)
     #: the protocol's own label of the set ("" if it gave none; not part of :attr:`key`)
     label: str = ""
+    #: which pooled session each sample came from (0, 1, ...; None: one session's set)
+    session: np.ndarray | None = None
+
+    def session_slices(self) -> list[np.ndarray]:
+        """The sample indices of each session pooled here (one entry for one session)."""
+        if self.session is None or self.session.size == 0:
+            return [np.arange(self.angle.size)]
+        return [np.flatnonzero(self.session == k) for k in np.unique(self.session)]
 
     @property
     def key(self) -> tuple:
@@ -88,10 +96,13 @@ class SetData:
         if len({p.key for p in parts}) > 1:
             raise ValueError("pool: the parts are not the same set (index, profile, mode, "
                              "parameters, range of motion)")
-        reps, offset = [], 0
+        reps, offset, sess, n_sess = [], 0, [], 0
         for p in parts:
             reps.append(p.rep + offset)
             offset += int(p.rep.max()) + 1 if p.rep.size else 0
+            own = np.zeros(p.angle.size, dtype=int) if p.session is None else p.session
+            sess.append(own + n_sess)
+            n_sess += int(own.max()) + 1 if own.size else 1
         cat = np.concatenate
         srcs = {p.achieved_source for p in parts}
         return SetData(parts[0].index, parts[0].profile, parts[0].mode,
@@ -99,7 +110,7 @@ class SetData:
                        cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
                        cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
                        parts[0].range_rad, sum(p.unfinished_reps for p in parts),
-                       dict(parts[0].parameters), parts[0].label)
+                       dict(parts[0].parameters), parts[0].label, cat(sess))
 
 
 def _order(key: tuple):

@@ -374,3 +374,51 @@ def test_which_labels_are_the_protocols_own():
     # a manifest from before label_given: a label of the default's form is the default
     assert custom_label("set 1: table4_set1 (direct)", None) == ""
     assert custom_label("heavier plateau", None) == "heavier plateau"
+
+
+def _biased_session(directory, bias_N: float, mode: str = "direct", index: int = 1):
+    # achieved = 200 N + bias +- 8 N (alternating): its own mean is 200 + bias
+    spec = SetSpec(index, "constant_200", mode, 200.0, 8.0, [0.2, 0.3, 0.25, 0.3])
+    write_session(directory, [spec])
+    (d,) = extract_sets(read_session(directory))
+    d.achieved = d.achieved + bias_N
+    return d
+
+
+def test_pooled_subjects_opposite_biases_do_not_cancel_in_the_curve_error(tmp_path):
+    # two subjects 20 N above and below the desired force: the curve averaged over them
+    # is exact, but neither subject's is; the pooled curve error is theirs (20 N = 10 %)
+    from exoapp.session.analysis import SetData, set_stats
+    a = _biased_session(tmp_path / "a", +20.0)
+    b = _biased_session(tmp_path / "b", -20.0)
+    pooled = SetData.pool([a, b])
+    e = set_stats(pooled, bins=10)
+    assert e["curve_rms_error_pct"] == pytest.approx(10.0)
+    assert set_stats(a, bins=10)["curve_rms_error_pct"] == pytest.approx(10.0)
+    # the per-sample error sees every sample anyway
+    assert e["rms_error_N"] == pytest.approx(math.hypot(20.0, 8.0))
+    # a pooled set pooled again keeps its sessions apart
+    c = _biased_session(tmp_path / "c", +20.0)
+    assert set_stats(SetData.pool([pooled, c]), bins=10)["curve_rms_error_pct"] == \
+        pytest.approx(10.0)
+
+
+def test_pooled_spread_is_within_each_subject_not_about_the_grand_mean(tmp_path):
+    # direct: two subjects +-20 N off, each steady to +-8 N; indirect: +-30 N about the
+    # desired force in both. Within subjects the direct spread is 8 N (ratio 8/30); about
+    # one grand mean it would be hypot(20, 8) N and say direct control is the less steady
+    from exoapp.session.analysis import SetData, direct_indirect, set_stats
+    dirs = [_biased_session(tmp_path / n, bias) for n, bias in (("a", 20.0), ("b", -20.0))]
+    inds = []
+    for n in ("ai", "bi"):
+        spec = SetSpec(2, "constant_200", "indirect", 200.0, 30.0, [0.2, 0.3, 0.25, 0.3])
+        write_session(tmp_path / n, [spec])
+        inds.append(extract_sets(read_session(tmp_path / n))[0])
+    sets = [SetData.pool(dirs), SetData.pool(inds)]
+    (di,) = direct_indirect(sets, [set_stats(s) for s in sets])
+    n = dirs[0].achieved.size
+    assert di["force_sd_direct_N"] == pytest.approx(8.0 * math.sqrt(n / (n - 1)), rel=1e-6)
+    assert di["force_spread_ratio"] == pytest.approx(8.0 / 30.0, rel=1e-3)
+    # one session alone: the SD about its mean, as before
+    (one,) = direct_indirect([dirs[0], inds[0]], [set_stats(dirs[0]), set_stats(inds[0])])
+    assert one["force_sd_direct_N"] == pytest.approx(np.std(dirs[0].achieved, ddof=1))
