@@ -90,7 +90,11 @@ class Controller:
 
     @classmethod
     def parameter_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls.Params))
+        """The fields of :attr:`Params` (none if a plugin's ``Params`` is no dataclass)."""
+        P = cls.Params
+        if not (isinstance(P, type) and dataclasses.is_dataclass(P)):
+            return ()
+        return tuple(f.name for f in dataclasses.fields(P))
 
     def reset(self) -> None:
         """Forget all internal state (integrators, filters)."""

@@ -55,6 +55,9 @@ from exoapp.control.safety import Fault, SafetySupervisor, cause_code, loggable
 from exoapp.control.signals import (
     LoopTerminated,
     install_stop_signals,
+    pending_signal,
+    plugin_failure,
+    raise_for_signal,
     signal_number,
     vent_and_restore,
 )
@@ -131,6 +134,7 @@ class ControlLoop:
         self._clock = clock
         self._posted: collections.deque = collections.deque()
         self._stop = False
+        self._own_signals = False   # run() installed the stop signals (the main thread)
         self._beat = 0.0
         self._t0 = 0.0
         #: loop time already covered by earlier run() calls (time continues across runs)
@@ -155,7 +159,8 @@ class ControlLoop:
             self.supervisor.reset()
             try:
                 self.controller.reset()
-            except (Exception, SystemExit) as e:  # a plugin's failure latches a fault
+            except BaseException as e:  # a plugin's failure latches a fault
+                e = plugin_failure(e)
                 self.supervisor.trip("plugin_error", f"controller reset() raised "
                                                      f"{type(e).__name__}: {e}")
         elif op == "trip":
@@ -164,6 +169,10 @@ class ControlLoop:
             self.reference = make_reference(msg["spec"])
 
     def _poll(self) -> None:
+        if self._own_signals:
+            sig = pending_signal()
+            if sig is not None:   # a signal whose exception a plugin caught: it stops us
+                raise_for_signal(sig)
         while self._posted:
             self._handle(self._posted.popleft())
         if self.inbox is not None:
@@ -190,6 +199,7 @@ class ControlLoop:
             n_max = min(n_max, int(round(duration_s * cfg.rate_hz)))
         in_main = threading.current_thread() is threading.main_thread()
         old_handlers = self._install_signals() if in_main else None
+        self._own_signals = old_handlers is not None
         gc_was = gc.isenabled()
         watchdog = None
         stopped_by = "error"
@@ -294,13 +304,16 @@ class ControlLoop:
         self.rod_velocity_m_s = self._velocity.update(s.t_s, s.rod_position_m)
         hook = self.hook
         err = cmd = override = None
+        source = "controller"
         if hook is not None:
             try:
                 ref, rate, override = hook.before(t, s, self.rod_velocity_m_s)
             # the planner's (or a profile plugin's) failure is a safety fault too; a
-            # plugin's sys.exit() as well (only a signal's exceptions leave the loop)
-            except (Exception, SystemExit) as e:
-                err, ref, rate, override = e, math.nan, 0.0, None
+            # plugin's sys.exit() or KeyboardInterrupt as well (only a signal's exceptions
+            # leave the loop: plugin_failure)
+            except BaseException as e:
+                err, ref, rate, override = plugin_failure(e), math.nan, 0.0, None
+                source = "the session's planner or profile"
         else:
             ref, rate = self.reference.value(t), self.reference.rate(t)
         c0 = self._clock()
@@ -308,21 +321,21 @@ class ControlLoop:
             cmd = override
             try:
                 self.controller.reset()    # no integrator wind-up while overridden
-            except (Exception, SystemExit) as e:
-                err = e
+            except BaseException as e:
+                err = plugin_failure(e)
         elif err is None:
             inp = make_input(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
                                   s.rod_position_m, self.rod_velocity_m_s, rate)
             try:
                 cmd = self.controller.step(inp)
-            except (Exception, SystemExit) as e:  # a plugin's failure is a fault, not a crash
-                err = e
+            except BaseException as e:  # a plugin's failure is a fault, not a crash
+                err = plugin_failure(e)
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
         # tick 0 is the warm-up (first plant step, caches): not judged for lateness
         out = sup.filter(s, cmd, lateness_s=lateness if (timing and judge_timing) else 0.0,
                          plugin_elapsed_s=elapsed if timing else 0.0, plugin_error=err,
-                         loop_t_s=t)
+                         loop_t_s=t, error_source=source)
         b.write(out)
         if cmd is not None:
             cmd = loggable(cmd)     # a refused return value must not break the record

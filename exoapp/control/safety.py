@@ -10,7 +10,8 @@ an operator calls :meth:`reset`.
 Causes (``Fault.cause``, checked in this order):
 
 ============== ================================================================
-plugin_error   the controller raised (its exception is in the message)
+plugin_error   a plugin raised: the controller, or the session's planner or profile
+               (who, and the exception, are in the message)
 plugin_output  the controller returned no command or a non-finite one
 plugin_budget  the controller ran past ``plugin_budget_s``
 overrun        the tick started more than ``max_lateness_s`` after its deadline
@@ -41,7 +42,7 @@ from dataclasses import dataclass
 
 from exoapp.control.estimate import VelocityEstimator
 from exoapp.errors import ConfigError, SafetyFault
-from exoapp.io.channels import SAFE_COMMAND, Command, Sample
+from exoapp.io.channels import SAFE_COMMAND, VALVE_MAX_V, Command, Sample
 
 __all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code",
            "loggable"]
@@ -250,9 +251,11 @@ class SafetySupervisor:
     def filter(self, sample: Sample, command: Command | None, *, lateness_s: float = 0.0,
                plugin_elapsed_s: float = 0.0,
                plugin_error: BaseException | None = None,
-               loop_t_s: float = math.nan) -> Command:
-        """The command to write this tick: ``command`` if everything is in bounds, else the
-        safe command (and a latched fault, at the loop's time ``loop_t_s``)."""
+               loop_t_s: float = math.nan, error_source: str = "controller") -> Command:
+        """The command to write this tick: ``command`` if everything is in bounds (its
+        voltages clamped to the valves' 0..10 V), else the safe command (and a latched
+        fault, at the loop's time ``loop_t_s``). ``error_source`` names who raised
+        ``plugin_error`` in the fault's message."""
         if isinstance(command, Command) and not _is_plain(command):
             # what goes on is a plain Command of plain floats built here: a plugin's
             # subclass (its own clamped(), say) or odd number types never reach the bus
@@ -260,19 +263,26 @@ class SafetySupervisor:
                 command = _plain(command)
             except (Exception, SystemExit) as e:   # a subclass's attribute raising
                 command, plugin_error = None, plugin_error or e
-        problem = self._check(sample, command, lateness_s, plugin_elapsed_s, plugin_error)
+        if plugin_error is not None:
+            problem = ("plugin_error", f"{error_source} raised "
+                                       f"{type(plugin_error).__name__}: {plugin_error}")
+        else:
+            problem = self._check(sample, command, lateness_s, plugin_elapsed_s)
         if problem is not None:
             self.trip(problem[0], problem[1], sample.t_s, sample.seq, loop_t_s)
         if self.fault is not None:
             return SAFE_COMMAND
+        a, b = command.valve_a_V, command.valve_b_V   # type: ignore[union-attr]
+        if not (0.0 <= a <= VALVE_MAX_V and 0.0 <= b <= VALVE_MAX_V):
+            # a plugin's own step() skipped the base class's clamp: what is written (and
+            # recorded) is what the valves can take
+            return command.clamped()  # type: ignore[union-attr]
         return command  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ checks
-    def _check(self, s: Sample, cmd: Command | None, lateness: float, elapsed: float,
-               err: BaseException | None) -> tuple[str, str] | None:
+    def _check(self, s: Sample, cmd: Command | None, lateness: float,
+               elapsed: float) -> tuple[str, str] | None:
         lim = self.limits
-        if err is not None:
-            return "plugin_error", f"controller raised {type(err).__name__}: {err}"
         isfinite = math.isfinite
         # per tick: _is_plain(cmd) and cmd.is_finite() inline (the messages only off it)
         if not (type(cmd) is Command and type(cmd.valve_a_V) is float

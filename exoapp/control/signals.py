@@ -16,7 +16,11 @@ import contextlib
 import signal
 
 __all__ = ["LoopTerminated", "install_stop_signals", "hold_signals", "restore_signals",
-           "vent_and_restore", "signal_number", "raise_for_signal", "actuating"]
+           "vent_and_restore", "signal_number", "raise_for_signal", "actuating",
+           "pending_signal", "plugin_failure"]
+
+#: the signal the handlers last installed have raised for (empty: none yet)
+_raised: list[int] = []
 
 
 class LoopTerminated(BaseException):
@@ -29,7 +33,8 @@ def install_stop_signals() -> dict | None:
     :class:`LoopTerminated`, later ones nothing (module doc) (in the main thread;
     elsewhere nothing changes and None is returned); returns the previous handlers for
     :func:`restore_signals`."""
-    raised = []
+    global _raised
+    raised: list[int] = []
 
     def on_term(signum, frame):
         if not raised:
@@ -45,9 +50,31 @@ def install_stop_signals() -> dict | None:
                signal.SIGINT: signal.signal(signal.SIGINT, on_int)}
         if hasattr(signal, "SIGHUP"):      # the terminal went away: not a kill -9
             old[signal.SIGHUP] = signal.signal(signal.SIGHUP, on_term)
+        _raised = raised
         return old
     except ValueError:  # not in the main thread
         return None
+
+
+def pending_signal() -> int | None:
+    """The signal the handlers of the last :func:`install_stop_signals` raised for, if one
+    did: what tells a real signal's KeyboardInterrupt from one a plugin raised, and finds
+    a signal whose exception a plugin caught (the control loop's)."""
+    return _raised[0] if _raised else None
+
+
+def plugin_failure(e: BaseException) -> BaseException:
+    """``e``, raised by a plugin called in the loop (any exception: KeyboardInterrupt,
+    SystemExit and the like too), as the fault to latch - unless a signal arrived (its
+    exception, or whatever a plugin made of it): then the signal's exception is raised,
+    and the loop stops as for any signal."""
+    sig = pending_signal()
+    if sig is None:
+        return e
+    if isinstance(e, (KeyboardInterrupt, LoopTerminated)):
+        raise e
+    raise_for_signal(sig)
+    raise AssertionError("unreachable")   # pragma: no cover
 
 
 def hold_signals(old_handlers: dict | None) -> None:

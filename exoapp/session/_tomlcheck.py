@@ -90,6 +90,8 @@ class Reader:
                     hint = _HINTS.get((unit, a_unit), f"give {UNIT_SUFFIXES[a_unit]}")
                     raise self.fail(self.join(prefix, k), f"wrong unit: the key says "
                                     f"{UNIT_SUFFIXES[unit]}; use '{a}' ({hint})", v)
+            if not allowed:
+                raise self.fail(self.join(prefix, k), "unknown key (none is allowed here)", v)
             raise self.fail(self.join(prefix, k), f"unknown key ({did_you_mean(k, allowed)}"
                             f"allowed: {', '.join(allowed)})", v)
 

@@ -41,6 +41,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from exoapp.errors import ProfileError
 from exoapp.profile.api import ProfileState
 from exoapp.session.codes import Direction, Mode
 
@@ -73,6 +74,7 @@ class ForcePlanner:
         self.leg, self.link, self.inv = leg, linkage, inverse
         self.hip, self.ankle = float(posture[0]), float(posture[1])
         self.j = model.index(protocol.target_muscle)
+        self._f_max = float(model.f_max[self.j])
         self._damping = getattr(leg, "joint_damping_Nms_rad", 0.0)   # the knee's viscosity
         # where the physics may be evaluated: the model's range within the device's
         lo, hi = model.joint_ranges_rad["knee"]
@@ -213,4 +215,10 @@ class ForcePlanner:
         st = ProfileState(knee_rad=knee, knee_velocity_rad_s=v, time_s=max(0.0, time_s),
                           repetition=repetition, set_index=cs.index,
                           direction=Direction(direction) if direction else None)
-        return float(cs.profile_impl.desired(st, cs.parameters)[self.p.target_muscle])
+        f = float(cs.profile_impl.desired(st, cs.parameters)[self.p.target_muscle])
+        if f > self._f_max or f < 0.0:   # `profile check` refuses it; a profile can lie
+            raise ProfileError(f"profile '{cs.profile}' asked {f:g} N of "
+                               f"{self.p.target_muscle}, outside 0..{self._f_max:g} N "
+                               f"(its f_max) at knee {knee:.4f} rad, repetition "
+                               f"{repetition}, t {time_s:.3f} s")
+        return f

@@ -230,3 +230,16 @@ def test_fast_input_and_command_factories_equal_constructors():
     c = _make_command(6.5, 3.5, "pi")
     assert c == Command(6.5, 3.5, source="pi") and c.source == "pi"
     assert Command.from_effort(1.5, source="pi") == Command(6.5, 3.5, source="pi")
+
+
+def test_a_plugin_whose_params_is_no_dataclass_has_no_parameters_not_a_crash():
+    # Params = type(None): `exoapp run` gave "internal error: TypeError: must be called
+    # with a dataclass type or instance"
+    from exoapp.control.controller import Controller
+
+    class NoParams(Controller):
+        name = "no_params"
+        Params = type(None)
+
+    assert NoParams.parameter_names() == ()
+    assert NoParams().params is None

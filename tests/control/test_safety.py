@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import signal
 import sys
 import time
 
@@ -165,7 +166,7 @@ def test_what_the_supervisor_passes_on_is_a_plain_command_of_floats():
     s = Sample(0.0, 101325.0, 101325.0, 0.0, 0.05, seq=1)
     out = sup.filter(s, _NoClip(1e6, -1e6))
     assert type(out) is Command and sup.fault is None
-    assert out.clamped() == Command(10.0, 0.0)
+    assert out == Command(10.0, 0.0)     # what the valves take (and the record shows)
     out = sup.filter(dataclasses.replace(s, t_s=0.001, seq=2), Command(np.float32(6), 4))
     assert type(out) is Command and type(out.valve_a_V) is float and out == Command(6.0, 4.0)
     for bad in (Command(True, 5.0), Command(5.0, np.array([1.0, 2.0]))):
@@ -360,3 +361,62 @@ def test_knee_checks_use_the_rod_when_the_knee_is_not_measured():
             break
     assert tripped is not None and sup.fault.cause == "velocity_limit"
     assert tripped - 0.05 < 3 * lim.velocity_filter_s
+
+
+class _Boom(BaseException):
+    """Neither an Exception nor a signal's: a plugin's own BaseException."""
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, _Boom, GeneratorExit])
+def test_a_plugins_base_exception_is_its_fault_not_a_signal_or_a_crash(exc):
+    # a KeyboardInterrupt no signal raised (a plugin's own) is the plugin's failure: on
+    # record as plugin_error, not as an operator's Ctrl-C
+    def boom(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            raise exc("from the plugin")
+    b, loop, res = _run(on_step=boom)
+    _assert_vented_within_one_tick(b, res, "plugin_error", max_ticks_after=0)
+    assert res.stopped_by == "duration" and exc.__name__ in res.fault.message
+    assert res.fault.message.startswith("controller raised")
+
+
+def test_a_real_signal_a_plugin_turned_into_another_exception_still_stops_the_loop():
+    # the plugin catches the Ctrl-C's KeyboardInterrupt and raises its own error: the
+    # loop stops as for the signal (not a plugin fault the session would run on after)
+    def convert(inp, n):
+        if inp.t_s >= INJECT_AT - 1e-9:
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                raise RuntimeError("plugin wrapped it") from None
+    b, loop, res = _run(on_step=convert)
+    assert res.stopped_by == "signal" and res.signum == signal.SIGINT
+    assert b.cmd.is_safe()
+
+
+def test_a_real_signal_a_plugin_swallowed_still_stops_the_loop():
+    def swallow(inp, n):
+        if n == 100:
+            try:
+                signal.raise_signal(signal.SIGTERM)
+            except BaseException:
+                pass
+    b, loop, res = _run(on_step=swallow)
+    assert res.stopped_by == "signal" and res.signum == signal.SIGTERM
+    assert res.ticks <= 100 + LoopConfig().command_poll_ticks and b.cmd.is_safe()
+
+
+def test_a_session_hooks_failure_names_the_planner_or_profile_not_the_controller():
+    class Raising(_Hold):
+        def before(self, t, s, v):
+            if t >= INJECT_AT - 1e-9:
+                raise ValueError("profile broke")
+            return 150.0, 0.0, None
+    b = InjectingBackend().configure({})
+    loop = ControlLoop(b, ScriptedController(), ConstantReference(150.0), hook=Raising(),
+                       supervisor=SafetySupervisor(SafetyLimits()),
+                       config=LoopConfig(lockstep=True))
+    res = loop.run(**RUN)
+    assert res.fault.cause == "plugin_error" and b.cmd.is_safe()
+    assert res.fault.message == ("the session's planner or profile raised ValueError: "
+                                 "profile broke")

@@ -16,8 +16,13 @@ from exoapp.session.flags import SharedFlag, SharedText
 
 
 def _reader(flag: SharedFlag, ready: SharedFlag) -> None:
+    flags_py = SharedFlag.is_set.__code__.co_filename
+
     def raise_(signum, frame):
-        raise KeyboardInterrupt
+        # raise where it matters, inside the flag's code; elsewhere (this harness's own
+        # ``except``/``continue``) a raise would end the reader, not test the flag
+        if frame is not None and frame.f_code.co_filename == flags_py:
+            raise KeyboardInterrupt
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
     signal.signal(signal.SIGUSR1, raise_)
     ready.set()

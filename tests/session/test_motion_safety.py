@@ -187,3 +187,35 @@ def test_the_plan_models_the_subjects_passive_joint_viscosity(table4):
     inv = planner.inv
     q, qd = (SEATED_HIP_RAD, knee, 0.0), (0.0, v, 0.0)
     assert inv.passive(q, qd)[1] - rigid.inv.passive(q, qd)[1] == pytest.approx(c * v)
+
+
+class _Lying:
+    """A profile whose force depends on time (so evaluated per tick, not tabulated) and
+    leaves the muscle's range late in a repetition (a check before the session sees a
+    different time)."""
+
+    def __init__(self, late_N: float):
+        self.late_N = late_N
+
+    def uses(self):
+        return None
+
+    def desired(self, state, params):
+        return {"rectus_femoris": 200.0 if state.time_s < 1.0 else self.late_N}
+
+
+@pytest.mark.parametrize("late_N", [5000.0, -50.0])
+def test_a_desired_force_beyond_the_muscles_range_at_run_time_is_a_profile_error(
+        table4, late_N, monkeypatch):
+    from exoapp.errors import ProfileError
+    p, planner = table4
+    cs = dataclasses.replace(p.sets[0], profile_impl=_Lying(late_N), profile="liar",
+                             index=99)
+    monkeypatch.setitem(planner._tables, 99, False)   # as the planner finds such a profile
+    knee = cs.range_rad[0] + 0.1
+    assert planner.profile_force(cs, knee, time_s=0.5) == 200.0
+    with pytest.raises(ProfileError) as ei:
+        planner.profile_force(cs, knee, time_s=2.0, repetition=3)
+    msg = str(ei.value)
+    assert "profile 'liar'" in msg and f"{late_N:g} N of rectus_femoris" in msg
+    assert "f_max" in msg and "repetition 3" in msg
