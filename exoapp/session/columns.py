@@ -1,8 +1,9 @@
 """Column names of a session recording (the engine writes these exact names).
 
 Units are in the names (``docs/conventions.md``); integer codes of ``state``, ``mode`` and
-``direction`` are in :mod:`exoapp.session.codes`; ``safety_flags`` is the safety
-supervisor's bitmask. Re-exported by :mod:`exoapp.session.recorder`.
+``direction`` are in :mod:`exoapp.session.codes`; ``safety_flags`` is the code of the
+latched safety fault (0 none, else :func:`exoapp.control.safety.cause_code`: not a
+bitmask; docs/recordings.md lists them). Re-exported by :mod:`exoapp.session.recorder`.
 """
 
 from __future__ import annotations

@@ -99,8 +99,10 @@ def set_ranges_text(indices) -> str:
 
 def outcome_text(o: dict) -> str:
     """One line: how the session ended, its faults, the sets not run or cut short."""
-    if o["outcome"] == "running" and not o["ended_cleanly"]:
-        what = "did not end: the process was killed or crashed (outcome 'running' on record)"
+    open_ = o["outcome"] == "running" and not o["ended_cleanly"]
+    if open_:   # a report can be made of a session still being recorded
+        what = ("not ended: still recording, or the process was killed or crashed "
+                "(outcome 'running' on record)")
     else:
         what = _WHAT.get(o["outcome"], o["outcome"])
     parts = [f"outcome {what}"]
@@ -111,8 +113,8 @@ def outcome_text(o: dict) -> str:
     if o.get("alarm"):
         parts.append(f"recorder alarm: {o['alarm']}")
     if o["sets_not_run"]:
-        parts.append(f"{set_ranges_text(o['sets_not_run'])} not run (of "
-                     f"{len(o['sets_planned'])} planned)")
+        parts.append(f"{set_ranges_text(o['sets_not_run'])} not run{' (yet)' if open_ else ''}"
+                     f" (of {len(o['sets_planned'])} planned)")
     if o.get("sets_without_samples"):
         lost = o["sets_without_samples"]
         parts.append(f"{set_ranges_text(lost)} ran but {'its' if len(lost) == 1 else 'their'}"

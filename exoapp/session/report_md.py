@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from urllib.parse import quote
+
 from exoapp.session import perturbation
 from exoapp.session.outcome import outcome_text
 
@@ -21,6 +23,10 @@ _BASIS = {
     "explicit": "Pairs: as asked (`--pairs`), by set number.",
 }
 
+
+def _alt(text: str) -> str:
+    """``text`` as a markdown image's alt text (its brackets escaped)."""
+    return text.replace("\\", "\\\\").replace("[", "\\[").replace("]", "\\]")
 
 def fmt(v, nd: int = 3) -> str:
     if v is None:
@@ -176,5 +182,7 @@ def markdown(summary: dict, batch: bool) -> str:
             s.get("perturbed")) if summary.get("perturbation") else ""
         L += _section(s, f"Session {s['name']}{tag or ''}", _ended(s))
     if summary["figures"]:
-        L += ["## Figures", ""] + [f"![{f}]({f})" for f in summary["figures"]] + [""]
+        # the path percent-encoded: a session folder's space or ')' ends a markdown link
+        L += ["## Figures", ""] + [f"![{_alt(f)}]({quote(f)})" for f in summary["figures"]] \
+            + [""]
     return "\n".join(L)

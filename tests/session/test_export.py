@@ -280,3 +280,17 @@ def test_track_only_of_a_session_that_never_tracked_is_an_error(tmp_path, capsys
                  "--out", str(tmp_path / "t.csv")]) == 2
     assert "no tracking samples" in capsys.readouterr().err
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_the_docs_list_every_safety_flags_code_as_the_recorder_writes_it():
+    # safety_flags holds cause_code(cause) (was documented as a bitmask)
+    import re
+    from pathlib import Path
+
+    from exoapp.control.safety import CAUSES, cause_code
+    doc = " ".join((Path(__file__).resolve().parents[2] / "docs" / "recordings.md")
+                   .read_text().split())
+    listed = dict((c, int(n)) for c, n in re.findall(r"\b([a-z_]+) (\d+)[,;]", doc)
+                  if c in CAUSES)
+    assert listed == {c: cause_code(c) for c in CAUSES}
+    assert f"{len(CAUSES) + 1}: a cause this version does not know" in doc

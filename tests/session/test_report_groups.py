@@ -281,3 +281,43 @@ def test_a_malformed_manifest_key_the_report_reads_is_warned_of(tmp_path, capsys
     else:
         assert any(words in p for p in s.problems), s.problems
         assert words in err and err.count("\n") == 1
+
+
+def test_a_session_still_being_recorded_is_not_called_killed(tmp_path):
+    # a report made mid-run said "the process was killed or crashed ... sets 8-10 not
+    # run" of a session that went on to complete
+    rng = np.random.default_rng(5)
+    planned = [{"index": k, "profile": f"table4_set{k}", "mode": "direct", "parameters": {},
+                "repetitions": 10} for k in (1, 2, 3)]
+    write_session(tmp_path / "s", [SetSpec(1, "table4_set1", "direct", 200.0, 2.0,
+                                           _noise(rng, 0.2))],
+                  outcome="running", planned=planned)
+    mf = tmp_path / "s" / "manifest.json"      # as the recorder leaves it while it runs
+    mf.write_text(json.dumps(dict(json.loads(mf.read_text()), ended_cleanly=False)))
+    summary = write_report(tmp_path / "s", tmp_path / "rep", figures=False)
+    (s,) = summary["sessions"]
+    assert s["outcome"] == "running" and not s["ended_cleanly"]
+    top = (tmp_path / "rep" / "report.md").read_text().split("## ")[0]
+    assert "not ended: still recording, or the process was killed or crashed" in top
+    assert "sets 2-3 not run (yet) (of 3 planned)" in top
+
+
+def test_figure_links_work_for_session_folders_with_spaces_and_brackets(tmp_path):
+    # "![..](sess ion/force_by_set.png)" is no link in markdown: nothing was shown
+    from urllib.parse import unquote
+
+    from markdown_it import MarkdownIt
+    rng = np.random.default_rng(6)
+    batch = tmp_path / "sp batch"
+    for name in ("sess ion ü (1)", "other [2]"):
+        write_session(batch / name, [SetSpec(1, "table4_set1", "direct", 200.0, 2.0,
+                                             _noise(rng, 0.2))])
+    rep = tmp_path / "rep"
+    summary = write_report(batch, rep, figures=True)
+    assert any(" " in f for f in summary["figures"])
+    html = MarkdownIt().render((rep / "report.md").read_text())
+    import re
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert len(srcs) == len(summary["figures"])
+    for src in srcs:
+        assert (rep / unquote(src)).is_file(), src
