@@ -27,6 +27,9 @@ watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
 external       :meth:`trip` called by the operator/session (e.g. a stop button)
 signal         SIGINT/SIGTERM/SIGHUP reached the loop (set by the loop on its way out)
 backend_io     the backend failed to read/write (set by the loop on its way out)
+no_pressure    a chamber's valve commanded charging (at least ``charging_V``) for
+               ``no_pressure_s`` while its pressure stayed within ``no_pressure_Pa`` of
+               the atmosphere: no supply, or a dead pressure sensor (0 = off)
 ============== ================================================================
 
 The knee checks (range of motion, velocity) use the knee channel; when the knee is not
@@ -49,7 +52,8 @@ __all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code",
 
 CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
           "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",
-          "range_of_motion", "velocity_limit", "watchdog", "external", "signal", "backend_io")
+          "range_of_motion", "velocity_limit", "watchdog", "external", "signal", "backend_io",
+          "no_pressure")   # new causes at the end: a recording's codes keep their meaning
 _CODE = {c: i + 1 for i, c in enumerate(CAUSES)}
 
 
@@ -86,6 +90,12 @@ class SafetyLimits:
     rod_range_m: tuple[float, float] | None = (-0.05, 0.5)
     stale_ticks: int = 1
     stuck_ticks: int = 0
+    #: the pressure response check (``no_pressure``; 0 = off): its time, the valve voltage
+    #: that counts as charging, how far above ``atmosphere_Pa`` the pressure must get
+    no_pressure_s: float = 0.0
+    charging_V: float = 8.0
+    no_pressure_Pa: float = 1.0e4
+    atmosphere_Pa: float = 101325.0
     max_lateness_s: float | None = 0.005
     plugin_budget_s: float | None = 0.002
     velocity_filter_s: float = 0.005
@@ -106,7 +116,8 @@ class SafetyLimits:
             rod_min_m=-0.005, rod_max_m=stroke + 0.005,
             knee_min_rad=lim.knee_min_rad - 0.05, knee_max_rad=lim.knee_max_rad + 0.05,
             pressure_range_Pa=(0.0, patm + 1.05 * sen.pressure.range_Pa_gauge),
-            force_range_N=(-1.05 * lc, 1.05 * lc), rod_range_m=(-0.05, stroke + 0.05))
+            force_range_N=(-1.05 * lc, 1.05 * lc), rod_range_m=(-0.05, stroke + 0.05),
+            atmosphere_Pa=patm)
         values.update(overrides)
         return cls(**values)
 
@@ -116,6 +127,10 @@ class SafetyLimits:
             v = getattr(self, key)
             if v is not None and not (isinstance(v, (int, float)) and v > 0):
                 raise ConfigError(f"must be > 0 or None, got {v!r}", key=key, value=v)
+        for key in ("no_pressure_s", "charging_V", "no_pressure_Pa", "atmosphere_Pa"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"must be a number >= 0, got {v!r}", key=key, value=v)
         for key in ("stale_ticks", "stuck_ticks"):
             v = getattr(self, key)
             if not isinstance(v, int) or v < 0:
@@ -223,6 +238,8 @@ class SafetySupervisor:
         self._last: Sample | None = None
         self._stale = 0
         self._stuck = 0
+        self._charging_since = [math.nan, math.nan]   # chamber a, b: t_s, NaN = not
+        self._charging = False                         # either one is
         self._rod_v = VelocityEstimator(self.limits.velocity_filter_s)
         self._knee_v = VelocityEstimator(self.limits.velocity_filter_s)
         self.rod_velocity_m_s = 0.0
@@ -339,6 +356,33 @@ class SafetySupervisor:
                 return "sensor_stuck", (f"channels 'pressure_a_Pa', 'pressure_b_Pa', "
                                         f"'force_N' unchanged for {self._stuck} ticks "
                                         f"while commanding")
+        if lim.no_pressure_s and (cmd.valve_a_V >= lim.charging_V or cmd.valve_b_V >=
+                                  lim.charging_V or self._charging):
+            return self._check_pressure_response(s, cmd)
+        return None
+
+    def _check_pressure_response(self, s: Sample, cmd: Command) -> tuple[str, str] | None:
+        """A valve charging its chamber for ``no_pressure_s`` while the chamber stays at
+        atmosphere: the supply is off, or the pressure sensor is dead (a dead load cell
+        then lets the controller hold the valve open: full supply force unseen)."""
+        lim, since = self.limits, self._charging_since
+        flat = lim.atmosphere_Pa + lim.no_pressure_Pa
+        self._charging = False
+        for i, (v, p, ch) in enumerate(((cmd.valve_a_V, s.pressure_a_Pa, "a"),
+                                        (cmd.valve_b_V, s.pressure_b_Pa, "b"))):
+            if v >= lim.charging_V and p < flat:
+                t0 = since[i]
+                self._charging = True
+                if t0 != t0:               # NaN: starts now
+                    since[i] = s.t_s
+                elif s.t_s - t0 >= lim.no_pressure_s:
+                    return "no_pressure", (
+                        f"valve {ch} commanded charging ({v:.1f} V) for {s.t_s - t0:.2f} s "
+                        f"but channel 'pressure_{ch}_Pa' stayed at {p:.0f} Pa (within "
+                        f"{lim.no_pressure_Pa:g} Pa of the atmosphere): no supply "
+                        f"pressure, or a dead pressure sensor")
+            else:
+                since[i] = math.nan
         return None
 
     def _check_ranges(self, s: Sample, knee: float) -> tuple[str, str] | None:

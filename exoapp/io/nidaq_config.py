@@ -220,6 +220,7 @@ def check_config(config: dict[str, Any], keys) -> dict[str, Any]:
     check_keys(config, keys)
     rig = load_nidaq_rig(config.get("hardware", "thesis_rig_nidaq"),
                          {k: config.get(k) for k in ("daq", "watchdog")})
-    return {"emg_muscles": tuple(rig.emg_muscles),
+    return {"emg_muscles": tuple(rig.emg_muscles), "device_file": rig.device_file,
+            "hardware_file": str(rig.file),
             "checked": f"options, hardware file {rig.file}",
             "not_checked": "the DAQ device and its channels (no task is created)"}

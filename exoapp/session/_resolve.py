@@ -306,7 +306,7 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     from exoapp.session.protocol import LimitsSpec
 
     t = r.table(data, "limits", allowed=("max_force_N", "max_pressure_Pa",
-                                         "max_knee_velocity_rad_s"))
+                                         "max_knee_velocity_rad_s", "sensor_stale_s"))
     dl, sup = dev.limits, dev.supply
     f = r.number(t, "max_force_N", "limits", dl.max_force_N, lo=0.0, lo_open=True, unit="N")
     if f > dl.max_force_N:
@@ -328,7 +328,10 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     if v < fastest_rad_s:
         raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
                      f"{fastest_rad_s:.4g} rad/s", v)
-    return LimitsSpec(f, p, v)
+    stale = r.number(t, "sensor_stale_s", "limits", 0.005, lo=0.0, lo_open=True, hi=0.05,
+                     unit="s", hint_hi="beyond 50 ms a dead sensor goes unnoticed too "
+                                       "long (ms? 5 ms = 0.005 s)")
+    return LimitsSpec(f, p, v, stale)
 
 
 def recording(r: Reader, data: dict, mdl, muscle: str):

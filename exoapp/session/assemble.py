@@ -54,7 +54,15 @@ def open_session_backend(p, subject, seed: int, device, posture):
     config = dict(p.backend_options)
     emulated = p.backend == "can" and bool(config.get("emulator"))
     if p.backend != "sim" and not emulated:
-        return open_backend(p.backend, config), None
+        backend = open_backend(p.backend, config)
+        rig = getattr(backend, "rig", None)
+        try:
+            check_hardware_device(p, device, getattr(rig, "device_file", None),
+                                  getattr(rig, "file", None))
+        except BaseException:
+            backend.close()
+            raise
+        return backend, None
     vsubj = build_subject(p, subject)
     plant = dict((config.pop("plant", {}) if p.backend == "sim" else config.get("plant", {}))
                  or {})
@@ -68,6 +76,26 @@ def open_session_backend(p, subject, seed: int, device, posture):
     config.update(device=device, subject=vsubj, seed=int(seed), plant=plant)
     config.setdefault("mechanics", "knee")
     return open_backend(p.backend, config), vsubj
+
+
+def check_hardware_device(p, device, hw_device: str | None, hw_file) -> None:
+    """A hardware file that names the device it drives (``device = "thesis_rig"``) must
+    drive the protocol's: the limits, linkage and stroke are the protocol device's, so a
+    3000 N limit on a 222 N load cell could never trip (ConfigError naming both files)."""
+    if not hw_device:
+        return
+    from exoapp.model.device import load_device
+
+    try:
+        theirs = load_device(hw_device).name
+    except ConfigError as e:
+        raise ConfigError(f"device {hw_device!r}: {e}", file=hw_file, key="device",
+                          value=hw_device) from e
+    if theirs != device.name:
+        raise ConfigError(f"device '{device.name}' is not the one the backend's hardware file "
+                          f"{hw_file} drives ({hw_device!r}, its key 'device'): give this "
+                          f"protocol that device, or a hardware file for {device.name}",
+                          file=p.source, key="device", value=p.device)
 
 
 def emg_processors(p, backend, rate_Hz: float) -> dict:
@@ -106,6 +134,11 @@ def no_mvc_error(p) -> ConfigError:
                        key="calibration", value=p.calibration)
 
 
+#: a chamber its valve charges for this long must leave the atmosphere (5x the chamber
+#: fill time of the thesis' valve, ~0.1 s): else no supply or a dead pressure sensor
+NO_PRESSURE_S = 0.5
+
+
 def session_supervisor(p, device):
     """The safety supervisor for protocol ``p`` on ``device`` (session time base)."""
     from exoapp.control.safety import SafetyLimits, SafetySupervisor
@@ -113,10 +146,14 @@ def session_supervisor(p, device):
     # the pressure limit may equal the supply; the transmitter's noise and resolution must
     # not trip it, so the supervisor allows 1 % of the transmitter's range above it
     p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
+    # sensor_stale_s as ticks (at least one): the samples of a CAN box jitter against
+    # the ticks, one tick without a new one is no dead sensor
+    stale_ticks = max(1, math.ceil(p.limits.sensor_stale_s * p.loop_rate_Hz - 1e-9))
     limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
                                      max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
                                      max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
-                                     velocity_filter_s=supervisor_velocity_filter_s(device))
+                                     velocity_filter_s=supervisor_velocity_filter_s(device),
+                                     stale_ticks=stale_ticks, no_pressure_s=NO_PRESSURE_S)
     return SafetySupervisor(limits, linkage=device.linkage, time_base="session")
 
 

@@ -41,8 +41,12 @@ def backend_preflight(p) -> list[str]:
     if found is None:
         return [f"backend {p.backend}: driver found; its options are not checked before it "
                 f"opens (at the session's start)"]
-    from exoapp.session.assemble import calibration_values, check_target_emg, no_mvc_error
+    from exoapp.model.device import load_device
+    from exoapp.session.assemble import (calibration_values, check_hardware_device,
+                                         check_target_emg, no_mvc_error)
 
+    check_hardware_device(p, load_device(p.device), found.get("device_file"),
+                          found.get("hardware_file"))
     emg = tuple(found.get("emg_muscles", ()))
     check_target_emg(p, emg)
     if not calibration_values(p).get("mvc_V"):

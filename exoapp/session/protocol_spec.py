@@ -82,6 +82,9 @@ class LimitsSpec:
     max_force_N: float
     max_pressure_Pa: float
     max_knee_velocity_rad_s: float
+    #: how long the sensors may go without a new sample before ``sensor_stale`` (a CAN
+    #: box's frames jitter against the loop's ticks; at least one tick)
+    sensor_stale_s: float = 0.005
 
 
 @dataclass(frozen=True)

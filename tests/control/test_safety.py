@@ -420,3 +420,47 @@ def test_a_session_hooks_failure_names_the_planner_or_profile_not_the_controller
     assert res.fault.cause == "plugin_error" and b.cmd.is_safe()
     assert res.fault.message == ("the session's planner or profile raised ValueError: "
                                  "profile broke")
+
+
+def _charging_run(pressure_a, cmd_a=10.0, seconds=0.7, **lim):
+    sup = SafetySupervisor(SafetyLimits(no_pressure_s=0.5, **lim))
+    for k in range(int(seconds * 1000)):
+        t = k * 1e-3
+        s = Sample(t, pressure_a(t), 101325.0, 0.0, 0.05, seq=k + 1)
+        out = sup.filter(s, Command(cmd_a(t) if callable(cmd_a) else cmd_a, 0.0))
+        if sup.fault is not None:
+            return sup, t, out
+    return sup, None, None
+
+
+def test_a_valve_charging_a_chamber_that_stays_at_atmosphere_is_a_fault():
+    # a dead pressure sensor (and a dead load cell: the controller holds the valve open)
+    # or no supply: before, nothing tripped while the valve sat at 10 V for seconds
+    sup, t, out = _charging_run(lambda t: 101325.0 + 50.0)
+    assert sup.fault.cause == "no_pressure" and out.is_safe()
+    assert t == pytest.approx(0.5, abs=2e-3)
+    assert "valve a" in sup.fault.message and "pressure_a_Pa" in sup.fault.message
+    # a chamber that fills: no fault, however long the valve stays open
+    sup, t, _ = _charging_run(lambda t: 101325.0 + 4e5 * min(1.0, t / 0.1))
+    assert sup.fault is None
+    # a valve that stops charging restarts the clock
+    sup, t, _ = _charging_run(lambda t: 101325.0, cmd_a=lambda t: 10.0 if t % 0.4 < 0.3
+                              else 5.0, seconds=2.0)
+    assert sup.fault is None
+    # off unless asked (the generic supervisor); a session's asks (0.5 s)
+    sup = SafetySupervisor(SafetyLimits())
+    for k in range(1000):
+        sup.filter(Sample(k * 1e-3, 101325.0, 101325.0, 0.0, 0.05, seq=k + 1),
+                   Command(10.0, 0.0))
+    assert sup.fault is None
+
+
+def test_a_sessions_supervisor_checks_the_pressure_response():
+    from exoapp.model.device import load_device
+    from exoapp.session.assemble import NO_PRESSURE_S, session_supervisor
+    from exoapp.session.protocol import load_protocol
+    p = load_protocol("quick_demo")
+    dev = load_device(p.device)
+    sup = session_supervisor(p, dev)
+    assert sup.limits.no_pressure_s == NO_PRESSURE_S > 0
+    assert sup.limits.atmosphere_Pa == dev.supply.atmosphere_Pa

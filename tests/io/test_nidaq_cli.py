@@ -40,3 +40,29 @@ def test_hw_check_nidaq_without_driver_is_a_one_line_error(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.startswith("exoapp: error: backend 'nidaq' needs the nidaqmx driver")
     assert "pip install 'exoapp[nidaq]'" in err and "Traceback" not in err
+
+
+def test_a_protocol_whose_device_is_not_the_hardware_files_is_refused(monkeypatch, capsys,
+                                                                      tmp_path):
+    # quick_demo is for sim_rig (3000 N limit); the shipped nidaq hardware file drives
+    # thesis_rig (a 222 N load cell): the session ran with sim_rig's limits and linkage
+    d = FakeDevice()
+    _install(monkeypatch, FakeDriver(d))
+    assert main(["protocol", "check", "quick_demo", "--backend", "nidaq"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "key 'device'" in err and "'sim_rig'" in err and "'thesis_rig'" in err, err
+    assert "thesis_rig_nidaq" in err, err
+    # a session (in this process, where the fake driver is) refuses it before the loop
+    import dataclasses
+
+    import pytest
+
+    from exoapp.errors import ConfigError
+    from exoapp.session.protocol import load_protocol
+    from exoapp.session.run import run_session
+    p = dataclasses.replace(load_protocol("quick_demo"), backend="nidaq")
+    with pytest.raises(ConfigError) as ei:
+        run_session(p, out_dir=tmp_path / "out", realtime=True)
+    assert ei.value.key == "device" and "thesis_rig_nidaq" in str(ei.value)
+    assert {v for _t, _c, v in d.ao_log} <= {0.0}          # nothing actuated

@@ -297,6 +297,8 @@ def test_a_bad_subject_file_names_both_files_and_its_own_key(tmp_path, demo_data
     ({"limits__max_pressure_Pa": 6.5e5}, "limits.max_pressure_Pa", "650000",
      ("absolute",)),
     ({"limits__max_knee_velocity_rad_s": 0.1}, "limits.max_knee_velocity_rad_s", "0.1", ()),
+    ({"limits__sensor_stale_s": 5.0}, "limits.sensor_stale_s", "5.0", ("5 ms = 0.005 s",)),
+    ({"limits__sensor_stale_s": 0.0}, "limits.sensor_stale_s", "0.0", ()),
     ({"range_rad": [-1.9, -0.8]}, "range_rad", "-1.9", ("device 'sim_rig'",)),
     ({"range_rad": [-0.5, -0.8]}, "range_rad", "-0.5", ("below high",)),
     ({"range_rad": [-1.6, -0.8]}, "range_rad", "-1.6", ("profile 'table4_set1'",)),
@@ -474,3 +476,28 @@ def test_flush_interval_is_at_most_the_100_ms_the_recording_promises(tmp_path, d
     data = _with(demo_data, recording={"enabled": True, "flush_interval_s": 0.05})
     p = load_protocol(_write(tmp_path, data), check_feasibility=False)
     assert p.recording.flush_interval_s == 0.05
+
+
+@pytest.mark.parametrize("stale_s, rate_Hz, ticks", [(None, 1000.0, 5), (None, 500.0, 3),
+                                                     (0.001, 500.0, 1), (0.02, 1000.0, 20)])
+def test_the_supervisor_allows_sensor_stale_s_without_a_new_sample(tmp_path, demo_data,
+                                                                   stale_s, rate_Hz, ticks):
+    # stale_ticks was 1 whatever the protocol: over CAN in real time one tick without a
+    # new frame (jitter) faulted a session within a second
+    from exoapp.io.channels import Command, Sample
+    from exoapp.model.device import load_device
+    from exoapp.session.assemble import session_supervisor
+    change = {"loop_rate_Hz": rate_Hz}
+    if stale_s is not None:
+        change["limits__sensor_stale_s"] = stale_s
+    f = tmp_path / "p.toml"
+    f.write_bytes(tomli_w.dumps(_with(demo_data, **change)).encode())
+    p = load_protocol(f)
+    sup = session_supervisor(p, load_device(p.device))
+    assert sup.limits.stale_ticks == ticks
+    s = Sample(0.0, 101325.0, 101325.0, 0.0, 0.05, seq=1)
+    cmd = Command(5.0, 5.0)
+    sup.filter(s, cmd)
+    for k in range(ticks - 1):            # the same sample again: tolerated ...
+        assert not sup.filter(s, cmd).is_safe() and sup.fault is None, k
+    assert sup.filter(s, cmd).is_safe() and sup.fault.cause == "sensor_stale"   # ... then not
