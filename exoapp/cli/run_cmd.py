@@ -58,6 +58,13 @@ def run(args) -> int:
     for n in proto.notes:       # a set's profile name shadowed by another: said, one line
         if n.startswith("warning: "):
             print(f"exoapp: {n}", file=sys.stderr)
+    backend = args.backend or proto.backend
+    emulated = args.emulate or bool(proto.backend_options.get("emulator"))
+    if backend != "sim" and not emulated and not args.realtime:
+        # lockstep (virtual time) needs a simulated plant: this failed mid-session, after
+        # the session folder was made, as "key 'lockstep': ..."
+        raise InputError(f"backend '{backend}' runs in real time only: add --realtime (a "
+                         f"batch's virtual time needs the simulator, or --emulate)")
     out = Path(args.out) if args.out else Path(proto.recording.directory) / (
         _dt.datetime.now().strftime(STAMP_FORMAT) + f"_{slug(proto.name)}")
     old = _sessions_in(out)

@@ -34,7 +34,8 @@ from exoapp.control.plant import plant_estimate, resolve_device
 from exoapp.control.record import COL
 from exoapp.control.calibration_file import write_calibration
 from exoapp.control.reference import ConstantReference
-from exoapp.control.safety import SafetyLimits, SafetySupervisor
+from exoapp.control.safety import (NO_PRESSURE_S, SENSOR_STALE_S, SafetyLimits,
+                                   SafetySupervisor, stale_ticks_for)
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 from exoapp.io.channels import Command
@@ -125,14 +126,16 @@ class _AbortWatch:
 def _run(backend: Backend, controller: Controller, duration_s: float, device,
          realtime: bool, stop=None, abort: Callable[[], str | None] | None = None,
          durations: list[float] | None = None) -> np.ndarray:
-    limits = SafetyLimits.for_device(device, max_rod_velocity_m_s=None)
+    cfg = LoopConfig(lockstep=not realtime, stop_on_fault=True,
+                     velocity_filter_s=CALIBRATION_VELOCITY_FILTER_S)
+    limits = SafetyLimits.for_device(device, max_rod_velocity_m_s=None,
+                                     stale_ticks=stale_ticks_for(SENSOR_STALE_S, cfg.rate_hz),
+                                     no_pressure_s=NO_PRESSURE_S)
     sup = SafetySupervisor(limits, time_base="calibration")
     # the sweeps' position loop damps on the rod velocity: filtered over several periods
     # of a 120 Hz tracker (a 10 ms filter passes its quantized steps into the force)
     loop = ControlLoop(backend, controller, ConstantReference(0.0), supervisor=sup,
-                       config=LoopConfig(lockstep=not realtime, stop_on_fault=True,
-                                         velocity_filter_s=CALIBRATION_VELOCITY_FILTER_S),
-                       hook=_AbortWatch(sup, abort) if abort is not None else None)
+                       config=cfg, hook=_AbortWatch(sup, abort) if abort is not None else None)
     if stop is not None:
         controller.loop = loop
     res = loop.run(duration_s=duration_s)

@@ -56,6 +56,18 @@ CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_n
           "no_pressure")   # new causes at the end: a recording's codes keep their meaning
 _CODE = {c: i + 1 for i, c in enumerate(CAUSES)}
 
+#: what sessions and calibrations on a device use (the generic supervisor has them off /
+#: at one tick): a chamber its valve charges this long must leave the atmosphere (5x the
+#: chamber fill time of the thesis' valve, ~0.1 s), and the sensors may go this long
+#: without a new sample (a CAN box's frames jitter against the loop's ticks)
+NO_PRESSURE_S = 0.5
+SENSOR_STALE_S = 0.005
+
+
+def stale_ticks_for(stale_s: float, rate_Hz: float) -> int:
+    """``stale_s`` as whole ticks of a ``rate_Hz`` loop (at least one)."""
+    return max(1, math.ceil(stale_s * rate_Hz - 1e-9))
+
 
 def cause_code(cause: str | None) -> int:
     """Integer code of ``cause`` for the recorder (0 = no fault)."""

@@ -328,7 +328,9 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     if v < fastest_rad_s:
         raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
                      f"{fastest_rad_s:.4g} rad/s", v)
-    stale = r.number(t, "sensor_stale_s", "limits", 0.005, lo=0.0, lo_open=True, hi=0.05,
+    from exoapp.control.safety import SENSOR_STALE_S
+
+    stale = r.number(t, "sensor_stale_s", "limits", SENSOR_STALE_S, lo=0.0, lo_open=True, hi=0.05,
                      unit="s", hint_hi="beyond 50 ms a dead sensor goes unnoticed too "
                                        "long (ms? 5 ms = 0.005 s)")
     return LimitsSpec(f, p, v, stale)

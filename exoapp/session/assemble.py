@@ -134,21 +134,17 @@ def no_mvc_error(p) -> ConfigError:
                        key="calibration", value=p.calibration)
 
 
-#: a chamber its valve charges for this long must leave the atmosphere (5x the chamber
-#: fill time of the thesis' valve, ~0.1 s): else no supply or a dead pressure sensor
-NO_PRESSURE_S = 0.5
-
-
 def session_supervisor(p, device):
     """The safety supervisor for protocol ``p`` on ``device`` (session time base)."""
-    from exoapp.control.safety import SafetyLimits, SafetySupervisor
+    from exoapp.control.safety import (NO_PRESSURE_S, SafetyLimits, SafetySupervisor,
+                                       stale_ticks_for)
 
     # the pressure limit may equal the supply; the transmitter's noise and resolution must
     # not trip it, so the supervisor allows 1 % of the transmitter's range above it
     p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
     # sensor_stale_s as ticks (at least one): the samples of a CAN box jitter against
     # the ticks, one tick without a new one is no dead sensor
-    stale_ticks = max(1, math.ceil(p.limits.sensor_stale_s * p.loop_rate_Hz - 1e-9))
+    stale_ticks = stale_ticks_for(p.limits.sensor_stale_s, p.loop_rate_Hz)
     limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
                                      max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
                                      max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,

@@ -165,21 +165,23 @@ def test_run_without_recording_leaves_no_empty_sessions_directory(tmp_path, caps
 
 def test_a_run_that_cannot_start_leaves_no_empty_output_directory(tmp_path, capsys):
     out = tmp_path / "never"
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(out), "--quiet"]) == 2
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--out", str(out),
+                 "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nidaq" in err
     assert not out.exists()
     keep = tmp_path / "mine"                     # a directory the user made stays
     keep.mkdir()
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(keep), "--quiet"]) == 2
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--out", str(keep),
+                 "--quiet"]) == 2
     assert keep.is_dir()
     nested = keep / "a" / "b"                    # and so do only the parents the run made
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--out", str(nested),
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--out", str(nested),
                  "--quiet"]) == 2
     assert list(keep.iterdir()) == []
     # through a missing folder and back: the run neither makes 'typo' nor, refused,
     # removes the user's empty 'mine' as if it had made it
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--out",
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--out",
                  str(tmp_path / "typo" / ".." / "mine" / "run1"), "--quiet"]) == 2
     assert keep.is_dir() and not (tmp_path / "typo").exists()
 
@@ -189,11 +191,11 @@ def test_a_run_that_cannot_start_leaves_no_sessions_directory_where_the_user_sta
     """The default output, sessions/DATE_NAME: the run's own folder was removed, the
     sessions/ it made for it stayed behind."""
     monkeypatch.chdir(tmp_path)
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--quiet"]) == 2
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--quiet"]) == 2
     assert "nidaq" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
     (tmp_path / "sessions").mkdir()              # one that was there already stays
-    assert main(["run", "quick_demo", "--backend", "nidaq", "--quiet"]) == 2
+    assert main(["run", "quick_demo", "--backend", "nidaq", "--realtime", "--quiet"]) == 2
     assert [p.name for p in tmp_path.iterdir()] == ["sessions"]
     assert list((tmp_path / "sessions").iterdir()) == []
 
@@ -306,3 +308,15 @@ def test_a_directory_given_as_a_profile_file_is_named_as_one(tmp_path, capsys):
     assert main(["profile", "show", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "a directory, not a profile file" in err and str(tmp_path) in err
+
+
+@pytest.mark.parametrize("backend", ["nidaq", "can"])
+def test_a_hardware_run_without_realtime_is_refused_before_anything_is_made(
+        tmp_path, capsys, backend):
+    # it failed mid-session ("key 'lockstep': ..."), its session folder made
+    out = tmp_path / "out"
+    assert main(["run", "quick_demo", "--backend", backend, "--out", str(out),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "add --realtime" in err, err
+    assert not out.exists()

@@ -457,7 +457,8 @@ def test_a_valve_charging_a_chamber_that_stays_at_atmosphere_is_a_fault():
 
 def test_a_sessions_supervisor_checks_the_pressure_response():
     from exoapp.model.device import load_device
-    from exoapp.session.assemble import NO_PRESSURE_S, session_supervisor
+    from exoapp.control.safety import NO_PRESSURE_S
+    from exoapp.session.assemble import session_supervisor
     from exoapp.session.protocol import load_protocol
     p = load_protocol("quick_demo")
     dev = load_device(p.device)
