@@ -52,10 +52,13 @@ def _run(args) -> int:
                          f"never reached TRACK)")
     if line:
         print(f"exoapp: warning: {line} ({len(s)} rows exported)", file=sys.stderr)
+    written: list[dict] = []
     try:
-        written = _write(args, s)
-    except OSError as e:
-        raise InputError(f"cannot write the export: {e}") from e
+        _write(args, s, written)
+    except OSError as e:   # each file is whole or untouched; say which ones were written
+        done = f" (written before it: {', '.join(w['path'] for w in written)})" \
+            if written else " (nothing written)"
+        raise InputError(f"cannot write the export: {e}{done}") from e
     if args.json:
         print_json({"session": str(s.directory), "complete": s.complete,
                     "written": written})
@@ -65,11 +68,11 @@ def _run(args) -> int:
     return 0
 
 
-def _write(args, s) -> list[dict]:
+def _write(args, s, written: list[dict]) -> None:
+    """Write the export, appending to ``written`` each file as it is complete."""
     from exoapp.session.export import (CSV_NAME, STO_NAMES, export_csv, export_sto,
                                        into_directory)
 
-    written = []
     out_suffix = Path(args.out).suffix.lower() if args.out else ""
     # a path ending in a separator or an existing directory: the files go into it (made)
     as_dir = args.out is None or into_directory(args.out)
@@ -110,7 +113,6 @@ def _write(args, s) -> list[dict]:
             rows = export_sto(s, path, k, source=args.source or "predicted", side=args.side,
                               track_only=args.track_only, drop_nan=not args.keep_nan)
             written.append({"path": str(path), "rows": rows, "table": k})
-    return written
 
 
 def _refuse_existing(args, paths) -> None:

@@ -36,6 +36,7 @@ rows, so by default rows with a NaN in an exported column are left out too
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from pathlib import Path
@@ -75,13 +76,29 @@ def _session(session) -> SessionData:
     return session if isinstance(session, SessionData) else read_session(session)
 
 
+@contextlib.contextmanager
+def _atomic_text(out: Path):
+    """A text file written beside ``out`` and moved onto it when complete: a failure
+    (a full disk, an interrupt) leaves ``out`` as it was, never half written."""
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+            yield f
+        os.replace(tmp, out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
 def export_csv(session_dir, out_path, *, track_only: bool = False) -> int:
     """Write every recorded column to ``out_path`` (CSV; a directory: :data:`CSV_NAME` in
     it, see :func:`into_directory`). Returns the number of rows."""
     s = _session(session_dir)
     data = s.data[track_mask(s)] if track_only else s.data
     out = _target(out_path, CSV_NAME)
-    with open(out, "w", encoding="utf-8", newline="\n") as f:
+    with _atomic_text(out) as f:
         f.write(",".join(s.columns) + "\n")
         if len(data):
             np.savetxt(f, data, fmt="%.12g", delimiter=",")
@@ -139,7 +156,7 @@ def export_sto(session_dir, out_path, which: str = "forces", *, source: str = "p
                                      track_only=track_only, drop_nan=drop_nan)
     title = name or f"exoapp_{s.name}_{'muscle_forces' if which == 'forces' else 'angles'}"
     out = _target(out_path, STO_NAMES.get(which, f"{which}.sto"))
-    with open(out, "w", encoding="utf-8", newline="\n") as f:
+    with _atomic_text(out) as f:
         f.write(f"{title}\nversion=1\nnRows={len(t)}\nnColumns={len(labels) + 1}\n"
                 "inDegrees=no\nendheader\n")
         f.write("\t".join(["time"] + list(labels)) + "\n")

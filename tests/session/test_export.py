@@ -294,3 +294,39 @@ def test_the_docs_list_every_safety_flags_code_as_the_recorder_writes_it():
                   if c in CAUSES)
     assert listed == {c: cause_code(c) for c in CAUSES}
     assert f"{len(CAUSES) + 1}: a cause this version does not know" in doc
+
+
+def test_a_failed_export_leaves_each_file_whole_or_untouched_and_says_what_it_wrote(
+        session, tmp_path, capsys, monkeypatch):
+    import os
+
+    from exoapp.session import export as export_mod
+    out = tmp_path / "half"
+    out.mkdir()
+    real_replace = os.replace
+
+    def replace(src, dst):                # the second file cannot be written
+        if str(dst).endswith("angles.sto"):
+            raise OSError(30, "Read-only file system", str(dst))
+        real_replace(src, dst)
+    monkeypatch.setattr(export_mod.os, "replace", replace)
+    assert main(["export", str(session), "--format", "sto", "--out", str(out),
+                 "--force"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "cannot write the export" in err, err
+    assert "written before it: " in err and "muscle_forces.sto" in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["muscle_forces.sto"]   # no temporary
+    monkeypatch.setattr(export_mod.os, "replace", real_replace)
+    # a write that fails half way leaves the previous file as it was, and no temporary
+    good = (out / "muscle_forces.sto").read_text()
+    import numpy as np
+
+    def full_disk(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(np, "savetxt", full_disk)
+    assert main(["export", str(session), "--format", "sto", "--which", "forces", "--out",
+                 str(out), "--force"]) == 2
+    err = capsys.readouterr().err
+    assert "No space left" in err and "(nothing written)" in err
+    assert (out / "muscle_forces.sto").read_text() == good
+    assert sorted(p.name for p in out.iterdir()) == ["muscle_forces.sto"]
