@@ -200,6 +200,7 @@ class ControlLoop:
         in_main = threading.current_thread() is threading.main_thread()
         old_handlers = self._install_signals() if in_main else None
         self._own_signals = old_handlers is not None
+        self._vent_told = False
         gc_was = gc.isenabled()
         watchdog = None
         stopped_by = "error"
@@ -272,13 +273,16 @@ class ControlLoop:
             self.supervisor.trip("backend_io", str(e))
             raise
         finally:
+            # a signal's stop: the hook records the vent as a last row (at the next tick's
+            # time), once the safe command is out
+            vent_t = self.elapsed_s + (k + 1) * period if stopped_by == "signal" else None
             # the retry sits here, in the frame of the finally: a signal's handler runs
             # as a called function starts, so one landing as _shutdown starts raises
             # into this try (with the handlers spent, the second run is not interrupted)
             try:
-                self._shutdown(watchdog, old_handlers, gc_was)
+                self._shutdown(watchdog, old_handlers, gc_was, vent_t)
             except (KeyboardInterrupt, LoopTerminated):
-                self._shutdown(watchdog, old_handlers, gc_was)
+                self._shutdown(watchdog, old_handlers, gc_was, vent_t)
                 raise
             finally:
                 self.elapsed_s += k * period
@@ -361,7 +365,8 @@ class ControlLoop:
     def _install_signals(self):
         return install_stop_signals()
 
-    def _shutdown(self, watchdog, old_handlers, gc_was: bool) -> None:
+    def _shutdown(self, watchdog, old_handlers, gc_was: bool,
+                  vent_t: float | None = None) -> None:
         # no signal may interrupt the way out (signals.vent_and_restore)
         def vent() -> None:
             try:
@@ -370,6 +375,13 @@ class ControlLoop:
                     watchdog[0].join(timeout=1.0)
                 try:
                     self.backend.write_safe()
+                    record = getattr(self.hook, "vented", None)
+                    if vent_t is not None and record is not None and not self._vent_told:
+                        self._vent_told = True        # once (the way out may run twice)
+                        try:
+                            record(vent_t, self.supervisor.fault)
+                        except Exception:   # the record must not stop the way out
+                            pass
                 finally:
                     self.backend.deactivate()
             finally:

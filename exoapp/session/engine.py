@@ -77,6 +77,7 @@ class SessionEngine:
         self.backend = backend
         self.plant = getattr(backend, "plant", None)
         self.recorder = recorder
+        self._last_sample = None     # the last tick's (vented() repeats it)
         self.hold = HoldImpedance(hold_stiffness_N_m, hold_damping_N_s_m,
                                   protocol.limits.max_force_N)
         self.engage_ramp_s, self.hold_filter_s = engage_ramp_s, hold_filter_s
@@ -210,7 +211,22 @@ class SessionEngine:
         rec = self.recorder
         if rec is None:
             return
-        st = self.machine.state
+        self._last_sample = s
+        rec.append(self._row(t, self.machine.state, s, out, timing, fault))
+        if rec.alarm and self.machine.state is not State.FAULT:
+            self.ctx.fault_cause = "recorder"
+            self.machine.fire("fault", reason=f"recording alarm: {rec.alarm}",
+                              cause="recorder")
+
+    def vented(self, t: float, fault) -> None:
+        """The loop stopped on a signal and vented the valves: a last row says so at ``t``
+        (the sensors as last read, both valves 0 V, state FAULT, the fault's code)."""
+        s = self._last_sample
+        if self.recorder is not None and s is not None:
+            self.recorder.append(self._row(t, State.FAULT, s, SAFE_COMMAND, (t, t, t), fault))
+
+    def _row(self, t, st, s, out, timing, fault) -> tuple:
+        """One recording row, in column order (session_columns)."""
         cs = self.current_set()
         plant = self.plant
         if plant is not None:
@@ -223,18 +239,14 @@ class SessionEngine:
         # one tuple in column order (session_columns); rep_index: the repetition's index
         # (the last one's through the REST after it, where ctx.rep counts them all)
         rep = self.ctx.rep
-        rec.append((t, float(int(st)), float(cs.index + 1),
-                    float(rep if rep < cs.repetitions else cs.repetitions - 1),
-                    float(self.direction), float(int(cs.mode)), s.pressure_a_Pa,
-                    s.pressure_b_Pa, s.force_N, s.rod_position_m, self.knee, self.knee_v,
-                    out.valve_a_V, out.valve_b_V, self.F_des, self.tau_des, self.f_des,
-                    self.f_pred, *self.preds, *truth, knee_true, *emg, *self.emg.env,
-                    timing[0], timing[1], timing[2],
-                    float(cause_code(fault.cause) if fault is not None else 0)))
-        if rec.alarm and self.machine.state is not State.FAULT:
-            self.ctx.fault_cause = "recorder"
-            self.machine.fire("fault", reason=f"recording alarm: {rec.alarm}",
-                              cause="recorder")
+        return (t, float(int(st)), float(cs.index + 1),
+                float(rep if rep < cs.repetitions else cs.repetitions - 1),
+                float(self.direction), float(int(cs.mode)), s.pressure_a_Pa,
+                s.pressure_b_Pa, s.force_N, s.rod_position_m, self.knee, self.knee_v,
+                out.valve_a_V, out.valve_b_V, self.F_des, self.tau_des, self.f_des,
+                self.f_pred, *self.preds, *truth, knee_true, *emg, *self.emg.env,
+                timing[0], timing[1], timing[2],
+                float(cause_code(fault.cause) if fault is not None else 0))
 
     # ------------------------------------------------------------------ estimation
     def _estimate(self, s, rod_v: float) -> None:

@@ -120,6 +120,9 @@ class UiHook:
             self.e.ctx.emg_above_since_s = None
         return out
 
+    def vented(self, t, fault):
+        self.inner.vented(t, fault)
+
     def after(self, t, s, cmd, out, timing, fault):
         self.inner.after(t, s, cmd, out, timing, fault)
         e, ctx, r = self.e, self.e.ctx, self.row

@@ -270,6 +270,9 @@ class _ProgressHook:
     def before(self, t, s, v):
         return self.e.before(t, s, v)
 
+    def vented(self, t, fault):
+        self.e.vented(t, fault)
+
     def after(self, *a):
         self.e.after(*a)
         self.k += 1

@@ -663,3 +663,34 @@ repetitions = 2
     assert len(names) == 3 and len({n.split("_", 1)[0] for n in names}) == 1
     assert [read_session(out / n).manifest["subject"]["name"] for n in names] == \
         ["S01", "S02", "S03"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_stopped_session_records_the_vent_as_its_last_row(tmp_path, sig):
+    # the samples ended with the last live tick (valves at, say, 5.3/4.7 V): only the
+    # events said "valves vented"
+    from exoapp.control.safety import cause_code
+    from exoapp.session.codes import State
+
+    class Signal:
+        def __init__(self, inner):
+            self.inner, self.k = inner, 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def after(self, *a):
+            self.inner.after(*a)
+            self.k += 1
+            if self.k == 6000:             # tracking by then
+                signal.raise_signal(sig)
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
+                      wrap_hook=lambda hook, engine, sup: Signal(hook))
+    assert res.outcome == "interrupted"
+    s = read_session(res.directory)
+    t, st = s.column("t_s"), s.column("state")
+    a, b, flags = s.column("valve_a_V"), s.column("valve_b_V"), s.column("safety_flags")
+    assert (a[-2], b[-2]) != (0.0, 0.0) and flags[-2] == 0          # the last live tick
+    assert (a[-1], b[-1]) == (0.0, 0.0) and st[-1] == int(State.FAULT)
+    assert flags[-1] == cause_code("signal") and t[-1] > t[-2]
+    assert np.all(np.diff(t) > 0)
