@@ -48,10 +48,22 @@ def test_the_wheel_carries_every_shipped_protocol_and_profile(wheel):
     assert not any(n.startswith(("profiles/", "protocols/")) for n in names)   # not packages
 
 
+def _installed_exoapp() -> str | None:
+    from importlib import metadata
+    try:
+        return metadata.distribution("exoapp").version
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def test_an_installed_wheel_finds_them_outside_any_checkout(wheel, tmp_path):
+    before = _installed_exoapp()
     prefix = tmp_path / "prefix"
+    # --ignore-installed: else pip uninstalls the exoapp this suite runs from (the
+    # editable install of the venv) before installing into the prefix
     r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q",
-                        "--no-index", "--prefix", str(prefix), str(wheel)],
+                        "--no-index", "--ignore-installed", "--prefix", str(prefix),
+                        str(wheel)],
                        capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
     site = sysconfig.get_path("purelib", vars={"base": str(prefix),
@@ -73,6 +85,8 @@ def test_an_installed_wheel_finds_them_outside_any_checkout(wheel, tmp_path):
                        cwd=work, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "table4_set1" in r.stdout and "example_eccentric" in r.stdout
+    # and the suite's own exoapp is still installed (its console script with it)
+    assert _installed_exoapp() == before
 
 
 def test_the_checkout_wins_over_an_installed_copy():

@@ -37,6 +37,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -323,12 +324,17 @@ def _collect(futs, names: list[str]) -> list[dict[str, Any]]:
             results[i] = f.result()
         except (Exception, SystemExit) as e:
             failed.append((i, e))
-    if failed and len(failed) == len(futs):
+    # a worker that died (killed, out of memory: the pool is broken) is its session's
+    # failure, never the batch's internal error
+    died = [isinstance(e, BrokenProcessPool) for _i, e in failed]
+    if failed and len(failed) == len(futs) and not all(died):
         raise failed[0][1]
-    for i, e in failed:
+    for (i, e), dead in zip(failed, died):
+        why = ("the worker process died (killed, or out of memory); its recording holds "
+               "what it wrote before") if dead else f"{type(e).__name__}: {e}"
         results[i] = {"directory": None, "outcome": "error", "sim_time_s": 0.0,
                       "wall_s": 0.0, "subject": names[i], "calibration_s": 0.0,
-                      "faults": ({"cause": "error", "reason": f"{type(e).__name__}: {e}"},)}
+                      "faults": ({"cause": "error", "reason": why},)}
     return [r for r in results if r is not None]
 
 

@@ -395,6 +395,13 @@ def test_one_failed_session_of_a_batch_keeps_the_others_results():
     assert rows[2]["faults"][0]["reason"] == "ValueError: bad table"
     with pytest.raises(ValueError, match="first"):
         _collect([fut(exc=ValueError("first")), fut(exc=KeyError("second"))], ["a", "b"])
+    # workers that died (SIGKILL of the forkserver: the pool broke) are their sessions'
+    # failures, even all of them, not an internal error of the batch
+    from concurrent.futures.process import BrokenProcessPool
+    rows = _collect([fut(exc=BrokenProcessPool("gone")), fut(exc=BrokenProcessPool("gone"))],
+                    ["S01", "S02"])
+    assert [r["outcome"] for r in rows] == ["error", "error"]
+    assert "worker process died" in rows[1]["faults"][0]["reason"]
 
 
 def test_an_operator_trigger_the_table_refuses_is_on_record(tmp_path):
