@@ -202,7 +202,6 @@ def _check(args) -> int:
     b = open_backend(args.backend, _config(args))
     try:
         dev = _device(args, b)
-        status = b.status() if hasattr(b, "status") else {}
         samples, t = _acquire(b, args.samples, 0.0)
         chans, ok = _channel_report(samples, _expected(dev), b.emg_muscles)
         moves = []
@@ -218,15 +217,33 @@ def _check(args) -> int:
                 _say("exoapp: interrupted during --move: valves vented")
                 return 130
             ok &= ok_m
+        # the backend's state and counters after the check (they were read before it, so
+        # a link rejecting frames all along read "ok")
+        status = b.status() if hasattr(b, "status") else {}
     finally:
         b.close()
+    link = _link_report(status)
+    ok &= link is None
     report = {"backend": args.backend, "device": dev.name, "status": status,
-              "channels": chans, "moves": moves, "moved": bool(args.move), "ok": ok}
+              "channels": chans, "moves": moves, "moved": bool(args.move), "ok": ok,
+              "link": link}
     if args.json:
         print_json(_plain(report))
     else:
         _print(report)
     return 0 if ok else 1
+
+
+def _link_report(status: dict) -> str | None:
+    """What the link's counters say went wrong during the check (None: nothing)."""
+    health = status.get("health") or {}
+    rejected = sum(n for k, n in health.items() if str(k).startswith("rx_rejected"))
+    faults = health.get("link_faults", 0)
+    if not rejected and not faults:
+        return None
+    return (f"FAILED: {rejected} received frame(s) rejected (CRC, alive counter, length) "
+            f"and {faults} link fault(s) during the check: wiring, termination, bitrate "
+            f"or the box's firmware")
 
 
 def _say(line: str) -> None:
@@ -267,6 +284,8 @@ def _print(r: dict) -> None:
     for m in r["moves"]:
         print(f"  valve {m['valve']} at {m['command_V']} V: chamber {m['pressure_open_Pa']:.0f}"
               f" Pa, vented {m['pressure_vented_Pa']:.0f} Pa  {m['status']}")
+    if r.get("link"):
+        print(f"  link: {r['link']}")
     print("hw check: " + ("ok" if r["ok"] else "FAILED"))
 
 

@@ -83,13 +83,20 @@ def load_timing(root: Table, overrides: Any) -> CanTiming:
         raise ConfigError("must be a mapping", key="backend.timing", value=over)
     tt = Table({**tt.data, **over}, tt.file, tt.prefix)
     tt.only(TIMING_KEYS)
+    # upper bounds: a value in ms read as s (heartbeat_timeout_s = 50) would let a dead
+    # link go unseen for a minute
+    ms = "seconds, not ms? (50 ms = 0.05 s)"
     t = CanTiming(
-        heartbeat_period_s=tt.float("heartbeat_period_s", 0.01, lo=0.0, lo_open=True),
-        heartbeat_timeout_s=tt.float("heartbeat_timeout_s", 0.05, lo=0.0, lo_open=True),
-        connect_timeout_s=tt.float("connect_timeout_s", 0.25, lo=0.0, lo_open=True),
-        sample_period_s=tt.float("sample_period_s", 0.001, lo=0.0, lo_open=True),
-        read_wait_s=tt.float("read_wait_s", 0.0005, lo=0.0),
-        send_timeout_s=tt.float("send_timeout_s", 0.0, lo=0.0),
+        heartbeat_period_s=tt.float("heartbeat_period_s", 0.01, lo=0.0, lo_open=True,
+                                    hi=0.5, hint_hi=ms),
+        heartbeat_timeout_s=tt.float("heartbeat_timeout_s", 0.05, lo=0.0, lo_open=True,
+                                     hi=1.0, hint_hi=ms),
+        connect_timeout_s=tt.float("connect_timeout_s", 0.25, lo=0.0, lo_open=True, hi=30.0,
+                                   hint_hi=ms),
+        sample_period_s=tt.float("sample_period_s", 0.001, lo=0.0, lo_open=True, hi=0.1,
+                                 hint_hi=ms),
+        read_wait_s=tt.float("read_wait_s", 0.0005, lo=0.0, hi=0.01, hint_hi=ms),
+        send_timeout_s=tt.float("send_timeout_s", 0.0, lo=0.0, hi=0.1, hint_hi=ms),
         on_error_passive=tt.str("on_error_passive", "warn", choices=("warn", "fault")))
     if t.heartbeat_period_s >= t.heartbeat_timeout_s:
         raise tt.fail("heartbeat_period_s", f"must be shorter than heartbeat_timeout_s "

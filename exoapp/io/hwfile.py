@@ -132,14 +132,14 @@ class Table:
         return v
 
     def float(self, k: str, default: Any = _MISSING, *, lo: float | None = None,
-              lo_open: bool = False, hi: float | None = None) -> float:
+              lo_open: bool = False, hi: float | None = None, hint_hi: str = "") -> float:
         v = self.get(k, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise self.fail(k, "must be a finite number", v)
         if lo is not None and (v < lo or (lo_open and v == lo)):
             raise self.fail(k, f"must be {'>' if lo_open else '>='} {lo}", v)
         if hi is not None and v > hi:
-            raise self.fail(k, f"must be <= {hi}", v)
+            raise self.fail(k, f"must be <= {hi}{'; ' + hint_hi if hint_hi else ''}", v)
         return float(v)
 
     def int(self, k: str, default: Any = _MISSING, *, lo: int | None = None) -> int:

@@ -201,7 +201,9 @@ def load_nidaq_rig(path, overrides: dict[str, Any] | None = None) -> NidaqRig:
         read_timeout_s=daq.float("read_timeout_s", 0.1, lo=0.0),
         write_timeout_s=daq.float("write_timeout_s", 0.05, lo=0.0),
         watchdog_mode=wd.str("mode", "auto", choices=WATCHDOG_MODES),
-        watchdog_timeout_s=wd.float("timeout_s", 0.05, lo=0.0, lo_open=True),
+        watchdog_timeout_s=wd.float("timeout_s", 0.05, lo=0.0, lo_open=True, hi=10.0,
+                                    hint_hi="the dead-man vents after this long: seconds, "
+                                            "not ms? (50 ms = 0.05 s)"),
         idle_output=wd.str("idle_output", "zero_volts", choices=("zero_volts", "off")),
         inputs=tuple(inputs), outputs=tuple(outputs))
 

@@ -465,3 +465,25 @@ def test_a_sessions_supervisor_checks_the_pressure_response():
     sup = session_supervisor(p, dev)
     assert sup.limits.no_pressure_s == NO_PRESSURE_S > 0
     assert sup.limits.atmosphere_Pa == dev.supply.atmosphere_Pa
+
+
+def test_a_plugin_stuck_for_good_is_broken_out_of_after_the_vent(monkeypatch):
+    # the watchdog vented, but the process stayed in the plugin's endless loop: the
+    # session never ended and nothing was said until someone killed it
+    import exoapp.control.loop as loop_mod
+    monkeypatch.setattr(loop_mod, "STALL_INTERRUPT_S", 0.3)
+
+    def forever(inp, n):
+        if n == 30:
+            while True:
+                pass
+    b = InjectingBackend().configure({})
+    sup = SafetySupervisor(SafetyLimits(max_lateness_s=None, plugin_budget_s=None))
+    loop = ControlLoop(b, ScriptedController(forever), ConstantReference(150.0),
+                       supervisor=sup, config=LoopConfig(watchdog_s=0.05,
+                                                         stop_on_fault=True))
+    t0 = time.monotonic()
+    res = loop.run(duration_s=5.0)
+    assert time.monotonic() - t0 < 3.0
+    assert res.fault.cause == "watchdog" and res.stopped_by == "fault"
+    assert b.cmd.is_safe()

@@ -186,6 +186,13 @@ def test_unknown_options_and_bad_timing_name_the_key(rig_factory):
     with pytest.raises(ConfigError, match="advance"):
         CanBackend().configure({"bus": {"interface": "virtual", "channel": channel()},
                                 "lockstep_box": object()})
+    # a timing in ms where seconds are meant: refused with the hint, not a minute's wait
+    for key, v in (("heartbeat_timeout_s", 50), ("connect_timeout_s", 250),
+                   ("sample_period_s", 1), ("read_wait_s", 0.5)):
+        with pytest.raises(ConfigError, match="not ms") as ei:
+            CanBackend().configure({"bus": {"interface": "virtual", "channel": channel()},
+                                    "timing": {key: v}})
+        assert ei.value.key == f"timing.{key}" and ei.value.value == v
 
 
 def test_real_time_with_threaded_box():

@@ -83,6 +83,24 @@ def test_hw_check_can_reads_everything_and_moves_nothing(capsys):
     assert box.stats.get("setpoints", 0) == 0 and box.state_name == "idle"
 
 
+def test_hw_check_fails_on_a_link_that_rejects_frames(capsys):
+    # the counters were read before the acquisition and rejected frames never failed the
+    # check: a box corrupting 30 % of its frames read "hw check: ok"
+    ch = _channel()
+    bus = can.Bus(interface="virtual", channel=ch)
+    box = CanBox(bus).start()
+    box.inject("corrupt_tx", probability=0.3)
+    try:
+        rc = main(["hw", "check", "--backend", "can", "--interface", "virtual", "--channel",
+                   ch, "--samples", "200"])
+    finally:
+        box.stop()
+        bus.shutdown()
+    out = capsys.readouterr().out
+    assert rc == 1, out
+    assert "link: FAILED" in out and "rejected" in out and "hw check: FAILED" in out
+
+
 def test_hw_check_sim_move_opens_each_valve(capsys):
     rc = main(["hw", "check", "--backend", "sim", "--samples", "50", "--move"])
     out = capsys.readouterr().out

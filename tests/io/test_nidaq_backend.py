@@ -231,3 +231,9 @@ def test_control_loop_over_the_fake_daq_tracks_force():
     assert abs(f[-100:].mean() - 100.0) < 3.0
     assert np.all(np.diff(res.log.data[:, COL["seq"]]) == 1)
     assert (d.ao_V["dev1/ao0"], d.ao_V["dev1/ao1"]) == (0.0, 0.0)   # left vented
+
+
+def test_a_watchdog_timeout_in_ms_is_refused_not_a_50_s_dead_man():
+    with pytest.raises(ConfigError, match="not ms") as ei:
+        backend(watchdog={"timeout_s": 50})
+    assert ei.value.key == "watchdog.timeout_s" and ei.value.value == 50
