@@ -61,6 +61,7 @@ def pair_label(t: dict) -> str:
 
 
 def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
+    pooled = (res.get("n_sessions") or 1) > 1
     L = [f"## {title}", ""]
     if outcome:
         L += [outcome[0].upper() + outcome[1:] + ".", ""]
@@ -86,6 +87,11 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
               "includes the profile's own rise or fall). Errors: achieved minus desired at "
               "each sample. An indirect set holds the muscle torque, not the force: its "
               "error against the profile is what the direct/indirect comparison measures."]
+        if pooled:
+            L += ["", "Pooled over sessions: the means, SDs, RMS and median errors take every "
+                  "sample of every session; the curve RMS error is each session's own mean "
+                  "curve's, combined as their quadratic mean (averaged over subjects, "
+                  "opposite biases would cancel)."]
         cut = [(st["index"], st.get("unfinished_reps_left_out") or 0) for st in res["sets"]]
         cut = [(i, n) for i, n in cut if n]
         if cut:
@@ -95,7 +101,9 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
                     "faulted or was killed during them, or the recording is cut short; "
                     "what samples they have are in the recording, not in these numbers)."]
     L += ["", "One-tailed t-tests on per-repetition means (H1: the set with the lower "
-          "desired force has the lower mean). " + _BASIS.get(res.get("pairs_basis"), ""),
+          "desired force has the lower mean). " + _BASIS.get(res.get("pairs_basis"), "")
+          + (" Pooled: the repetitions of different subjects count as independent "
+             "samples." if pooled else ""),
           "",
           "| sets | measure | H1 | n | means | t | p | confidence |",
           "|---|---|---|---|---|---|---|---|"]
@@ -114,8 +122,9 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
                  f"{fmt(t['t'])} | {fmt(t['p'])} | {conf} |")
     L.append("")
     if res["direct_indirect"]:
-        L += ["Direct vs indirect control (spread = SD over the range of motion; "
-              "ratio = direct / indirect):", "",
+        L += ["Direct vs indirect control (spread = SD over the range of motion"
+              + (", within each session, about its own mean" if pooled else "")
+              + "; ratio = direct / indirect):", "",
               "| profile | sets (direct / indirect) | force SD (N) | force ratio | "
               "curve SD ratio | EMG SD | EMG ratio | EMG SD reduction |",
               "|---|---|---|---|---|---|---|---|"]

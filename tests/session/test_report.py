@@ -195,7 +195,11 @@ def test_batch_pools_subjects(tmp_path):
     assert s2["emg_mean"] == pytest.approx(np.mean(specs["subject2"][0].emg_rep))
     assert (tmp_path / "rep" / "subject2" / "emg_by_set.png").is_file()
     assert (tmp_path / "rep" / "emg_by_set_all.png").is_file()
-    assert "All sessions (3)" in (tmp_path / "rep" / "report.md").read_text()
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "All sessions (3)" in md
+    pooled = md.split("## All sessions")[1].split("## Session")[0]
+    assert "quadratic mean" in pooled and "count as independent samples" in pooled
+    assert "quadratic mean" not in md.split("## Session")[1]      # one session's: not said
 
 
 def test_model_perturbations_section_compares_perturbed_with_nominal(tmp_path, capsys):
