@@ -117,6 +117,14 @@ def _calibrate(args) -> int:
         except OSError:
             pass
         return 128 + int(signum)
+    except cal.CalibrationError as e:
+        if getattr(e, "fault", None) is None:
+            raise                               # no fit, no breakaway: exit 2
+        try:                                    # a safety fault: as track's, exit 3
+            print(f"exoapp: {e}; valves vented; nothing written", file=sys.stderr)
+        except OSError:
+            pass
+        return 3
     finally:
         backend.close()
     if args.out:

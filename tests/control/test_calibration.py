@@ -115,3 +115,12 @@ def test_calibration_is_not_merged_into_a_file_it_does_not_own(tmp_path, capsys,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a calibration file" in err and str(proto) in err
     assert proto.read_text() == before
+
+
+def test_a_safety_fault_during_calibrate_exits_3_as_tracks_does(capsys):
+    # it exited 2, the code of bad input
+    from exoapp.cli import main
+    assert main(["calibrate", "valve", "--backend", "tests.control._nan_sim:NanForceSim"]) \
+        == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "safety fault" in err and "vented" in err, err
