@@ -118,6 +118,13 @@ def bus_config(bt: Table, config: Mapping[str, Any]) -> dict[str, Any] | None:
         raise ConfigError("must be a mapping of python-can options or a can.BusABC",
                           key="backend.bus", value=given)
     merged = {**bt.data, **(given or {})}
+    for k in ("bitrate", "data_bitrate"):     # python-can passes them on unchecked
+        v = merged.get(k)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
+            why = "must be a positive integer in bit/s (1 Mbit/s = 1000000)"
+            if k in (given or {}):
+                raise ConfigError(why, key=f"backend.bus.{k}", value=v)
+            raise bt.fail(k, why, v)
     try:
         cfg = can.util.load_config(path=config.get("python_can_config"), config=merged,
                                    context=config.get("python_can_context"))

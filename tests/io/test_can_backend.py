@@ -232,3 +232,12 @@ def test_emergency_stop_latches_the_box(rig_factory):
     assert r.box.fault_name == "estop" and r.box.vented
     with pytest.raises(Exception, match="vented itself.*estop"):
         r.step(1, Command(7.0, 3.0))
+
+
+@pytest.mark.parametrize("bitrate", ["1M", -500, 0, 1e6, True])
+def test_a_bitrate_that_is_no_positive_integer_is_refused(bitrate):
+    # "1M" or -500 in [bus] passed every check and reached python-can
+    with pytest.raises(ConfigError, match="bit/s") as ei:
+        CanBackend().configure({"bus": {"interface": "virtual", "channel": channel(),
+                                        "bitrate": bitrate}})
+    assert ei.value.key == "backend.bus.bitrate" and ei.value.value == bitrate
