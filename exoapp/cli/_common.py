@@ -181,3 +181,27 @@ def joint_dict(vec) -> dict[str, float]:
 def require(cond: bool, message: str) -> None:
     if not cond:
         raise InputError(message)
+
+
+def add_bus_args(p: argparse.ArgumentParser) -> None:
+    """The CAN bus options (``hw check``, ``can-box``, ``calibrate``)."""
+    g = p.add_argument_group("CAN bus (python-can; missing values come from its config)")
+    g.add_argument("--interface", default=None, help="python-can interface, e.g. virtual")
+    g.add_argument("--channel", default=None, help="channel, e.g. can0 or exo")
+    g.add_argument("--bitrate", type=int, default=None)
+
+
+def bus_options(args) -> dict:
+    """The bus options given (:func:`add_bus_args`), for the backend's ``bus`` option."""
+    return {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
+                              ("bitrate", args.bitrate)) if v is not None}
+
+
+def hardware_config(args) -> dict:
+    """A hardware backend's options from ``--hardware`` and the bus options."""
+    cfg: dict = {}
+    if getattr(args, "hardware", None) is not None:
+        cfg["hardware"] = args.hardware
+    if args.backend == "can" and bus_options(args):
+        cfg["bus"] = bus_options(args)
+    return cfg

@@ -7,8 +7,9 @@ import math
 import signal
 import sys
 
-from exoapp.cli._common import (PLOT_SUFFIXES, check_output_file, nonneg_int, positive_float,
-                               print_json)
+from exoapp.cli._common import (PLOT_SUFFIXES, add_bus_args, bus_options, check_output_file,
+                               hardware_config, nonneg_int, positive_float, print_json)
+from exoapp.errors import InputError
 
 #: how each calibration drives the simulator (a free rod moves; the valve test holds it)
 _SIM_MECHANICS = {"stiction": "free_rod", "viscous": "free_rod", "valve": "clamped"}
@@ -43,6 +44,9 @@ def register(sub) -> None:
     c.add_argument("--realtime", action="store_true", help="run in real time (default: "
                    "lockstep, as fast as the simulator allows)")
     c.add_argument("--seed", type=nonneg_int, default=None, help="simulator seed")
+    c.add_argument("--hardware", metavar="FILE|NAME", default=None,
+                   help="hardware file of a nidaq/can backend (default: the shipped one)")
+    add_bus_args(c)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=_calibrate)
 
@@ -97,15 +101,22 @@ def _calibrate(args) -> int:
     if args.out:        # a file it may not merge into is refused before anything moves
         from exoapp.control.calibration_file import existing_calibration
         existing_calibration(args.out, args.device)
-    cfg: dict = {}
     if args.backend == "sim":
-        cfg = {"device": args.device, "mechanics": _SIM_MECHANICS[args.what]}
+        if args.hardware is not None or bus_options(args):
+            raise InputError("--hardware, --interface, --channel, --bitrate: options of a "
+                             "hardware backend (--backend nidaq|can)")
+        cfg: dict = {"device": args.device, "mechanics": _SIM_MECHANICS[args.what]}
         if args.seed is not None:
             cfg["seed"] = args.seed
+    else:
+        cfg = hardware_config(args)
     fn = {"stiction": cal.calibrate_stiction, "viscous": cal.calibrate_viscous,
           "valve": cal.calibrate_valve}[args.what]
     backend = open_backend(args.backend, cfg)
     try:
+        if not args.realtime and not backend.supports_lockstep:   # said "key 'lockstep'"
+            raise InputError(f"backend '{args.backend}' runs in real time only: add "
+                             f"--realtime")
         res = fn(backend, args.device, realtime=args.realtime)
     except cal.CalibrationInterrupted as e:     # vented on the loop's way out
         signum = getattr(e, "signum", None) or signal.SIGINT

@@ -25,7 +25,7 @@ import signal
 import sys
 import time
 
-from exoapp.cli._common import nonneg_int
+from exoapp.cli._common import add_bus_args, bus_options, hardware_config, nonneg_int
 from exoapp.control.signals import LoopTerminated, actuating
 from exoapp.errors import InputError
 
@@ -50,7 +50,7 @@ def register(sub) -> None:
     c.add_argument("--device", metavar="FILE|NAME", default=None,
                    help="device file for the transducer ranges (default: the hardware "
                         "file's device, else sim_rig)")
-    _bus_args(c)
+    add_bus_args(c)
     c.add_argument("--samples", type=int, default=200, help="ticks to read (default 200)")
     c.add_argument("--move", action="store_true",
                    help="also open each valve in turn and check its chamber pressure rises")
@@ -63,7 +63,7 @@ def register(sub) -> None:
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.set_defaults(func=_check)
     b = sub.add_parser("can-box", help="run the emulated actuator box on a CAN bus")
-    _bus_args(b)
+    add_bus_args(b)
     b.add_argument("--hardware", metavar="FILE|NAME", default="exo_box_can",
                    help="hardware file with the protocol (default exo_box_can)")
     b.add_argument("--device", metavar="FILE|NAME", default=None,
@@ -78,25 +78,9 @@ def register(sub) -> None:
     b.set_defaults(func=_can_box)
 
 
-def _bus_args(p) -> None:
-    g = p.add_argument_group("CAN bus (python-can; missing values come from its config)")
-    g.add_argument("--interface", default=None, help="python-can interface, e.g. virtual")
-    g.add_argument("--channel", default=None, help="channel, e.g. can0 or exo")
-    g.add_argument("--bitrate", type=int, default=None)
-
-
-def _bus_options(args) -> dict:
-    return {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
-                              ("bitrate", args.bitrate)) if v is not None}
-
-
 # ---------------------------------------------------------------------- hw check
 def _config(args) -> dict:
-    cfg: dict = {}
-    if args.hardware is not None:
-        cfg["hardware"] = args.hardware
-    if args.backend == "can" and _bus_options(args):
-        cfg["bus"] = _bus_options(args)
+    cfg = hardware_config(args)
     if args.backend == "sim" and args.device is not None:
         cfg["device"] = args.device
     return cfg
@@ -317,7 +301,7 @@ def _can_box(args) -> int:
     proto, root = load_protocol(args.hardware)
     try:
         cfg = can.util.load_config(config={**root.table("bus", required=False).data,
-                                           **_bus_options(args)})
+                                           **bus_options(args)})
         bus = can.Bus(**cfg)
     except (can.CanError, OSError, ImportError, ValueError) as e:
         raise BackendUnavailable(f"can-box: cannot open the CAN bus: {e}; "

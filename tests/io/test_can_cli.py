@@ -188,3 +188,22 @@ def test_a_bus_that_cannot_open_otherwise_does_not_ask_for_python_can():
     assert "'serial'" in install_hint(ModuleNotFoundError("No module named 'serial'",
                                                           name="serial"))
     assert "install python-can" in install_hint(None)
+
+
+def test_calibrate_reaches_a_can_rig_by_the_bus_options_and_asks_for_realtime(capsys):
+    # calibrate had no --interface/--channel/--hardware (only python-can's own config),
+    # and without --realtime it failed as "key 'lockstep'"
+    ch = _channel()
+    bus = can.Bus(interface="virtual", channel=ch)
+    box = CanBox(bus).start()
+    try:
+        rc = main(["calibrate", "valve", "--backend", "can", "--hardware", "exo_box_can",
+                   "--interface", "virtual", "--channel", ch])
+    finally:
+        box.stop()
+        bus.shutdown()
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "add --realtime" in err, err
+    assert box.stats.get("setpoints", 0) == 0          # the box was reached, not moved
+    assert main(["calibrate", "valve", "--interface", "virtual"]) == 2    # sim: refused
+    assert "options of a hardware backend" in capsys.readouterr().err
