@@ -118,10 +118,14 @@ class CanBackend(Backend):
             if not self._pump(lambda: self._hb_seen > -math.inf and self._sample is not None,
                               tm.connect_timeout_s):
                 what = "heartbeat" if self._hb_seen == -math.inf else "sensor sample"
+                foreign = self.health["rx_foreign"]
+                hint = (f"; {foreign} frame(s) with ids the hardware file's protocol does "
+                        f"not define arrived: its frame ids (or its DBC) do not match the "
+                        f"box's?") if foreign else ""
                 raise BackendTimeout(
                     f"backend 'can': the actuator box never appeared on {self.bus_label} "
                     f"(no valid {what} within {tm.connect_timeout_s * 1e3:.0f} ms; "
-                    f"rejected frames: {self._rejected()})")
+                    f"rejected frames: {self._rejected()}{hint})")
         except BaseException:
             self._close()
             raise

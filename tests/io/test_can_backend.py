@@ -241,3 +241,26 @@ def test_a_bitrate_that_is_no_positive_integer_is_refused(bitrate):
         CanBackend().configure({"bus": {"interface": "virtual", "channel": channel(),
                                         "bitrate": bitrate}})
     assert ei.value.key == "backend.bus.bitrate" and ei.value.value == bitrate
+
+
+def test_a_box_on_other_frame_ids_is_said_so_not_just_never_appeared():
+    # a DBC/hardware file mismatch: thousands of frames arrived, "rejected frames: 0"
+    import threading
+
+    ch = channel()
+    other = can.Bus(interface="virtual", channel=ch)
+    stop = threading.Event()
+
+    def chatter():
+        while not stop.is_set():
+            other.send(can.Message(arbitration_id=0x555, data=bytes(8), is_extended_id=False))
+            time.sleep(0.001)
+    th = threading.Thread(target=chatter, daemon=True)
+    th.start()
+    try:
+        with pytest.raises(BackendTimeout, match="ids the hardware file's protocol does not"):
+            CanBackend().configure({"bus": {"interface": "virtual", "channel": ch}})
+    finally:
+        stop.set()
+        th.join(2.0)
+        other.shutdown()
