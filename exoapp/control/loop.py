@@ -61,6 +61,7 @@ from exoapp.control.signals import (
     signal_number,
     vent_and_restore,
 )
+from exoapp.control.watchdog import TickStalled, start_watchdog
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 
@@ -111,25 +112,6 @@ class LoopResult:
     fault: Fault | None
     log: TickLog | None        # None: the loop was made with ``keep_log=False``
     signum: int | None = None  # the signal that stopped it (stopped_by "signal")
-
-
-#: how long a tick may stay stuck after the watchdog vented before it is interrupted
-STALL_INTERRUPT_S = 2.0
-
-
-class TickStalled(BaseException):
-    """Raised into the loop's thread by the watchdog when a tick stays stuck after the
-    vent (a plugin in an endless loop): the plugin's failure, so the tick ends and the
-    session with its watchdog fault."""
-
-
-def _raise_in_thread(thread_id: int, exc: type[BaseException]) -> None:
-    """Raise ``exc`` in the thread ``thread_id`` at its next Python instruction (CPython's
-    PyThreadState_SetAsyncExc; a thread stuck in C code gets it when it returns)."""
-    import ctypes
-
-    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id),
-                                               ctypes.py_object(exc))
 
 
 class ControlLoop:
@@ -413,31 +395,4 @@ class ControlLoop:
         vent_and_restore(old_handlers, vent)
 
     def _start_watchdog(self):
-        stop = threading.Event()
-        limit = self.config.watchdog_s
-        loop_thread = threading.get_ident()
-
-        def watch() -> None:
-            stalled_since = None
-            while not stop.is_set():
-                time.sleep(limit / 4)
-                late = self._clock() - self._beat
-                if stop.is_set() or late <= limit:
-                    stalled_since = None
-                    continue
-                if stalled_since is None:
-                    stalled_since = self._clock()
-                    self.supervisor.trip("watchdog", f"no tick completed for "
-                                         f"{late * 1e3:.1f} ms")
-                    try:
-                        self.backend.write_safe()
-                    except ExoError:
-                        pass
-                elif self._clock() - stalled_since > STALL_INTERRUPT_S:
-                    # vented, and still stuck (a plugin's endless loop): break the tick
-                    # out of it, so the session ends in its fault instead of hanging
-                    stalled_since = math.inf
-                    _raise_in_thread(loop_thread, TickStalled)
-        th = threading.Thread(target=watch, name="exoapp-watchdog", daemon=True)
-        th.start()
-        return th, stop
+        return start_watchdog(self)

@@ -470,8 +470,8 @@ def test_a_sessions_supervisor_checks_the_pressure_response():
 def test_a_plugin_stuck_for_good_is_broken_out_of_after_the_vent(monkeypatch):
     # the watchdog vented, but the process stayed in the plugin's endless loop: the
     # session never ended and nothing was said until someone killed it
-    import exoapp.control.loop as loop_mod
-    monkeypatch.setattr(loop_mod, "STALL_INTERRUPT_S", 0.3)
+    import exoapp.control.watchdog as watchdog_mod
+    monkeypatch.setattr(watchdog_mod, "STALL_INTERRUPT_S", 0.3)
 
     def forever(inp, n):
         if n == 30:
