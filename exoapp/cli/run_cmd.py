@@ -40,6 +40,17 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _lockstep_capable(name: str) -> bool:
+    """Whether backend ``name`` can run a batch's virtual time (its class says; one not
+    found is left to the run's own one-line error)."""
+    from exoapp.io.registry import backend_class
+
+    try:
+        return bool(backend_class(name).supports_lockstep)
+    except Exception:      # unknown or not installed: the session says so, exit 2
+        return True
+
+
 def run(args) -> int:
     from exoapp.session.assemble import STAMP_FORMAT, slug
     from exoapp.session.batch import run_batch
@@ -60,7 +71,7 @@ def run(args) -> int:
             print(f"exoapp: {n}", file=sys.stderr)
     backend = args.backend or proto.backend
     emulated = args.emulate or bool(proto.backend_options.get("emulator"))
-    if backend != "sim" and not emulated and not args.realtime:
+    if not args.realtime and not emulated and not _lockstep_capable(backend):
         # lockstep (virtual time) needs a simulated plant: this failed mid-session, after
         # the session folder was made, as "key 'lockstep': ..."
         raise InputError(f"backend '{backend}' runs in real time only: add --realtime (a "

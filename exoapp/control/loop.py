@@ -161,7 +161,7 @@ class ControlLoop:
             try:
                 self.controller.reset()
             except BaseException as e:  # a plugin's failure latches a fault
-                e = plugin_failure(e)
+                e = plugin_failure(e, self._own_signals)
                 self.supervisor.trip("plugin_error", f"controller reset() raised "
                                                      f"{type(e).__name__}: {e}")
         elif op == "trip":
@@ -284,6 +284,8 @@ class ControlLoop:
             # into this try (with the handlers spent, the second run is not interrupted)
             try:
                 self._shutdown(watchdog, old_handlers, gc_was, vent_t)
+            except TickStalled:   # the watchdog's, landing as the way out ran: run it again
+                self._shutdown(watchdog, old_handlers, gc_was, vent_t)
             except (KeyboardInterrupt, LoopTerminated):
                 self._shutdown(watchdog, old_handlers, gc_was, vent_t)
                 raise
@@ -319,8 +321,8 @@ class ControlLoop:
             # plugin's sys.exit() or KeyboardInterrupt as well (only a signal's exceptions
             # leave the loop: plugin_failure)
             except BaseException as e:
-                err, ref, rate, override = plugin_failure(e), math.nan, 0.0, None
-                source = "the session's planner or profile"
+                err, ref, rate, override = plugin_failure(e, self._own_signals), math.nan, 0.0, None
+                source = "the tick hook (a session's planner or profile)"
         else:
             ref, rate = self.reference.value(t), self.reference.rate(t)
         c0 = self._clock()
@@ -329,14 +331,14 @@ class ControlLoop:
             try:
                 self.controller.reset()    # no integrator wind-up while overridden
             except BaseException as e:
-                err = plugin_failure(e)
+                err = plugin_failure(e, self._own_signals)
         elif err is None:
             inp = make_input(t, dt, ref, s.force_N, s.pressure_a_Pa, s.pressure_b_Pa,
                                   s.rod_position_m, self.rod_velocity_m_s, rate)
             try:
                 cmd = self.controller.step(inp)
             except BaseException as e:  # a plugin's failure is a fault, not a crash
-                err = plugin_failure(e)
+                err = plugin_failure(e, self._own_signals)
         elapsed = self._clock() - c0
         timing = not cfg.lockstep
         # tick 0 is the warm-up (first plant step, caches): not judged for lateness

@@ -17,8 +17,11 @@ plugin_budget  the controller ran past ``plugin_budget_s``
 overrun        the tick started more than ``max_lateness_s`` after its deadline
 sensor_nonfinite a required channel is NaN/inf (knee angle may be NaN = not measured)
 sensor_stale   the sample counter or its time did not advance for ``stale_ticks``
-sensor_range   a reading outside its transducer's range (implausible)
 sensor_stuck   a channel bit-identical for ``stuck_ticks`` ticks while commanding
+no_pressure    a chamber's valve commanded charging (at least ``charging_V``) for
+               ``no_pressure_s`` while its pressure stayed within ``no_pressure_Pa`` of
+               the atmosphere: no supply, or a dead pressure sensor (0 = off)
+sensor_range   a reading outside its transducer's range (implausible)
 force_limit    |force| above ``max_force_N``
 pressure_limit a chamber above ``max_pressure_Pa``
 range_of_motion rod or knee outside the allowed range
@@ -27,9 +30,6 @@ watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
 external       :meth:`trip` called by the operator/session (e.g. a stop button)
 signal         SIGINT/SIGTERM/SIGHUP reached the loop (set by the loop on its way out)
 backend_io     the backend failed to read/write (set by the loop on its way out)
-no_pressure    a chamber's valve commanded charging (at least ``charging_V``) for
-               ``no_pressure_s`` while its pressure stayed within ``no_pressure_Pa`` of
-               the atmosphere: no supply, or a dead pressure sensor (0 = off)
 ============== ================================================================
 
 The knee checks (range of motion, velocity) use the knee channel; when the knee is not

@@ -63,12 +63,13 @@ def pending_signal() -> int | None:
     return _raised[0] if _raised else None
 
 
-def plugin_failure(e: BaseException) -> BaseException:
+def plugin_failure(e: BaseException, signals_owned: bool = True) -> BaseException:
     """``e``, raised by a plugin called in the loop (any exception: KeyboardInterrupt,
     SystemExit and the like too), as the fault to latch - unless a signal arrived (its
-    exception, or whatever a plugin made of it): then the signal's exception is raised,
-    and the loop stops as for any signal."""
-    sig = pending_signal()
+    exception, or whatever a plugin made of it) to a loop that installed the handlers
+    (``signals_owned``): then the signal's exception is raised, and the loop stops as
+    for any signal."""
+    sig = pending_signal() if signals_owned else None
     if sig is None:
         return e
     if isinstance(e, (KeyboardInterrupt, LoopTerminated)):
@@ -86,9 +87,11 @@ def hold_signals(old_handlers: dict | None) -> None:
 
 
 def restore_signals(old_handlers: dict | None) -> None:
+    global _raised
     if old_handlers is not None:
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
+        _raised = []          # what those handlers raised for is over with them
 
 
 def vent_and_restore(old_handlers: dict | None, vent) -> None:

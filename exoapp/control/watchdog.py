@@ -7,7 +7,6 @@ the session with its fault instead of hanging (docs/realtime.md)."""
 from __future__ import annotations
 
 import ctypes
-import math
 import threading
 import time
 
@@ -40,7 +39,7 @@ def start_watchdog(loop) -> tuple[threading.Thread, threading.Event]:
     loop_thread = threading.get_ident()
 
     def watch() -> None:
-        stalled_since = None
+        stalled_since = beat = None
         while not stop.is_set():
             time.sleep(limit / 4)
             late = loop._clock() - loop._beat
@@ -48,16 +47,18 @@ def start_watchdog(loop) -> tuple[threading.Thread, threading.Event]:
                 stalled_since = None
                 continue
             if stalled_since is None:
-                stalled_since = loop._clock()
+                stalled_since, beat = loop._clock(), loop._beat
                 loop.supervisor.trip("watchdog", f"no tick completed for {late * 1e3:.1f} ms")
                 try:
                     loop.backend.write_safe()
                 except ExoError:
                     pass
-            elif loop._clock() - stalled_since > STALL_INTERRUPT_S:
-                # vented, and still stuck (a plugin's endless loop): break the tick out
-                # of it, so the session ends in its fault instead of hanging
-                stalled_since = math.inf
+            elif loop._clock() - stalled_since > STALL_INTERRUPT_S and loop._beat == beat \
+                    and not stop.is_set():
+                # vented, and still the same stuck tick (a plugin's endless loop): break
+                # it out, so the session ends in its fault instead of hanging; again every
+                # STALL_INTERRUPT_S while it stays stuck (a plugin may swallow one)
+                stalled_since = loop._clock()
                 _raise_in_thread(loop_thread, TickStalled)
     th = threading.Thread(target=watch, name="exoapp-watchdog", daemon=True)
     th.start()

@@ -176,16 +176,20 @@ def ttest(a: SetData, b: SetData, measure: str = "emg", equal_var: bool = True) 
 
 def _spread(parts: list[SetData], attr: str) -> float:
     """SD of the samples about their own session's mean (ddof: one per session), over
-    every session pooled in ``parts`` (module doc)."""
-    dev, n = [], 0
+    every session in ``parts`` (module doc): the parts' samples of one session (two
+    direct sets of the profile in one protocol, say) share that session's mean."""
+    by: dict[str, list[np.ndarray]] = {}
     for p in parts:
         x = getattr(p, attr)
-        for ix in p.session_slices():
+        for origin, ix in p.by_session():
             v = x[ix]
-            v = v[np.isfinite(v)]
-            if v.size > 1:
-                dev.append(v - v.mean())
-                n += 1
+            by.setdefault(origin, []).append(v[np.isfinite(v)])
+    dev, n = [], 0
+    for chunks in by.values():
+        v = np.concatenate(chunks)
+        if v.size > 1:
+            dev.append(v - v.mean())
+            n += 1
     if not dev:
         return math.nan
     r = np.concatenate(dev)

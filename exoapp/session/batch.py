@@ -330,8 +330,9 @@ def _collect(futs, names: list[str]) -> list[dict[str, Any]]:
     if failed and len(failed) == len(futs) and not all(died):
         raise failed[0][1]
     for (i, e), dead in zip(failed, died):
-        why = ("the worker process died (killed, or out of memory); its recording holds "
-               "what it wrote before") if dead else f"{type(e).__name__}: {e}"
+        why = ("the batch's worker pool broke (a worker process died: killed, or out of "
+               "memory); this session was stopped with it, or never started - a recording "
+               "it made holds what it wrote before") if dead else f"{type(e).__name__}: {e}"
         results[i] = {"directory": None, "outcome": "error", "sim_time_s": 0.0,
                       "wall_s": 0.0, "subject": names[i], "calibration_s": 0.0,
                       "faults": ({"cause": "error", "reason": why},)}

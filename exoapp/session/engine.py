@@ -77,7 +77,7 @@ class SessionEngine:
         self.backend = backend
         self.plant = getattr(backend, "plant", None)
         self.recorder = recorder
-        self._last_sample = None     # the last tick's (vented() repeats it)
+        self._last_t, self._last_sample = math.nan, None   # the last tick's (vented())
         self.hold = HoldImpedance(hold_stiffness_N_m, hold_damping_N_s_m,
                                   protocol.limits.max_force_N)
         self.engage_ramp_s, self.hold_filter_s = engage_ramp_s, hold_filter_s
@@ -211,7 +211,7 @@ class SessionEngine:
         rec = self.recorder
         if rec is None:
             return
-        self._last_sample = s
+        self._last_t, self._last_sample = t, s
         rec.append(self._row(t, self.machine.state, s, out, timing, fault))
         if rec.alarm and self.machine.state is not State.FAULT:
             self.ctx.fault_cause = "recorder"
@@ -219,10 +219,12 @@ class SessionEngine:
                               cause="recorder")
 
     def vented(self, t: float, fault) -> None:
-        """The loop stopped on a signal and vented the valves: a last row says so at ``t``
-        (the sensors as last read, both valves 0 V, state FAULT, the fault's code)."""
+        """The loop stopped on a signal and vented the valves (at loop time ``t``): a last
+        row says so one period after the last one (the sensors as last read, both valves
+        0 V, state FAULT, the fault's code)."""
         s = self._last_sample
         if self.recorder is not None and s is not None:
+            t = self._last_t + self.period_s
             self.recorder.append(self._row(t, State.FAULT, s, SAFE_COMMAND, (t, t, t), fault))
 
     def _row(self, t, st, s, out, timing, fault) -> tuple:

@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -79,13 +80,22 @@ def _session(session) -> SessionData:
 @contextlib.contextmanager
 def _atomic_text(out: Path):
     """A text file written beside ``out`` and moved onto it when complete: a failure
-    (a full disk, an interrupt) leaves ``out`` as it was, never half written."""
+    (a full disk, an interrupt) leaves ``out`` as it was, never half written. Through a
+    symbolic link, its target is the file replaced (mode kept); a pipe or a device
+    (``/dev/stdout``) is written directly."""
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    if out.exists() and not out.is_file():        # a FIFO, a device: nothing to replace
+        with open(out, "w", encoding="utf-8", newline="\n") as f:
+            yield f
+        return
+    real = out.resolve() if out.is_symlink() else out
+    tmp = real.with_name(f".{real.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8", newline="\n") as f:
             yield f
-        os.replace(tmp, out)
+        if real.exists():
+            shutil.copymode(real, tmp)
+        os.replace(tmp, real)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

@@ -66,14 +66,22 @@ class SetData:
     parameters: dict = field(default_factory=dict)
     #: the protocol's own label of the set ("" if it gave none; not part of :attr:`key`)
     label: str = ""
-    #: which pooled session each sample came from (0, 1, ...; None: one session's set)
+    #: which pooled session each sample came from (an index into :attr:`origins`; None:
+    #: all of them from ``origins[0]``, one session's set)
     session: np.ndarray | None = None
+    #: the sessions the samples came from (their directories; ``("",)`` if not known)
+    origins: tuple[str, ...] = ("",)
+
+    def by_session(self) -> list[tuple[str, np.ndarray]]:
+        """(origin, sample indices) of each session pooled here (one for one session)."""
+        if self.session is None or self.session.size == 0:
+            return [(self.origins[0], np.arange(self.angle.size))]
+        return [(self.origins[int(k)], np.flatnonzero(self.session == k))
+                for k in np.unique(self.session)]
 
     def session_slices(self) -> list[np.ndarray]:
         """The sample indices of each session pooled here (one entry for one session)."""
-        if self.session is None or self.session.size == 0:
-            return [np.arange(self.angle.size)]
-        return [np.flatnonzero(self.session == k) for k in np.unique(self.session)]
+        return [ix for _o, ix in self.by_session()]
 
     @property
     def key(self) -> tuple:
@@ -96,13 +104,17 @@ class SetData:
         if len({p.key for p in parts}) > 1:
             raise ValueError("pool: the parts are not the same set (index, profile, mode, "
                              "parameters, range of motion)")
-        reps, offset, sess, n_sess = [], 0, [], 0
+        reps, offset, sess, origins = [], 0, [], []
         for p in parts:
             reps.append(p.rep + offset)
             offset += int(p.rep.max()) + 1 if p.rep.size else 0
             own = np.zeros(p.angle.size, dtype=int) if p.session is None else p.session
-            sess.append(own + n_sess)
-            n_sess += int(own.max()) + 1 if own.size else 1
+            where = []
+            for o in p.origins:   # the same origin in two parts: one session
+                if o not in origins:
+                    origins.append(o)
+                where.append(origins.index(o))
+            sess.append(np.asarray(where, dtype=int)[own] if own.size else own)
         cat = np.concatenate
         srcs = {p.achieved_source for p in parts}
         return SetData(parts[0].index, parts[0].profile, parts[0].mode,
@@ -110,7 +122,7 @@ class SetData:
                        cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
                        cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
                        parts[0].range_rad, sum(p.unfinished_reps for p in parts),
-                       dict(parts[0].parameters), parts[0].label, cat(sess))
+                       dict(parts[0].parameters), parts[0].label, cat(sess), tuple(origins))
 
 
 def _order(key: tuple):
@@ -306,5 +318,5 @@ def extract_sets(s: SessionData, target: str | None = None,
         out.append(SetData(int(idx), None if profile is None else str(profile),
                            mode or "direct", knee_s, desired, achieved, emg, rep, source,
                            (float(lo), float(hi)), unfinished, _params_of(info),
-                           _label_of(info)))
+                           _label_of(info), None, (str(s.directory),)))
     return out

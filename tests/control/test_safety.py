@@ -418,8 +418,8 @@ def test_a_session_hooks_failure_names_the_planner_or_profile_not_the_controller
                        config=LoopConfig(lockstep=True))
     res = loop.run(**RUN)
     assert res.fault.cause == "plugin_error" and b.cmd.is_safe()
-    assert res.fault.message == ("the session's planner or profile raised ValueError: "
-                                 "profile broke")
+    assert res.fault.message == ("the tick hook (a session's planner or profile) raised "
+                                 "ValueError: profile broke")
 
 
 def _charging_run(pressure_a, cmd_a=10.0, seconds=0.7, **lim):

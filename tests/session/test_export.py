@@ -330,3 +330,25 @@ def test_a_failed_export_leaves_each_file_whole_or_untouched_and_says_what_it_wr
     assert "No space left" in err and "(nothing written)" in err
     assert (out / "muscle_forces.sto").read_text() == good
     assert sorted(p.name for p in out.iterdir()) == ["muscle_forces.sto"]
+
+
+def test_an_export_through_a_link_or_to_a_pipe_writes_what_it_points_at(session, tmp_path):
+    import os
+    import stat
+    import threading
+    real = tmp_path / "real.csv"
+    real.write_text("keep")
+    os.chmod(real, 0o640)
+    link = tmp_path / "link.csv"
+    link.symlink_to(real)
+    rows = export_csv(session, link)
+    assert link.is_symlink() and real.read_text().startswith("t_s,")
+    assert stat.S_IMODE(real.stat().st_mode) == 0o640
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    assert export_csv(session, fifo) == rows
+    reader.join(10)
+    assert got and got[0].startswith("t_s,") and stat.S_ISFIFO(fifo.stat().st_mode)

@@ -426,3 +426,16 @@ def test_pooled_spread_is_within_each_subject_not_about_the_grand_mean(tmp_path)
     # one session alone: the SD about its mean, as before
     (one,) = direct_indirect([dirs[0], inds[0]], [set_stats(dirs[0]), set_stats(inds[0])])
     assert one["force_sd_direct_N"] == pytest.approx(np.std(dirs[0].achieved, ddof=1))
+
+
+def test_two_sets_of_one_session_share_its_mean_in_the_spread(tmp_path):
+    # one protocol running the profile twice in direct mode: the spread is about the
+    # session's mean over both (as before pooling was made per session), not per set
+    from exoapp.session.analysis import _spread
+    a = _biased_session(tmp_path / "s1", +20.0, index=1)
+    b = _biased_session(tmp_path / "s1b", -20.0, index=2)
+    b.origins = a.origins                      # the same session's two sets
+    both = np.concatenate([a.achieved, b.achieved])
+    assert _spread([a, b], "achieved") == pytest.approx(np.std(both, ddof=1))
+    b.origins = ("elsewhere",)                 # two sessions: each about its own mean
+    assert _spread([a, b], "achieved") < 9.0

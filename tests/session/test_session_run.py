@@ -401,7 +401,7 @@ def test_one_failed_session_of_a_batch_keeps_the_others_results():
     rows = _collect([fut(exc=BrokenProcessPool("gone")), fut(exc=BrokenProcessPool("gone"))],
                     ["S01", "S02"])
     assert [r["outcome"] for r in rows] == ["error", "error"]
-    assert "worker process died" in rows[1]["faults"][0]["reason"]
+    assert "worker pool broke" in rows[1]["faults"][0]["reason"]
 
 
 def test_an_operator_trigger_the_table_refuses_is_on_record(tmp_path):
@@ -699,5 +699,7 @@ def test_a_signal_stopped_session_records_the_vent_as_its_last_row(tmp_path, sig
     a, b, flags = s.column("valve_a_V"), s.column("valve_b_V"), s.column("safety_flags")
     assert (a[-2], b[-2]) != (0.0, 0.0) and flags[-2] == 0          # the last live tick
     assert (a[-1], b[-1]) == (0.0, 0.0) and st[-1] == int(State.FAULT)
-    assert flags[-1] == cause_code("signal") and t[-1] > t[-2]
+    assert flags[-1] == cause_code("signal")
+    period = 1.0 / load_protocol("quick_demo").loop_rate_Hz
+    assert t[-1] == pytest.approx(t[-2] + period)                # one period after it
     assert np.all(np.diff(t) > 0)
