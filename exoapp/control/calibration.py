@@ -34,8 +34,7 @@ from exoapp.control.plant import plant_estimate, resolve_device
 from exoapp.control.record import COL
 from exoapp.control.calibration_file import write_calibration
 from exoapp.control.reference import ConstantReference
-from exoapp.control.safety import (NO_PRESSURE_S, SENSOR_STALE_S, SafetyLimits,
-                                   SafetySupervisor, stale_ticks_for)
+from exoapp.control.safety import SafetyLimits, SafetySupervisor
 from exoapp.errors import ConfigError, ExoError
 from exoapp.io.bus import Backend
 from exoapp.io.channels import Command
@@ -128,9 +127,7 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
          durations: list[float] | None = None) -> np.ndarray:
     cfg = LoopConfig(lockstep=not realtime, stop_on_fault=True,
                      velocity_filter_s=CALIBRATION_VELOCITY_FILTER_S)
-    limits = SafetyLimits.for_device(device, max_rod_velocity_m_s=None,
-                                     stale_ticks=stale_ticks_for(SENSOR_STALE_S, cfg.rate_hz),
-                                     no_pressure_s=NO_PRESSURE_S)
+    limits = SafetyLimits.for_running(device, cfg.rate_hz, max_rod_velocity_m_s=None)
     sup = SafetySupervisor(limits, time_base="calibration")
     # the sweeps' position loop damps on the rod velocity: filtered over several periods
     # of a 120 Hz tracker (a 10 ms filter passes its quantized steps into the force)

@@ -84,6 +84,18 @@ class SafetyLimits:
         values.update(overrides)
         return cls(**values)
 
+    @classmethod
+    def for_running(cls, device, rate_Hz: float, stale_s: float = SENSOR_STALE_S,
+                    **overrides) -> "SafetyLimits":
+        """:meth:`for_device`, plus what a loop that drives the device uses (a session, a
+        calibration, ``track``): the sensors may go ``stale_s`` without a new sample (as
+        ticks of ``rate_Hz``), and the chambers must answer the valves
+        (:data:`NO_PRESSURE_S`)."""
+        values = dict(stale_ticks=stale_ticks_for(stale_s, rate_Hz),
+                      no_pressure_s=NO_PRESSURE_S)
+        values.update(overrides)
+        return cls.for_device(device, **values)
+
     def __post_init__(self) -> None:
         for key in ("max_force_N", "max_pressure_Pa", "max_rod_velocity_m_s",
                     "max_knee_velocity_rad_s", "max_lateness_s", "plugin_budget_s"):

@@ -24,8 +24,7 @@ from exoapp.control.plant import resolve_device, supply_force_N
 from exoapp.control.record import COL
 from exoapp.control.reference import SineReference
 from exoapp.control.signals import raise_for_signal
-from exoapp.control.safety import (NO_PRESSURE_S, SENSOR_STALE_S, SafetyLimits,
-                                   SafetySupervisor, stale_ticks_for)
+from exoapp.control.safety import SafetyLimits, SafetySupervisor
 from exoapp.errors import ConfigError, InputError, SafetyFault
 from exoapp.io.registry import open_backend
 
@@ -137,9 +136,7 @@ def run_tracking(freq_Hz: float = 1.0, low: float | None = None,
     ref = SineReference(low * fs, high * fs, freq_Hz)
     b = open_backend(backend, cfg)
     try:
-        limits = SafetyLimits.for_device(dev, stale_ticks=stale_ticks_for(SENSOR_STALE_S,
-                                                                          rate_hz),
-                                         no_pressure_s=NO_PRESSURE_S)
+        limits = SafetyLimits.for_running(dev, rate_hz)
         loop = ControlLoop(b, ctrl, ref, supervisor=SafetySupervisor(limits),
             config=LoopConfig(rate_hz=rate_hz, lockstep=not realtime, stop_on_fault=True))
         res = loop.run(duration_s=duration_s)

@@ -136,20 +136,16 @@ def no_mvc_error(p) -> ConfigError:
 
 def session_supervisor(p, device):
     """The safety supervisor for protocol ``p`` on ``device`` (session time base)."""
-    from exoapp.control.safety import (NO_PRESSURE_S, SafetyLimits, SafetySupervisor,
-                                       stale_ticks_for)
+    from exoapp.control.safety import SafetyLimits, SafetySupervisor
 
     # the pressure limit may equal the supply; the transmitter's noise and resolution must
     # not trip it, so the supervisor allows 1 % of the transmitter's range above it
     p_margin = 0.01 * device.sensors.pressure.range_Pa_gauge
-    # sensor_stale_s as ticks (at least one): the samples of a CAN box jitter against
-    # the ticks, one tick without a new one is no dead sensor
-    stale_ticks = stale_ticks_for(p.limits.sensor_stale_s, p.loop_rate_Hz)
-    limits = SafetyLimits.for_device(device, max_force_N=p.limits.max_force_N,
-                                     max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
-                                     max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
-                                     velocity_filter_s=supervisor_velocity_filter_s(device),
-                                     stale_ticks=stale_ticks, no_pressure_s=NO_PRESSURE_S)
+    limits = SafetyLimits.for_running(device, p.loop_rate_Hz, p.limits.sensor_stale_s,
+                                      max_force_N=p.limits.max_force_N,
+                                      max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
+                                      max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
+                                      velocity_filter_s=supervisor_velocity_filter_s(device))
     return SafetySupervisor(limits, linkage=device.linkage, time_base="session")
 
 
