@@ -321,7 +321,8 @@ class ControlLoop:
             # plugin's sys.exit() or KeyboardInterrupt as well (only a signal's exceptions
             # leave the loop: plugin_failure)
             except BaseException as e:
-                err, ref, rate, override = plugin_failure(e, self._own_signals), math.nan, 0.0, None
+                err = plugin_failure(e, self._own_signals)
+                ref, rate, override = math.nan, 0.0, None
                 source = "the tick hook (a session's planner or profile)"
         else:
             ref, rate = self.reference.value(t), self.reference.rate(t)
