@@ -59,6 +59,7 @@ def test_knee_mechanics_and_position_from_the_box_frame(rig_factory):
     assert rod == pytest.approx(r.box.plant.rod_position_m, abs=2e-3)
 
 
+@pytest.mark.realtime
 def test_loop_over_can_in_real_time_with_a_threaded_box():
     ch = f"exo-rt-{uuid.uuid4().hex[:8]}"
     box_bus = can.Bus(interface="virtual", channel=ch)

@@ -51,6 +51,7 @@ def _skip_if_stalled(why: str) -> None:
         pytest.skip(f"the machine stalled the real-time loop: {why}")
 
 
+@pytest.mark.realtime
 @pytest.mark.timeout(180)
 def test_console_run_measures_the_loop_while_the_console_redraws(bench, tmp_path):
     before = os.sched_getaffinity(0)

@@ -120,6 +120,7 @@ def test_a_stop_names_its_reason_on_record(tmp_path):
     assert ends[-1]["reason"] == "SIGTERM to the console abort while faulted"
 
 
+@pytest.mark.realtime
 def test_a_stop_during_the_in_session_stiction_test_ends_it_at_once(tmp_path):
     # that test's loop reads no inbox: the stop reaches it through stop_request, every
     # tick (it ran the test to its end, then dither, before the abort was read)
@@ -191,6 +192,7 @@ def test_a_poll_racing_a_cancel_reads_the_stop_not_a_lost_result():
     assert "ended without a result" in job.result()["error"]
 
 
+@pytest.mark.realtime
 def test_estop_during_the_in_session_stiction_test_ends_it(tmp_path):
     """Before the session loop (and its hook) runs, the stiction test itself reads the
     e-stop flag: the session ends in a fault with cause 'external', on record, vented."""
@@ -296,6 +298,7 @@ def test_lockstep_waits_on_the_operator_at_wall_speed(tmp_path):
     assert res["outcome"] == "aborted"
 
 
+@pytest.mark.realtime
 def test_an_abort_during_the_stiction_test_stops_it_at_once(tmp_path):
     """'a' during the in-session stiction test (real time: seconds of rod motion): the test
     ran to its end, then the session went to DITHER and only then aborted."""
