@@ -137,11 +137,18 @@ def load_nidaq_rig(path, overrides: dict[str, Any] | None = None) -> NidaqRig:
     wd.only(("mode", "timeout_s", "idle_output"))
     inputs_t, outputs_t = root.table("inputs"), root.table("outputs")
     used: dict[str, str] = {}
+    dev_name = daq.str("device")
 
     def claim(t: Table, phys: str, name: str) -> None:
         key = phys.lower()
         if key in used:
             raise t.fail("physical_channel", f"already used by '{used[key]}'", phys)
+        # a channel of another device than [daq] device (its watchdog, its clock) failed
+        # late, at the watchdog, as DAQmx -200220 naming neither (a cDAQ module's
+        # "cDAQ1Mod1/ai0" is on the chassis "cDAQ1")
+        if not key.split("/", 1)[0].startswith(dev_name.lower()):
+            raise t.fail("physical_channel", f"is not on the [daq] device '{dev_name}' "
+                         f"(daq.device)", phys)
         used[key] = name
 
     inputs = []

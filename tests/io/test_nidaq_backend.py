@@ -153,8 +153,14 @@ def test_daqmx_configuration_errors_name_the_file_and_key(tmp_path):
         backend(hardware=str(p))
     assert ei.value.file == str(p) and ei.value.key == "inputs.rod_position_m.physical_channel"
     assert ei.value.value == "Dev1/ai40"
-    with pytest.raises(BackendUnavailable, match="-200220"):
-        backend(daq={"device": "Dev7"}, hardware=str(p).replace("rig", "none") and str(HW))
+    with pytest.raises(BackendUnavailable, match="-200220"):   # no such device here
+        q = tmp_path / "dev7.toml"
+        q.write_text(HW.read_text().replace('"Dev1', '"Dev7'))
+        backend(hardware=str(q))
+    # channels of another device than [daq] device: refused naming the channel's key
+    with pytest.raises(ConfigError, match="not on the \\[daq\\] device 'Dev7'") as ei:
+        backend(daq={"device": "Dev7"})
+    assert ei.value.file == str(HW) and ei.value.key.endswith(".physical_channel")
 
 
 @pytest.mark.parametrize("edit, key, match", [
