@@ -37,16 +37,15 @@ What each state asks of the actuator (SEED-NOTES 6, thesis Fig. 32):
   unloads, and DONE (vented) follows after ``2 unload_s`` (``final_rest_s``): venting at
   once, at the set's full load, kicked the knee (1.7 rad/s in quick_demo).
 
-A simulated backend (one with a ``plant``) additionally gets the virtual subject's intent
-(relax, engage, start the repetitions) and gives ground truth (true muscle forces, true knee
-angle) for the recording; on hardware those columns are NaN and the person follows the
-operator's instructions instead.
+A simulated backend (one with a ``plant``) additionally tells the virtual subject what to do
+(:mod:`exoapp.session.coach`: engage, start the repetitions, hold, relax) and gives ground
+truth (true muscle forces, true knee angle) for the recording; on hardware those columns are
+NaN and the person follows the operator's instructions instead.
 """
 
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 from typing import Any
 
@@ -54,6 +53,7 @@ from exoapp.control.estimate import KneeEstimator
 from exoapp.control.safety import cause_code
 from exoapp.io.channels import SAFE_COMMAND
 from exoapp.model.leg import SEATED_HIP_RAD    # the rig's seated posture (re-exported)
+from exoapp.session.coach import SubjectCoach
 from exoapp.session.codes import Mode, State
 from exoapp.session.columns import session_columns
 from exoapp.session.emg_gate import EmgGate
@@ -89,7 +89,6 @@ class SessionEngine:
         self.period_s = 1.0 / float(protocol.loop_rate_Hz)
         self._t_ref, self._ref_rate = math.nan, 0.0
         self._track_t0, self._F_enter = -math.inf, 0.0
-        self._relax_at = math.inf
         self._F_start = 0.0
         self._xv = math.nan
         self.reps = RepetitionCounter(rep_timeout_s)
@@ -122,6 +121,7 @@ class SessionEngine:
                                     inverse=inverse, posture=posture,
                                     knee_limits_rad=(lim.knee_min_rad, lim.knee_max_rad),
                                     banks=banks)
+        self.coach = SubjectCoach(self.plant, self.planner)
         self.subject_name = getattr(self.plant.subject, "name", "?") \
             if self.plant is not None and self.plant.subject is not None else "?"
 
@@ -291,7 +291,7 @@ class SessionEngine:
             self.recorder.event("transition", rec.t_s, **d)
         dest = State(rec.dest) if not isinstance(rec.dest, State) else rec.dest
         self._state_t0 = rec.t_s
-        intent = self._intent()
+        coach = self.coach
         if dest is State.WAIT_EMG:
             cs = self.current_set()
             self._tau_m_indirect = None
@@ -302,49 +302,25 @@ class SessionEngine:
             # force when tracking began: ~200 N on every set)
             k0 = self.knee if math.isfinite(self.knee) else None
             self._F_start = self.planner.start_force(cs, k0)
-            if intent is not None:
-                # the virtual subject engages as hard as the set's start asks, and moves
-                # over the set's range at the set's speed (a set may set its own)
-                effort = abs(self.planner.start_muscle_torque(cs, k0))
-                lo, hi = cs.range_rad
-                intent.params = dataclasses.replace(
-                    intent.params, engage_torque_Nm=effort, start_rad=lo, end_rad=hi,
-                    velocity_rad_s=cs.knee_velocity_rad_s)
-                # ... from where the leg is: a person told to push against the pad does not
-                # first seek the exact start angle (the machine holds the leg where it is)
-                intent.engage(self.knee if math.isfinite(self.knee) else k0)
+            coach.engage(cs, self.knee, k0)
         elif dest is State.TRACK:
             self.reps.start(rec.t_s)
             if rec.source is not State.TRACK:     # not between repetitions: no force step
                 self.planner.restart()
             if rec.source is State.WAIT_EMG:
                 self._track_t0, self._F_enter = rec.t_s, self._last_F
-            if rec.source is State.WAIT_EMG and intent is not None:
-                # the strokes still to do (a resumed set redoes the interrupted one)
-                intent.start(max(1, self.current_set().repetitions - self.ctx.rep))
+                coach.start_strokes(self.current_set().repetitions - self.ctx.rep)
         elif dest in (State.REST, State.DITHER):
             self._F_enter = self._last_F
             self.hold.capture(self._xf)
-            if intent is not None:
-                # rest: the subject holds still while the machine unloads (its hold spring
-                # following the leg), then lets go (letting go at once, under a set's full
-                # load, slammed the knee into flexion at 3.4 rad/s); dither: the subject
-                # holds the start
-                intent.hold(None if dest is State.REST else self.current_set().range_rad[0])
-            self._relax_at = rec.t_s + 1.5 * self.unload_s \
-                if dest is State.REST and (self.p.rest_action != "hold"
-                                           or not self._more_sets()) else math.inf
+            lets_go = self.p.rest_action != "hold" or not self._more_sets()
+            coach.hold(dest, rec.t_s, self.current_set().range_rad[0],
+                       1.5 * self.unload_s if lets_go else math.inf)
         elif dest in (State.FAULT, State.ABORTED, State.PAUSED, State.IDLE, State.DONE):
-            if intent is not None:
-                intent.relax() if dest is not State.DONE else intent.hold()
+            coach.stopped(dest)
         if dest is State.FAULT:
             self.faults.append({"t_s": rec.t_s, "cause": self.ctx.fault_cause,
                                 "reason": rec.reason})
-
-    def _intent(self):
-        """The virtual subject's intent (simulator with a subject), else None."""
-        p = self.plant
-        return p.intent if p is not None and p.subject is not None else None
 
     def _more_sets(self) -> bool:
         """A set is left after this REST (else it is the last one, which always unloads)."""
@@ -369,12 +345,8 @@ class SessionEngine:
         if reps.update(t, k, *cs.range_rad):
             self.machine.fire("rep_done", reason=f"repetition {self.ctx.rep + 1} done")
             return
-        intent = self._intent()
-        if intent is not None and intent.done and not reps.reached_end \
-                and t - reps.t0_s > 1.0:
-            # the virtual subject finished its strokes but one was not counted (stopped
-            # short of the range): ask for the repetitions still missing
-            intent.start(max(1, cs.repetitions - self.ctx.rep))
+        self.coach.redo_missing(cs.repetitions - self.ctx.rep, reps.reached_end,
+                                t - reps.t0_s)
         if reps.overdue(t):
             self.ctx.fault_cause = "stall"
             self.machine.fire("fault", reason=f"no repetition completed in "
@@ -399,10 +371,7 @@ class SessionEngine:
                 return self._F_enter
             # unload gently: the subject is still pushing when the set ends
             fade = 1.0 - (t - self._state_t0) / self.unload_s if self.unload_s > 0 else 0.0
-            intent = self._intent() if t >= self._relax_at else None
-            if intent is not None:
-                intent.relax()
-                self._relax_at = math.inf
+            self.coach.relax_if_due(t)
             # the hold's rest point follows the leg, so its spring lets go with the load
             if self.unload_s > 0:
                 self.hold.follow(self._xf, self.period_s / (0.5 * self.unload_s))
