@@ -133,6 +133,7 @@ def set_stats(d: SetData, bins: int = 15, knee_range=None) -> dict:
         "achieved_source": d.achieved_source,
         "n_samples": int(d.angle.size), "n_reps": int(np.unique(d.rep).size),
         "unfinished_reps_left_out": int(d.unfinished_reps),
+        "turned_back_strokes_left_out": int(d.turned_back_strokes),
         "force_desired_mean_N": _f(mean_des),
         "force_achieved_mean_N": _f(ach.mean()) if ach.size else None,
         "force_achieved_sd_N": _f(_sd(ach)),

@@ -7,7 +7,9 @@ knee angle as the controller estimated it); if a set has extending samples
 exercise (the return to flexion, an eccentric profile's flexion phase included, is not
 scored); a repetition that never finished (no ``rep_done`` transition on record for it:
 the session stopped, faulted or was killed during it) is left out and counted
-(``unfinished_reps_left_out``). Which signals, for the target muscle ``m`` (manifest
+(``unfinished_reps_left_out``), and so is a stroke that turned back short of the range end
+and was started again within its repetition (:mod:`exoapp.session.strokes`;
+``turned_back_strokes_left_out``): the stroke that went on to the end is scored. Which signals, for the target muscle ``m`` (manifest
 ``target_muscle``, else ``protocol.target_muscle``, else the only EMG muscle, else
 ``rectus_femoris``): desired force ``desired_muscle_force_N``; achieved force
 ``f_true_<m>`` (the virtual subject's) where recorded and finite, else the controller
@@ -30,6 +32,7 @@ import numpy as np
 from exoapp.session.codes import Direction, Mode, State
 from exoapp.session.protocol_spec import custom_label
 from exoapp.session.samples import SessionData
+from exoapp.session.strokes import turned_back_strokes
 
 __all__ = ["SetData", "target_muscle", "extract_sets", "planned_keys", "set_key",
            "KNEE_RANGE_RAD"]
@@ -71,6 +74,9 @@ class SetData:
     session: np.ndarray | None = None
     #: the sessions the samples came from (their directories; ``("",)`` if not known)
     origins: tuple[str, ...] = ("",)
+    #: extension strokes left out because they turned back short of the range end and
+    #: were started again in the same repetition (:mod:`exoapp.session.strokes`)
+    turned_back_strokes: int = 0
 
     def by_session(self) -> list[tuple[str, np.ndarray]]:
         """(origin, sample indices) of each session pooled here (one for one session)."""
@@ -122,7 +128,8 @@ class SetData:
                        cat([p.achieved for p in parts]), cat([p.emg for p in parts]),
                        cat(reps), srcs.pop() if len(srcs) == 1 else "mixed",
                        parts[0].range_rad, sum(p.unfinished_reps for p in parts),
-                       dict(parts[0].parameters), parts[0].label, cat(sess), tuple(origins))
+                       dict(parts[0].parameters), parts[0].label, cat(sess), tuple(origins),
+                       sum(p.turned_back_strokes for p in parts))
 
 
 def _order(key: tuple):
@@ -281,6 +288,7 @@ def extract_sets(s: SessionData, target: str | None = None,
     rep_id, finished = repetition_ids(s)
     set_col = s.column("set_index")
     knee = s.column("knee_angle_rad")
+    short = turned_back_strokes(knee, rep_id, finished, set_col, ranges, KNEE_RANGE_RAD)
     out = []
     for idx in np.unique(set_col[track & np.isfinite(set_col)]):
         lo, hi = ranges.get(int(idx), KNEE_RANGE_RAD)
@@ -303,6 +311,10 @@ def extract_sets(s: SessionData, target: str | None = None,
         # repetitions that never finished (a pause, a fault, the end): left out
         keep = finished[sel]
         unfinished = int(np.unique(rep_id[sel][~keep]).size)
+        # strokes that turned back short and were redone in their repetition: left out
+        turned = short[sel]
+        n_turned = int(np.unique(turned[keep & (turned >= 0)]).size)
+        keep &= turned < 0
         knee_s, desired, achieved, emg = knee[sel][keep], desired[keep], achieved[keep], \
             emg[keep]
         # 0, 1, ... in the order done (each attempt its own)
@@ -318,5 +330,5 @@ def extract_sets(s: SessionData, target: str | None = None,
         out.append(SetData(int(idx), None if profile is None else str(profile),
                            mode or "direct", knee_s, desired, achieved, emg, rep, source,
                            (float(lo), float(hi)), unfinished, _params_of(info),
-                           _label_of(info), None, (str(s.directory),)))
+                           _label_of(info), None, (str(s.directory),), n_turned))
     return out

@@ -23,10 +23,22 @@ _BASIS = {
     "explicit": "Pairs: as asked (`--pairs`), by set number.",
 }
 
+#: what a set's result counts as left out of its numbers: (key, what, why)
+_LEFT_OUT = (
+    ("unfinished_reps_left_out", "unfinished repetition(s)",
+     "not finished within the recorded samples: the session stopped, faulted or was killed "
+     "during them, or the recording is cut short; what samples they have are in the "
+     "recording, not in these numbers"),
+    ("turned_back_strokes_left_out", "stroke(s) turned back short",
+     "the knee stopped short of the range end and went back, and the repetition was "
+     "started again: its stroke to the end is scored"),
+)
+
 
 def _alt(text: str) -> str:
     """``text`` as a markdown image's alt text (its brackets escaped)."""
     return text.replace("\\", "\\\\").replace("[", "\\[").replace("]", "\\]")
+
 
 def fmt(v, nd: int = 3) -> str:
     if v is None:
@@ -92,14 +104,12 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
                   "sample of every session; the curve RMS error is each session's own mean "
                   "curve's, combined as their quadratic mean (averaged over subjects, "
                   "opposite biases would cancel)."]
-        cut = [(st["index"], st.get("unfinished_reps_left_out") or 0) for st in res["sets"]]
-        cut = [(i, n) for i, n in cut if n]
-        if cut:
-            L += ["", "Left out: " + ", ".join(f"set {i}: {n} unfinished repetition(s)"
-                                               for i, n in cut)
-                  + " (not finished within the recorded samples: the session stopped, "
-                    "faulted or was killed during them, or the recording is cut short; "
-                    "what samples they have are in the recording, not in these numbers)."]
+        for key, what, why in _LEFT_OUT:
+            cut = [(st["index"], st.get(key) or 0) for st in res["sets"]]
+            cut = [(i, n) for i, n in cut if n]
+            if cut:
+                L += ["", "Left out: " + ", ".join(f"set {i}: {n} {what}" for i, n in cut)
+                      + f" ({why})."]
     L += ["", "One-tailed t-tests on per-repetition means (H1: the set with the lower "
           "desired force has the lower mean). " + _BASIS.get(res.get("pairs_basis"), "")
           + (" Pooled: the repetitions of different subjects count as independent "

@@ -109,3 +109,79 @@ def test_the_extension_filter_is_per_set(tmp_path):
     sets = {d.index: d for d in extract_sets(read_session(tmp_path / "d"))}
     assert sorted(sets) == [1, 2]
     assert sets[1].achieved.size == 10 and sets[2].achieved.size == 10
+
+
+def _strokes_session(tmp_path, knees_per_rep, force_of=lambda k: 200.0):
+    """One set: each repetition's knee trajectory as given (TRACK, extending where the
+    knee rises), then REST."""
+    cols = session_columns(["rectus_femoris"], ["rectus_femoris"])
+    ci = {c: i for i, c in enumerate(cols)}
+    rec = Recorder(tmp_path / "s", cols, {"target_muscle": "rectus_femoris",
+                                          "sets": [{"index": 1, "profile": "p",
+                                                    "mode": "direct"}]})
+    t, prev = 0.0, None
+    rows = [(S.TRACK, r, k) for r, ks in enumerate(knees_per_rep) for k in ks]
+    for state, rep, knee in rows + [(S.REST, len(knees_per_rep) - 1, -math.pi / 2)]:
+        up = prev is not None and knee > prev
+        row = [0.0] * len(cols)
+        for key, v in {"t_s": t, "state": int(state), "set_index": 1, "rep_index": rep,
+                       "direction": int(Direction.EXTENDING if up else Direction.FLEXING),
+                       "mode": int(Mode.DIRECT), "knee_angle_rad": knee,
+                       "desired_muscle_force_N": 200.0,
+                       "f_true_rectus_femoris": force_of(knee)}.items():
+            row[ci[key]] = v
+        rec.append(row)
+        prev, t = knee, t + 0.001
+    rec.close("completed")
+    return read_session(tmp_path / "s")
+
+
+def _ramp(a, b, n=200):
+    return list(np.linspace(a, b, n))
+
+
+LO, HI = -math.pi / 2, -math.pi / 4
+
+
+def test_a_stroke_turned_back_short_and_redone_is_left_out_and_counted(tmp_path):
+    """A repetition whose first stroke stopped at 40 % of the range, went back and was
+    done again in full: only the full stroke is scored (the short one's extension over
+    the first part of the range was scored too: those angles counted twice)."""
+    mid = LO + 0.4 * (HI - LO)
+    full = _ramp(LO, HI) + _ramp(HI, LO)[1:]
+    redone = _ramp(LO, mid, 80) + _ramp(mid, LO + 0.01, 80)[1:] + full[1:]
+    s = _strokes_session(tmp_path, [full, redone, full])
+    (d,) = extract_sets(s)
+    assert d.turned_back_strokes == 1 and d.unfinished_reps == 0
+    counts = [int(np.sum(d.rep == r)) for r in range(3)]
+    # the redone one has one stroke's worth (its 80 samples of the short one are out)
+    assert counts[0] == counts[2] and abs(counts[1] - counts[0]) <= 1
+    from exoapp.session.analysis import set_stats
+    st = set_stats(d)
+    assert st["turned_back_strokes_left_out"] == 1
+    from exoapp.session.report import write_report
+
+    write_report(tmp_path / "s", tmp_path / "rep", figures=False)
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "Left out: set 1: 1 stroke(s) turned back short" in text
+
+
+def test_reversal_flicker_and_a_start_still_flexing_are_no_turned_back_stroke(tmp_path):
+    """A repetition that starts while the knee still flexes toward the range start (the
+    counter restarts within its edge tolerance) or jitters by less than the hysteresis
+    mid-stroke has one stroke."""
+    flex_in = _ramp(LO + 0.035, LO, 20)
+    jitter = _ramp(LO, -1.2, 100) + [-1.21, -1.205] + _ramp(-1.2, HI, 100) + _ramp(HI, LO)
+    s = _strokes_session(tmp_path, [flex_in[1:] + jitter, jitter])
+    (d,) = extract_sets(s)
+    assert d.turned_back_strokes == 0
+
+
+def test_extension_strokes_segmentation():
+    from exoapp.session.strokes import extension_strokes
+
+    k = [0.0, 0.1, 0.3, 0.28, 0.5, 0.2, 0.1, 0.15, 0.6, 0.55]
+    # 0.3 -> 0.28 is within the 0.04 hysteresis: one stroke 0 .. 0.5; then 0.1 .. 0.6
+    assert extension_strokes(k) == [(0, 4), (6, 8)]
+    assert extension_strokes([0.0, 0.01, 0.02]) == []       # never rose past hysteresis
+    assert extension_strokes([]) == []
