@@ -44,7 +44,6 @@ from typing import Any
 from exoapp.errors import ExoError, InputError
 from exoapp.session.assemble import STAMP_FORMAT
 from exoapp.session.batch_progress import ProgressBars, drain_progress
-from exoapp.session.flags import SharedFlag
 from exoapp.session.batch_signals import (
     STOP_SIGNALS,
     BatchTerminated,
@@ -52,6 +51,8 @@ from exoapp.session.batch_signals import (
     signals_held,
     stop_signals_as_interrupt,
 )
+from exoapp.session.flags import SharedFlag
+from exoapp.session.unattended import end_unattended
 
 __all__ = ["BatchTerminated", "make_subjects", "run_batch"]
 
@@ -145,22 +146,32 @@ def _parent_gone() -> bool:
     return parent is not None and not parent.is_alive()
 
 
-def _stop_if_asked(holder) -> None:
+_GONE = "the batch process went away (killed)"
+
+
+def _stop_if_asked(holder, engine=None) -> None:
     """The batch was interrupted (a Ctrl-C this worker missed while it started, a signal
-    to the parent alone) or its parent is gone (killed): stop as a Ctrl-C does - the loop
-    vents, the recording closes as interrupted. Once per ``holder``."""
+    to the parent alone): stop as a Ctrl-C does - the loop vents, the recording closes as
+    interrupted. Its parent is gone (killed): a session (``engine``) ends itself,
+    interrupted by the batch's loss (:mod:`exoapp.session.unattended`; it was on record
+    as a SIGINT nobody sent; the stiction test's check says so itself). Once per
+    ``holder``."""
     if getattr(holder, "_stop_sent", False):
         return
-    if (_STOP is not None and _STOP.is_set()) or _parent_gone():
+    asked = _STOP is not None and _STOP.is_set()
+    if asked or _parent_gone():
         holder._stop_sent = True
+        if not asked and engine is not None:
+            end_unattended(engine, "batch", _GONE, "the batch process went away")
+            return
         # the signal that stopped the batch, so the session records it (a SIGHUP to the
         # batch was on record as "signal: SIGINT: loop stopped")
-        sig = _STOP.value if _STOP is not None and _STOP.is_set() else signal.SIGINT
+        sig = _STOP.value if asked else signal.SIGINT
         os.kill(os.getpid(), sig if sig in (signal.SIGINT, *STOP_SIGNALS) else signal.SIGINT)
 
 
 def _progress(engine) -> None:
-    _stop_if_asked(engine)
+    _stop_if_asked(engine, engine)
     if _Q is None:
         return
     ctx = engine.ctx
@@ -221,6 +232,8 @@ def _session(protocol_path, subject, seed, out_dir, realtime, backend, emulate,
 
     class _Calibration:         # the stiction test asks every tick (no progress there)
         def __call__(self):
+            if _parent_gone() and not _stop_requested():
+                return f"gone:batch:{_GONE}"        # run.py: interrupted, on record why
             _stop_if_asked(self)
             return None
 

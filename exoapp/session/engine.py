@@ -105,6 +105,7 @@ class SessionEngine:
         self._noted_fault = None        # the supervisor's fault last put on record
         self.finished = False
         self.outcome = "running"
+        self.end_as = "aborted"         # the outcome of ABORTED (unattended.py: interrupted)
         self.faults: list[dict[str, Any]] = []
         # per-tick state
         self.knee = self.knee_v = math.nan
@@ -332,7 +333,7 @@ class SessionEngine:
         if st is State.DONE:
             self.finished, self.outcome = True, "completed"
         elif st is State.ABORTED:
-            self.finished, self.outcome = True, "aborted"
+            self.finished, self.outcome = True, self.end_as
         elif st is State.FAULT:
             self.finished, self.outcome = True, "fault"
 

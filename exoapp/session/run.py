@@ -66,7 +66,9 @@ def run_session(protocol, *, subject=None, seed: int = 0, out_dir: str | Path | 
     ``wrap_hook(engine, supervisor) -> hook`` replaces the tick hook with a wrapper (the
     operator console's telemetry and command path); ``abort_calibration()``, asked every
     tick of the in-session stiction test (before the loop and its hook exist), returns a
-    reason to stop it (the console's emergency stop). ``dir_stamp`` (YYYYmmdd-HHMMSS)
+    reason to stop it: the console's emergency stop (a fault), ``"abort:<reason>"`` (a
+    front end's stop: aborted) or ``"gone:<cause>:<reason>"`` (its front end was killed:
+    interrupted, :mod:`exoapp.session.unattended`). ``dir_stamp`` (YYYYmmdd-HHMMSS)
     starts the session directory's name instead of the time of the session's start (a
     batch's sessions share the batch's)."""
     from exoapp.control.controller import load_controller
@@ -237,6 +239,10 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
         machine.fire("calibrated", reason=f"stiction {res.stiction_N:.1f} N")
     except CalibrationError as e:
         why = abort_calibration() if abort_calibration is not None else None
+        if why and why.startswith("gone:"):   # its front end was killed (unattended.py)
+            cause, _, reason = why[5:].partition(":")
+            machine.fire("abort", reason=f"{reason} (during the stiction test)")
+            return "interrupted", ({"t_s": ctx.now_s, "cause": cause, "reason": reason},)
         if isinstance(e, CalibrationInterrupted):   # Ctrl-C etc.: vented, kept
             machine.fire("abort", reason=f"interrupted during the stiction test ({e})")
             return "interrupted", ()

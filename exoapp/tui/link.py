@@ -20,7 +20,8 @@ operator at a console needs and the headless child does not give:
   was told of, and the engine refuses it if a fault came after (the operator resets only
   a fault they were shown, whenever the child reads the operator queue).
 * **Orphan guard**: if the console's process dies (killed terminal), the session aborts by
-  itself within a second: valves vented, data kept.
+  itself within a second (:mod:`exoapp.session.unattended`): valves vented, data kept,
+  outcome ``interrupted``.
 * **Lockstep waits at wall speed**: with ``realtime=False`` the loop runs as fast as it
   can, but while the session waits on the operator (the start held in WAIT EMG, PAUSED,
   FAULT, IDLE) the child sleeps so that session time runs no faster than the wall clock.
@@ -44,6 +45,7 @@ from typing import Any
 
 from exoapp.session.codes import State
 from exoapp.session.flags import SharedFlag, SharedText
+from exoapp.session.unattended import end_unattended
 from exoapp.session.process import (
     ESTOP_REASON,
     TELEMETRY_FIELDS,
@@ -157,13 +159,9 @@ class _OperatorHook(UiHook):
         if self.k % 5 == 0:
             self._operator()
         if self.k % 250 == 0 and os.getppid() != self._ppid and not self.e.finished:
-            # nobody stopped it: not an operator's abort (it was on record as one); the
-            # loop vents as the session ends, and the manifest's faults say why
-            e = self.e
-            e.faults.append({"t_s": e.ctx.now_s, "cause": "console",
-                             "reason": "the console went away (killed or crashed)"})
-            self._end("interrupted" if e.state is not State.FAULT else "fault",
-                      "the console went away")
+            # nobody can stop it now: it ends itself, vented (session/unattended.py)
+            end_unattended(self.e, "console", "the console went away (killed or crashed)",
+                           "the console went away")
         e = self.e
         if self.hold and e.state is State.WAIT_EMG:
             e.ctx.emg_above_since_s = None
@@ -236,7 +234,8 @@ class _OperatorHook(UiHook):
         elif st is State.ABORTED:
             why = next((r.reason for r in reversed(hist) if r.dest is State.ABORTED),
                        "operator")
-            self._end("aborted", f"abort: {why}")
+            # an operator's abort, or the session's own when the console went away
+            self._end(e.end_as, f"abort: {why}" if e.end_as == "aborted" else why)
         if self.pace_waits:
             self._pace(t)
 

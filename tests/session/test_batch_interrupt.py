@@ -252,6 +252,11 @@ def test_workers_stop_when_the_batch_process_is_killed(tmp_path):
     proc.kill()
     proc.communicate(timeout=120)      # returns once the workers closed the pipes too
     assert _outcomes(out) == [("interrupted", True)] * 3
+    # on record as the batch's loss, not as a SIGINT nobody sent (it was)
+    for m in sorted(out.glob("*/manifest.json")):
+        faults = json.loads(m.read_text())["faults"]
+        assert [f["cause"] for f in faults] == ["batch"], faults
+        assert "went away" in faults[0]["reason"]
 
 
 def test_a_ctrl_c_in_the_stiction_test_is_an_interrupted_session(tmp_path):
