@@ -10,6 +10,12 @@ Configuration keys: ``hardware`` (hardware file or shipped name, default
 ``thesis_rig_nidaq``; schema :mod:`exoapp.io.nidaq_config`), ``daq`` and ``watchdog``
 (overrides of those tables).
 
+* The device, first (no task exists, nothing is written): ``[daq] device`` must be a name
+  DAQmx knows and, where the file gives ``[daq] product_type``, report that product
+  (``nidaqmx.system.Device(device).product_type``, case and spacing aside); else a
+  :class:`~exoapp.errors.ConfigError` naming the hardware file, the key, the expected value
+  and the found one (the devices DAQmx knows, for an unknown name). ``status()`` reports the
+  product found.
 * Inputs: one AI task, every mapped channel as a voltage channel (terminal configuration,
   range), sampled continuously by the device clock (``sample_rate_Hz``) into a buffer of
   ``buffer_s``. Each ``read`` takes *every* sample acquired since the last one (so the
@@ -35,9 +41,11 @@ Configuration keys: ``hardware`` (hardware file or shipped name, default
   -200361) -> :class:`DaqmxIOError`; samples not available in time (-200284, -200221,
   -200560) -> :class:`DaqmxTimeout`; device gone (-201003, -200324, -200045) ->
   :class:`DaqmxIOError`; unknown device or reserved resource (-200220, -50103) ->
-  :class:`~exoapp.errors.BackendUnavailable`; bad channel or range (-200170, -200086,
+  :class:`~exoapp.errors.BackendUnavailable` (but -200220 for ``[daq] device`` itself is the
+  ConfigError above); bad channel or range (-200170, -200086,
   -200077, -200082) during configure -> :class:`~exoapp.errors.ConfigError` naming the
-  hardware file, key and value; anything else -> :class:`DaqmxIOError`.
+  hardware file, key and value; anything else -> :class:`DaqmxIOError`
+  (:mod:`exoapp.io.nidaq_errors`).
 """
 
 from __future__ import annotations
@@ -46,10 +54,11 @@ import threading
 import time
 from typing import Any
 
-from exoapp.errors import (BackendIOError, BackendTimeout, BackendUnavailable, ConfigError,
-                           ExoError)
+from exoapp.errors import BackendUnavailable, ConfigError, ExoError
 from exoapp.io.bus import Backend
 from exoapp.io.channels import SAFE_COMMAND, Command, Sample
+from exoapp.io.nidaq_errors import (_UNSUPPORTED, _WDT_EXPIRED, UNKNOWN_DEVICE, DaqmxIOError,
+                                    DaqmxTimeout, daq_error)
 
 __all__ = ["NidaqBackend", "DaqmxIOError", "DaqmxTimeout", "INSTALL_HINT", "daq_error"]
 
@@ -57,61 +66,6 @@ INSTALL_HINT = ("install the NI-DAQmx runtime from National Instruments (or 'pyt
                 "nidaqmx installdriver') and the Python driver with: pip install "
                 "'exoapp[nidaq]'")
 _KEYS = ("hardware", "daq", "watchdog")
-_OVERFLOW = {-200279: "input buffer overwritten: the loop did not read fast enough",
-             -200222: "acquisition stopped to prevent an input buffer overwrite",
-             -200361: "device FIFO overflow (bus bandwidth)",
-             -200613: "acquisition stopped to prevent an input buffer overwrite"}
-_TIMEOUT = {-200284: "samples not acquired within the read timeout",
-            -200221: "timeout exceeded", -200560: "wait until done timed out"}
-_GONE = {-201003: "device cannot be accessed (disconnected?)",
-         -200324: "device absent or unavailable", -200045: "device removed"}
-_UNAVAILABLE = {-200220: "device identifier invalid (not in NI MAX?)",
-                -50103: "resource reserved (another task or program uses the device)"}
-_CONFIG = {-200170: "physical channel does not exist", -200086: "invalid channel syntax",
-           -200077: "value not supported", -200082: "minimum not less than maximum"}
-_WDT_EXPIRED = {-200678: "hardware watchdog expired: outputs held in their expiration "
-                         "(safe) state"}
-_UNSUPPORTED = (-200662, -200452, -201427, -200635)
-
-
-class DaqmxIOError(BackendIOError):
-    """A DAQmx failure (``error_code``: the DAQmx status code)."""
-
-    def __init__(self, message: str, error_code: int | None = None) -> None:
-        self.error_code = error_code
-        super().__init__(message)
-
-
-class DaqmxTimeout(BackendTimeout):
-    """A DAQmx timeout (``error_code``: the DAQmx status code)."""
-
-    def __init__(self, message: str, error_code: int | None = None) -> None:
-        self.error_code = error_code
-        super().__init__(message)
-
-
-def daq_error(e: BaseException, what: str, *, file: str | None = None,
-              key: str | None = None, value: object = None) -> ExoError:
-    """The exoapp error for a DAQmx error ``e`` raised while doing ``what``."""
-    code = getattr(e, "error_code", None)
-    first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-    text = f"backend 'nidaq': {what} failed: DAQmx error {code}: {first}"
-    if code in _OVERFLOW:
-        err: ExoError = DaqmxIOError(f"{text} ({_OVERFLOW[code]})", code)
-    elif code in _TIMEOUT:
-        err = DaqmxTimeout(f"{text} ({_TIMEOUT[code]})", code)
-    elif code in _GONE:
-        err = DaqmxIOError(f"{text} ({_GONE[code]})", code)
-    elif code in _WDT_EXPIRED:
-        err = DaqmxIOError(f"{text} ({_WDT_EXPIRED[code]})", code)
-    elif code in _UNAVAILABLE:
-        err = BackendUnavailable(f"{text} ({_UNAVAILABLE[code]})")
-    elif code in _CONFIG and key is not None:
-        err = ConfigError(f"{text} ({_CONFIG[code]})", file=file, key=key, value=value)
-    else:
-        err = DaqmxIOError(text, code)
-    err.error_code = code  # type: ignore[attr-defined]
-    return err
 
 
 class NidaqBackend(Backend):
@@ -136,6 +90,7 @@ class NidaqBackend(Backend):
         self._hb: threading.Thread | None = None
         self._hb_stop = threading.Event()
         self.watchdog_report: dict[str, str] = {}
+        self.product_type: str | None = None    # what DAQmx reports for [daq] device
         self.last_volts: dict[str, float] = {}
         self.last_block_V: list[list[float]] = []
 
@@ -170,9 +125,38 @@ class NidaqBackend(Backend):
             self._close_tasks()
             raise
 
+    def _check_device(self) -> None:
+        """Before any task exists (nothing written): ``[daq] device`` is a device DAQmx
+        knows and, if the file gives ``product_type``, that product (case and spacing
+        aside); else a ConfigError naming the key, the expected and the found value."""
+        nx, rig = self._nx, self.rig
+        self.product_type = None
+        try:
+            found = self._guard(f"query the device {rig.device!r}",
+                                lambda: str(nx.system.Device(rig.device).product_type),
+                                key="daq.device", value=rig.device)
+        except BackendUnavailable as e:
+            if getattr(e, "error_code", None) != UNKNOWN_DEVICE:
+                raise
+            try:
+                here = ", ".join(nx.system.System.local().devices.device_names) or "none"
+            except Exception:  # only for the hint: the error stands without it
+                here = "unknown"
+            raise ConfigError(f"DAQmx knows no device {rig.device!r} (DAQmx {UNKNOWN_DEVICE}; "
+                              f"devices here: {here}): give the name NI MAX shows",
+                              file=rig.file, key="daq.device", value=rig.device) from e
+        self.product_type = found
+        want = rig.product_type
+        if want is not None and " ".join(want.split()).casefold() != \
+                " ".join(found.split()).casefold():
+            raise ConfigError(f"expected {want!r}, DAQmx reports {found!r} for device "
+                              f"{rig.device!r}: the file is for another DAQ (nothing was "
+                              f"written)", file=rig.file, key="daq.product_type", value=want)
+
     def _open(self) -> None:
         nx, rig = self._nx, self.rig
         c = nx.constants
+        self._check_device()
         self._ai = self._guard("create the AI task", nx.Task)
         for ch in rig.inputs:
             key = f"inputs.{ch.name}.physical_channel"
@@ -234,7 +218,7 @@ class NidaqBackend(Backend):
                 raise
         except nx.errors.DaqError as e:
             if rig.watchdog_mode == "hardware" and e.error_code in _UNSUPPORTED:
-                raise ConfigError(f"{rig.product_type or rig.device} has no hardware "
+                raise ConfigError(f"{self.product_type or rig.device} has no hardware "
                                   f"watchdog timer (DAQmx {e.error_code}); use mode 'auto' "
                                   f"or 'host'", file=rig.file, key="watchdog.mode",
                                   value=rig.watchdog_mode) from e
@@ -242,7 +226,7 @@ class NidaqBackend(Backend):
                 raise daq_error(e, "create the hardware watchdog", file=rig.file,
                                 key="watchdog.mode", value=rig.watchdog_mode) from e
             self.watchdog_report["hardware_watchdog"] = (
-                f"not supported by {rig.product_type or rig.device} (DAQmx {e.error_code}):"
+                f"not supported by {self.product_type or rig.device} (DAQmx {e.error_code}):"
                 f" host heartbeat only")
             return
         self._wdt = wdt
@@ -389,6 +373,7 @@ class NidaqBackend(Backend):
 
     def status(self) -> dict[str, Any]:
         rig = self.rig
-        return {"hardware": rig.file, "device": rig.device, "product_type": rig.product_type,
+        return {"hardware": rig.file, "device": rig.device,
+                "product_type": self.product_type or rig.product_type,
                 "sample_rate_Hz": rig.sample_rate_Hz, "buffer_samples": rig.buffer_samples,
                 "watchdog": dict(self.watchdog_report), "tripped": self._tripped}

@@ -6,7 +6,7 @@ Schema (SI; ``docs/hardware.md`` has the thesis rig's wiring table)::
     device = "thesis_rig"                # device file the rig drives (optional)
     [daq]
     device = "Dev1"                      # NI MAX name
-    product_type = "USB-6229"            # expected product (checked when reported)
+    product_type = "USB-6229"            # expected product: configure refuses another
     sample_rate_Hz = 1000.0              # AI sample clock (device clock, continuous)
     buffer_s = 1.0                       # AI buffer length
     read_timeout_s = 0.1                 # a read waits this long for one new sample
@@ -30,6 +30,9 @@ Schema (SI; ``docs/hardware.md`` has the thesis rig's wiring table)::
 Checks: required channels present, unknown channels/keys refused, a physical channel used
 once (and, on an M Series, ``DIFF`` on ``aiN`` also takes ``ai(N+8)``), ``min_V < max_V``
 within +-10 V, every valve command 0..10 V (and the safe 0 V) inside the AO range.
+Opening the backend (before any task exists) checks that DAQmx knows ``[daq] device`` and,
+if ``product_type`` is given, that DAQmx reports that product for it (case and spacing
+aside; ``nidaqmx.system.Device(device).product_type``, the name NI MAX shows).
 """
 
 from __future__ import annotations
@@ -203,7 +206,8 @@ def load_nidaq_rig(path, overrides: dict[str, Any] | None = None) -> NidaqRig:
         raise root.fail("device", "must be a device file or shipped name", dev_file)
     return NidaqRig(
         file=root.file, name=root.str("name"), device_file=dev_file,
-        device=daq.str("device"), product_type=daq.get("product_type", None),
+        device=daq.str("device"),
+        product_type=daq.str("product_type") if "product_type" in daq else None,
         sample_rate_Hz=rate, buffer_s=daq.float("buffer_s", 1.0, lo=0.0, lo_open=True),
         read_timeout_s=daq.float("read_timeout_s", 0.1, lo=0.0),
         write_timeout_s=daq.float("write_timeout_s", 0.05, lo=0.0),

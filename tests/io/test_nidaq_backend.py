@@ -127,7 +127,8 @@ def test_host_heartbeat_vents_and_latches_when_the_host_stops_writing():
 
 def test_hardware_watchdog_where_the_device_has_one():
     cdaq = FakeDevice(product_type="cDAQ-9185 + NI 9263", watchdog=True, idle_behavior=True)
-    b, drv = backend(cdaq, watchdog={"timeout_s": 0.02})
+    b, drv = backend(cdaq, watchdog={"timeout_s": 0.02},
+                     daq={"product_type": "cDAQ-9185 + NI 9263"})
     assert b.watchdog_report["hardware_watchdog"].startswith("armed while active")
     assert b.watchdog_report["idle_output"] == "0 V when no generation runs"
     b.activate()
@@ -153,10 +154,16 @@ def test_daqmx_configuration_errors_name_the_file_and_key(tmp_path):
         backend(hardware=str(p))
     assert ei.value.file == str(p) and ei.value.key == "inputs.rod_position_m.physical_channel"
     assert ei.value.value == "Dev1/ai40"
-    with pytest.raises(BackendUnavailable, match="-200220"):   # no such device here
-        q = tmp_path / "dev7.toml"
-        q.write_text(HW.read_text().replace('"Dev1', '"Dev7'))
-        backend(hardware=str(q))
+    # no such device here: refused naming [daq] device (it was a BackendUnavailable from
+    # the first AI channel, naming neither file nor key), before any task exists
+    q = tmp_path / "dev7.toml"
+    q.write_text(HW.read_text().replace('"Dev1', '"Dev7'))
+    drv = FakeDriver(FakeDevice())
+    with pytest.raises(ConfigError, match="-200220") as ei:
+        NidaqBackend(driver=drv).configure({"hardware": str(q)})
+    assert ei.value.file == str(q) and ei.value.key == "daq.device"
+    assert ei.value.value == "Dev7" and "devices here: Dev1" in str(ei.value)
+    assert len(str(ei.value).splitlines()) == 1 and drv.tasks == []
     # channels of another device than [daq] device: refused naming the channel's key
     with pytest.raises(ConfigError, match="not on the \\[daq\\] device 'Dev7'") as ei:
         backend(daq={"device": "Dev7"})
@@ -243,3 +250,41 @@ def test_a_watchdog_timeout_in_ms_is_refused_not_a_50_s_dead_man():
     with pytest.raises(ConfigError, match="not ms") as ei:
         backend(watchdog={"timeout_s": 50})
     assert ei.value.key == "watchdog.timeout_s" and ei.value.value == 50
+
+
+def test_a_device_of_another_product_is_refused_before_anything_is_written(tmp_path):
+    # [daq] product_type was read and never compared with the device DAQmx found: a file
+    # for a USB-6229 drove whatever answered as Dev1
+    d = FakeDevice(product_type="USB-6009")
+    drv = FakeDriver(d)
+    b = NidaqBackend(driver=drv)
+    with pytest.raises(ConfigError) as ei:
+        b.configure({})
+    msg = str(ei.value)
+    assert ei.value.file == str(HW) and ei.value.key == "daq.product_type"
+    assert ei.value.value == "USB-6229" and len(msg.splitlines()) == 1
+    assert "'USB-6229'" in msg and "'USB-6009'" in msg and "'Dev1'" in msg, msg
+    assert drv.tasks == [] and d.ao_log == []             # no task, nothing written
+    # the same product in other case and spacing is that product
+    b, _ = backend(daq={"product_type": " usb-6229"})
+    assert b.status()["product_type"] == "USB-6229"
+    b.close()
+
+
+def test_without_product_type_any_product_is_driven_and_reported(tmp_path):
+    p = tmp_path / "rig.toml"
+    text = HW.read_text()
+    assert 'product_type = "USB-6229"\n' in text
+    p.write_text(text.replace('product_type = "USB-6229"\n', ""))
+    b, drv = backend(FakeDevice(product_type="PCIe-6363"), hardware=str(p))
+    assert b.rig.product_type is None and b.status()["product_type"] == "PCIe-6363"
+    b.close()
+
+
+@pytest.mark.parametrize("value", ["6229", '""'])
+def test_a_product_type_that_is_no_string_is_refused_without_the_daq(tmp_path, value):
+    p = tmp_path / "rig.toml"
+    p.write_text(HW.read_text().replace('product_type = "USB-6229"', f"product_type = {value}"))
+    with pytest.raises(ConfigError, match="non-empty string") as ei:
+        NidaqBackend(driver=FakeDriver()).check_config({"hardware": str(p)})
+    assert ei.value.key == "daq.product_type" and ei.value.file == str(p)

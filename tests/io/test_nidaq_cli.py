@@ -66,3 +66,27 @@ def test_a_protocol_whose_device_is_not_the_hardware_files_is_refused(monkeypatc
         run_session(p, out_dir=tmp_path / "out", realtime=True)
     assert ei.value.key == "device" and "thesis_rig_nidaq" in str(ei.value)
     assert {v for _t, _c, v in d.ao_log} <= {0.0}          # nothing actuated
+
+
+def test_hw_check_nidaq_refuses_a_device_of_another_product(monkeypatch, capsys):
+    d = FakeDevice(product_type="USB-6001")
+    drv = FakeDriver(d)
+    _install(monkeypatch, drv)
+    assert main(["hw", "check", "--backend", "nidaq", "--samples", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert "thesis_rig_nidaq.toml" in err and "key 'daq.product_type'" in err, err
+    assert "'USB-6229'" in err and "'USB-6001'" in err, err
+    assert drv.tasks == [] and d.ao_log == []             # nothing opened, nothing written
+
+
+def test_hw_check_nidaq_on_a_device_name_daqmx_does_not_know(monkeypatch, capsys, tmp_path):
+    from exoapp.io.hwfile import HARDWARE_DIR
+    p = tmp_path / "rig.toml"
+    p.write_text((HARDWARE_DIR / "thesis_rig_nidaq.toml").read_text().replace('"Dev1', '"Dev3'))
+    drv = FakeDriver(FakeDevice())
+    _install(monkeypatch, drv)
+    assert main(["hw", "check", "--backend", "nidaq", "--hardware", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{p}: key 'daq.device'" in err, err
+    assert "'Dev3'" in err and "Dev1" in err and drv.tasks == [], err

@@ -18,6 +18,8 @@ Written from nidaqmx's documented behaviour (nidaqmx 1.x docstrings and error co
   channel range -> -200561; after a watchdog expiry -> -200678; an unplugged device -> -201003
   on every call; an unknown device -> -200220, a missing channel -> -200170; a second running
   AI task on the device -> -50103 (one AI timing engine);
+* ``system.Device(name)`` (no DAQmx call) whose ``product_type`` reads NI MAX's record
+  (-200220 for a name DAQmx does not know); ``system.System.local().devices.device_names``;
 * ``system.WatchdogTask(device_name, task_name, timeout)``: -200662 on devices without a
   watchdog timer (USB-6229); else ``cfg_watchdog_ao_expir_states`` (``types.AOExpirationState``),
   ``start``, ``reset_timer``, ``stop``, ``expired``, ``clear_expiration``; on expiry the AO
@@ -210,7 +212,31 @@ class FakeDriver:
 
         def watchdog_task(device_name, task_name="", timeout=10):
             return FakeWatchdog(drv.device(device_name), timeout)
-        self.system = types.SimpleNamespace(WatchdogTask=watchdog_task)
+
+        class Device:          # nidaqmx.system.Device: properties query DAQmx
+            def __init__(self, name):
+                drv.runtime()
+                self.name = name
+
+            @property
+            def product_type(self):             # NI MAX's record: also while unplugged
+                d = drv.devices.get(self.name.lower())
+                if d is None:
+                    raise daq_error(-200220)
+                return d.product_type
+
+        class System:
+            @staticmethod
+            def local():
+                drv.runtime()
+                names = [d.name for d in drv.devices.values()]
+                return types.SimpleNamespace(devices=types.SimpleNamespace(device_names=names))
+        self.system = types.SimpleNamespace(WatchdogTask=watchdog_task, Device=Device,
+                                            System=System)
+
+    def runtime(self) -> None:
+        if not self.installed:
+            raise DaqNotFoundError("Could not find an installation of NI-DAQmx.")
 
     def device(self, name: str) -> FakeDevice:
         d = self.devices.get(name.lower())
@@ -220,8 +246,7 @@ class FakeDriver:
         return d
 
     def Task(self, new_task_name=""):  # noqa: N802 - the nidaqmx name
-        if not self.installed:
-            raise DaqNotFoundError("Could not find an installation of NI-DAQmx.")
+        self.runtime()
         t = FakeTask(self, new_task_name)
         self.tasks.append(t)
         return t
