@@ -294,14 +294,14 @@ def _can_box(args) -> int:
     from exoapp.sim.canbox import CanBox, CanBoxConfig
     from exoapp.sim.config import PlantConfig
     from exoapp.sim.plant import SimPlant
-    from exoapp.io.can_config import install_hint
+    from exoapp.io.can_config import bus_config, install_hint
     from exoapp.io.can_protocol import load_protocol
 
     faults = _faults(args.fault)
     proto, root = load_protocol(args.hardware)
+    # the [bus] keys checked as the backend checks them (a typo was dropped by python-can)
+    cfg = bus_config(root.table("bus", required=False), {"bus": bus_options(args)})
     try:
-        cfg = can.util.load_config(config={**root.table("bus", required=False).data,
-                                           **bus_options(args)})
         bus = can.Bus(**cfg)
     except (can.CanError, OSError, ImportError, ValueError) as e:
         raise BackendUnavailable(f"can-box: cannot open the CAN bus: {e}; "

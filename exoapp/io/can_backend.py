@@ -11,7 +11,8 @@ Configuration keys (all optional):
 ``hardware``            hardware file or shipped name (default ``exo_box_can``)
 ``bus``                 python-can keyword arguments (``interface``, ``channel``,
                         ``bitrate``, ...) over the hardware file's ``[bus]`` over python-can's
-                        own configuration (``can.util.load_config``); or a ready
+                        own configuration (``can.util.load_config``), checked against
+                        python-can's keys (:mod:`exoapp.io.can_bus_keys`); or a ready
                         ``can.BusABC`` (not shut down by the backend)
 ``python_can_config``   path of a python-can config file; ``python_can_context`` its section
 ``timing``              overrides of the hardware file's ``[timing]`` keys

@@ -2,9 +2,10 @@
 
 The timing is the hardware file's ``[timing]`` table under the backend's ``timing``
 overrides (:func:`load_timing`); the bus is opened from the hardware file's ``[bus]`` table
-under the backend's ``bus`` options over python-can's own configuration (:func:`open_bus`).
-The options themselves are listed in :mod:`exoapp.io.can_backend`, the hardware-file keys
-in ``docs/hardware.md``. python-can is imported only when a bus is opened.
+under the backend's ``bus`` options over python-can's own configuration (:func:`open_bus`),
+their keys checked against python-can's (:mod:`exoapp.io.can_bus_keys`). The options
+themselves are listed in :mod:`exoapp.io.can_backend`, the hardware-file keys in
+``docs/hardware.md``. python-can is imported only when a bus is opened or checked.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exoapp.errors import BackendUnavailable, ConfigError
+from exoapp.io.can_bus_keys import check_common, check_interface_keys, check_typos, failer
 from exoapp.io.hwfile import Table
 
 __all__ = ["INSTALL_HINT", "BACKEND_KEYS", "TIMING_KEYS", "CanTiming", "check_options",
@@ -107,8 +109,10 @@ def load_timing(root: Table, overrides: Any) -> CanTiming:
 def bus_config(bt: Table, config: Mapping[str, Any]) -> dict[str, Any] | None:
     """The python-can configuration the bus would be opened with: the hardware file's
     ``[bus]`` table ``bt`` under the backend's ``bus`` option over python-can's own
-    configuration; None for a ready ``can.BusABC``. Opens nothing; a configuration that
-    names no usable interface is :class:`BackendUnavailable`."""
+    configuration; None for a ready ``can.BusABC``. Opens nothing. The keys given here are
+    checked against python-can's (:mod:`exoapp.io.can_bus_keys`: an unknown key or
+    interface, a wrong type is a ConfigError naming the file or option, key and value); a
+    configuration that names no interface at all is :class:`BackendUnavailable`."""
     import can
 
     given = config.get("bus")
@@ -118,22 +122,21 @@ def bus_config(bt: Table, config: Mapping[str, Any]) -> dict[str, Any] | None:
         raise ConfigError("must be a mapping of python-can options or a can.BusABC",
                           key="backend.bus", value=given)
     merged = {**bt.data, **(given or {})}
-    for k in ("bitrate", "data_bitrate"):     # python-can passes them on unchecked
-        v = merged.get(k)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
-            why = "must be a positive integer in bit/s (1 Mbit/s = 1000000)"
-            if k in (given or {}):
-                raise ConfigError(why, key=f"backend.bus.{k}", value=v)
-            raise bt.fail(k, why, v)
+    # python-can passes every key on unchecked, and its BusABC drops the ones the interface
+    # does not take: a typo (chanel = "can0") was lost and the bus opened on defaults
+    fail = failer(bt, given or {})
+    check_common(merged, fail)
     try:
         cfg = can.util.load_config(path=config.get("python_can_config"), config=merged,
                                    context=config.get("python_can_context"))
     except can.CanInterfaceNotImplementedError as e:
+        check_typos(merged, fail)
         raise BackendUnavailable(
             f"backend 'can': no usable CAN interface configured ({e}); set "
             f"bus.interface and bus.channel in {bt.file} or in the backend options, or "
             f"python-can's configuration (~/.canrc, CAN_INTERFACE/CAN_CHANNEL); "
             f"{install_hint(e)}") from e
+    check_interface_keys(merged, cfg.get("interface"), fail)
     return cfg
 
 

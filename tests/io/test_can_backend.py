@@ -171,8 +171,11 @@ def test_no_interface_or_bad_interface_is_unavailable_with_hint(monkeypatch):
     with pytest.raises(BackendUnavailable,
                        match="no usable CAN interface.*driver of your CAN adapter"):
         open_backend("can")
-    with pytest.raises(BackendUnavailable, match="no usable CAN interface"):
+    # an interface name python-can does not have is the option's fault: named, with the
+    # valid ones (tests/io/test_can_bus_keys.py)
+    with pytest.raises(ConfigError, match="not a python-can interface.*socketcan") as ei:
         open_backend("can", {"bus": {"interface": "warp_drive", "channel": "x"}})
+    assert ei.value.key == "backend.bus.interface" and ei.value.value == "warp_drive"
 
 
 def test_unknown_options_and_bad_timing_name_the_key(rig_factory):
