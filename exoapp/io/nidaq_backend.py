@@ -12,7 +12,7 @@ Configuration keys: ``hardware`` (hardware file or shipped name, default
 
 * The device, first (no task exists, nothing is written): ``[daq] device`` must be a name
   DAQmx knows and, where the file gives ``[daq] product_type``, report that product
-  (``nidaqmx.system.Device(device).product_type``, case and spacing aside); else a
+  (``nidaqmx.system.Device(device).product_type``, :func:`same_product`); else a
   :class:`~exoapp.errors.ConfigError` naming the hardware file, the key, the expected value
   and the found one (the devices DAQmx knows, for an unknown name). ``status()`` reports the
   product found.
@@ -67,6 +67,14 @@ INSTALL_HINT = ("install the NI-DAQmx runtime from National Instruments (or 'pyt
                 "'exoapp[nidaq]'")
 _KEYS = ("hardware", "daq", "watchdog")
 
+
+
+def same_product(want: str, found: str) -> bool:
+    """DAQmx's product type ``found`` is the hardware file's ``want``: equal, case and
+    spacing aside, or a variant of it in parentheses (a file's "USB-6229" is the
+    "USB-6229 (BNC)" too: the connectors differ, not the channels)."""
+    w, f = (" ".join(x.split()).casefold() for x in (want, found))
+    return f == w or (f.startswith(w + " (") and f.endswith(")"))
 
 class NidaqBackend(Backend):
     name = "nidaq"
@@ -127,8 +135,8 @@ class NidaqBackend(Backend):
 
     def _check_device(self) -> None:
         """Before any task exists (nothing written): ``[daq] device`` is a device DAQmx
-        knows and, if the file gives ``product_type``, that product (case and spacing
-        aside); else a ConfigError naming the key, the expected and the found value."""
+        knows and, if the file gives ``product_type``, that product (:func:`same_product`);
+        else a ConfigError naming the key, the expected and the found value."""
         nx, rig = self._nx, self.rig
         self.product_type = None
         try:
@@ -147,8 +155,7 @@ class NidaqBackend(Backend):
                               file=rig.file, key="daq.device", value=rig.device) from e
         self.product_type = found
         want = rig.product_type
-        if want is not None and " ".join(want.split()).casefold() != \
-                " ".join(found.split()).casefold():
+        if want is not None and not same_product(want, found):
             raise ConfigError(f"expected {want!r}, DAQmx reports {found!r} for device "
                               f"{rig.device!r}: the file is for another DAQ (nothing was "
                               f"written)", file=rig.file, key="daq.product_type", value=want)

@@ -269,6 +269,13 @@ def test_a_device_of_another_product_is_refused_before_anything_is_written(tmp_p
     b, _ = backend(daq={"product_type": " usb-6229"})
     assert b.status()["product_type"] == "USB-6229"
     b.close()
+    # ... and a variant of it in parentheses (NI's BNC or mass-termination models), but
+    # not another product whose name starts the same
+    b, _ = backend(FakeDevice(product_type="USB-6229 (BNC)"))
+    assert b.status()["product_type"] == "USB-6229 (BNC)"
+    b.close()
+    with pytest.raises(ConfigError):
+        backend(FakeDevice(product_type="USB-62290"))
 
 
 def test_without_product_type_any_product_is_driven_and_reported(tmp_path):
