@@ -176,7 +176,9 @@ def open_bus(bt: Table, config: Mapping[str, Any]):
         return given, False, f"bus {given.channel_info!r}"
     label = bus_label(cfg)
     try:
-        bus = can.Bus(**cfg)
+        # the configuration as loaded and checked (bus_config): can.Bus(**cfg) read
+        # python-can's default files and section again and added what they had
+        bus = can.Bus(**{**cfg, "ignore_config": True})
     except (can.CanError, OSError, ImportError, ValueError, TypeError) as e:
         raise BackendUnavailable(f"backend 'can': cannot open {label}: "
                                  f"{type(e).__name__}: {e}; {install_hint(e)}") from e

@@ -158,3 +158,28 @@ def test_hw_check_and_can_box_refuse_a_typo_in_bus_as_one_line(tmp_path, capsys)
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "Traceback" not in err, err
         assert f"{p}: key 'bus.chanel'" in err and "did you mean 'channel'" in err, err
+
+
+def test_the_bus_opens_with_the_configuration_file_chosen_not_python_cans_default_again(
+        tmp_path, monkeypatch):
+    """python-can's configuration is read once, from the file python_can_config names: the
+    bus opened with can.Bus(**cfg), which read python-can's default files (~/.canrc) again
+    and added what they had (here receive_own_messages: a bus echoing its own frames)."""
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(can, "rc", {})
+    monkeypatch.setenv("HOME", str(tmp_path))       # ~/.canrc: one of python-can's files
+    (tmp_path / ".canrc").write_text("[default]\nreceive_own_messages = True\n")
+    chosen = tmp_path / "rig.ini"
+    chosen.write_text(f"[default]\ninterface = virtual\nchannel = exo-{uuid.uuid4().hex[:8]}\n")
+    from exoapp.io.can_config import open_bus
+    from exoapp.io.can_protocol import load_protocol
+
+    _, root = load_protocol(str(hw_file(tmp_path, "")))
+    bus, owned, _label = open_bus(root.table("bus", required=False),
+                                  {"python_can_config": str(chosen)})
+    try:
+        assert owned and bus.channel_id.startswith("exo-")
+        assert bus.receive_own_messages is False
+    finally:
+        bus.shutdown()
