@@ -11,9 +11,10 @@ the session stopped, faulted or was killed during it) is left out and counted
 and was started again within its repetition (:mod:`exoapp.session.strokes`;
 ``turned_back_strokes_left_out``): the stroke that went on to the end is scored. Which
 signals, for the target muscle ``m`` (manifest ``target_muscle``, else
-``protocol.target_muscle``, else the only EMG muscle, else ``rectus_femoris``): desired force ``desired_muscle_force_N``; achieved force
-``f_true_<m>`` (the virtual subject's) where recorded and finite, else the controller
-model's prediction ``predicted_muscle_force_N``; EMG ``emg_env_<m>`` (normalized to MVC).
+``protocol.target_muscle``, else the only EMG muscle, else ``rectus_femoris``): desired
+force ``desired_muscle_force_N``; achieved force ``f_true_<m>`` (the virtual subject's)
+where recorded and finite, else the controller model's prediction
+``predicted_muscle_force_N``; EMG ``emg_env_<m>`` (normalized to MVC).
 
 The same set (:attr:`SetData.key`, :func:`planned_keys`): the set number, the profile, the
 mode, the profile's parameters and the range of motion all agree. Only the same set of
