@@ -146,6 +146,9 @@ def _run_set(p, k: int, reps: int, seed: int, ideal: bool = False, oracle: float
         plant = engine.plant
         if ideal:
             _ideal_actuator(engine, oracle)
+            # the chambers no longer make the force: their pressures say nothing of it
+            supervisor.limits = dataclasses.replace(supervisor.limits, force_mismatch_s=0.0)
+            supervisor.reset()
         elif oracle:
             _planned_inertia(engine, oracle)
 

@@ -26,6 +26,9 @@ force_limit    |force| above ``max_force_N``
 pressure_limit a chamber above ``max_pressure_Pa``
 range_of_motion rod or knee outside the allowed range
 velocity_limit |rod velocity| or |knee velocity| above its limit
+force_mismatch the load cell and the chamber pressures disagree for ``force_mismatch_s``
+               away from the stroke's ends: a dead load cell (or pressure sensor)
+               (:mod:`exoapp.control.force_check`; 0 = off)
 watchdog       no tick completed for ``watchdog_s`` (set by the loop's watchdog)
 external       :meth:`trip` called by the operator/session (e.g. a stop button)
 signal         SIGINT/SIGTERM/SIGHUP reached the loop (set by the loop on its way out)
@@ -44,6 +47,7 @@ import numbers
 from dataclasses import dataclass
 
 from exoapp.control.estimate import VelocityEstimator
+from exoapp.control.force_check import ForceCheck
 from exoapp.control.safety_limits import (NO_PRESSURE_S, SENSOR_STALE_S, SafetyLimits,
                                           stale_ticks_for)
 from exoapp.errors import SafetyFault
@@ -55,7 +59,8 @@ __all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code",
 CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
           "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",
           "range_of_motion", "velocity_limit", "watchdog", "external", "signal", "backend_io",
-          "no_pressure")   # new causes at the end: a recording's codes keep their meaning
+          "no_pressure", "force_mismatch")   # new causes at the end: a recording's codes
+#                                              keep their meaning
 _CODE = {c: i + 1 for i, c in enumerate(CAUSES)}
 
 def cause_code(cause: str | None) -> int:
@@ -158,6 +163,9 @@ class SafetySupervisor:
         self._charging_since = [math.nan, math.nan]   # chamber a, b: t_s, NaN = not
         self._charging = False                         # either one is
         self._rod_v = VelocityEstimator(self.limits.velocity_filter_s)
+        lim = self.limits
+        self._force = ForceCheck(lim) if lim.chamber_areas_m2 is not None \
+            and lim.force_mismatch_s > 0 else None
         self._knee_v = VelocityEstimator(self.limits.velocity_filter_s)
         self.rod_velocity_m_s = 0.0
         self.knee_velocity_rad_s = 0.0
@@ -247,6 +255,8 @@ class SafetySupervisor:
         problem = self._check_stale_and_stuck(s, cmd, knee)
         if problem is None:
             problem = self._check_ranges(s, knee)
+        if problem is None and self._force is not None:
+            problem = self._force.update(s, self.rod_velocity_m_s)
         self._last = s
         return problem
 

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 from exoapp.errors import ConfigError
 
-__all__ = ["SafetyLimits", "NO_PRESSURE_S", "SENSOR_STALE_S", "stale_ticks_for"]
+__all__ = ["SafetyLimits", "NO_PRESSURE_S", "SENSOR_STALE_S", "FORCE_MISMATCH_S",
+           "stale_ticks_for"]
 
 #: what sessions and calibrations on a device use (the generic supervisor has them off /
 #: at one tick): a chamber its valve charges this long must leave the atmosphere (5x the
@@ -17,6 +18,10 @@ __all__ = ["SafetyLimits", "NO_PRESSURE_S", "SENSOR_STALE_S", "stale_ticks_for"]
 #: without a new sample (a CAN box's frames jitter against the loop's ticks)
 NO_PRESSURE_S = 0.5
 SENSOR_STALE_S = 0.005
+#: ... and the load cell may disagree with the chamber pressures this long
+#: (:mod:`exoapp.control.force_check`): a dead cell under a force controller let the
+#: sim_rig_pfc's valves take the cylinder from 760 to 1360 N in 20 ms
+FORCE_MISMATCH_S = 0.01
 
 
 def stale_ticks_for(stale_s: float, rate_Hz: float) -> int:
@@ -59,6 +64,17 @@ class SafetyLimits:
     charging_V: float = 8.0
     no_pressure_Pa: float = 1.0e4
     atmosphere_Pa: float = 101325.0
+    #: the load cell against the chamber pressures (``force_mismatch``,
+    #: :mod:`exoapp.control.force_check`; off without the piston's areas (A_a, A_b,
+    #: A_rod) or with ``force_mismatch_s`` 0): the difference allowed (N, plus a fraction
+    #: of the pressures' force, plus N per m/s of rod velocity), for how long, and how far
+    #: inside the rod limits the ends of the stroke are left out
+    chamber_areas_m2: tuple[float, float, float] | None = None
+    force_mismatch_N: float = 150.0
+    force_mismatch_frac: float = 0.25
+    force_mismatch_N_s_m: float = 0.0
+    force_mismatch_s: float = 0.0
+    end_margin_m: float = 0.015
     max_lateness_s: float | None = 0.005
     plugin_budget_s: float | None = 0.002
     velocity_filter_s: float = 0.005
@@ -73,14 +89,22 @@ class SafetyLimits:
         lim, sen = dev.limits, dev.sensors
         patm = dev.supply.atmosphere_Pa
         lc = sen.load_cell.range_N
-        stroke = dev.cylinder.stroke_m
+        cyl = dev.cylinder
+        stroke = cyl.stroke_m
+        fr = dev.friction
+        # the seals' breakaway, 1 % of range error on each pressure sensor over the piston,
+        # the load cell's noise, 50 N more
+        mismatch = (fr.stiction_N + 0.02 * sen.pressure.range_Pa_gauge * cyl.area_a_m2
+                    + 5.0 * sen.load_cell.noise_N + 50.0)
         values = dict(
             max_force_N=lim.max_force_N, max_pressure_Pa=lim.max_pressure_Pa,
             rod_min_m=-0.005, rod_max_m=stroke + 0.005,
             knee_min_rad=lim.knee_min_rad - 0.05, knee_max_rad=lim.knee_max_rad + 0.05,
             pressure_range_Pa=(0.0, patm + 1.05 * sen.pressure.range_Pa_gauge),
             force_range_N=(-1.05 * lc, 1.05 * lc), rod_range_m=(-0.05, stroke + 0.05),
-            atmosphere_Pa=patm)
+            atmosphere_Pa=patm,
+            chamber_areas_m2=(cyl.area_a_m2, cyl.area_b_m2, cyl.area_rod_m2),
+            force_mismatch_N=mismatch, force_mismatch_N_s_m=fr.viscous_N_s_m)
         values.update(overrides)
         return cls(**values)
 
@@ -89,10 +113,11 @@ class SafetyLimits:
                     **overrides) -> "SafetyLimits":
         """:meth:`for_device`, plus what a loop that drives the device uses (a session, a
         calibration, ``track``): the sensors may go ``stale_s`` without a new sample (as
-        ticks of ``rate_Hz``), and the chambers must answer the valves
-        (:data:`NO_PRESSURE_S`)."""
+        ticks of ``rate_Hz``), the chambers must answer the valves
+        (:data:`NO_PRESSURE_S`) and the load cell agree with them
+        (:data:`FORCE_MISMATCH_S`)."""
         values = dict(stale_ticks=stale_ticks_for(stale_s, rate_Hz),
-                      no_pressure_s=NO_PRESSURE_S)
+                      no_pressure_s=NO_PRESSURE_S, force_mismatch_s=FORCE_MISMATCH_S)
         values.update(overrides)
         return cls.for_device(device, **values)
 
@@ -102,7 +127,9 @@ class SafetyLimits:
             v = getattr(self, key)
             if v is not None and not (isinstance(v, (int, float)) and v > 0):
                 raise ConfigError(f"must be > 0 or None, got {v!r}", key=key, value=v)
-        for key in ("no_pressure_s", "charging_V", "no_pressure_Pa", "atmosphere_Pa"):
+        for key in ("no_pressure_s", "charging_V", "no_pressure_Pa", "atmosphere_Pa",
+                    "force_mismatch_N", "force_mismatch_frac", "force_mismatch_N_s_m",
+                    "force_mismatch_s", "end_margin_m"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"must be a number >= 0, got {v!r}", key=key, value=v)

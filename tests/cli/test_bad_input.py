@@ -278,7 +278,9 @@ def test_a_signal_during_a_commands_loop_is_its_exit_status(command, backend, co
     import signal
 
     before = signal.getsignal(signal.SIGTERM)
-    assert main([*command, "--backend", backend]) == code
+    # the double's cylinder is the thesis rig's (27 mm bore): on another device its
+    # pressures and load cell disagree (force_mismatch) before the signal comes
+    assert main([*command, "--backend", backend, "--device", "thesis_rig"]) == code
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err, err
     assert signal.getsignal(signal.SIGTERM) is before
