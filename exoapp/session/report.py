@@ -39,7 +39,13 @@ session per (virtual) subject, each with all the sets). Output directory (defaul
   (Fig. 33-34), when a profile was run in both modes.
   Knee angles are plotted as in the thesis: 0 rad = knee bent 90 degrees (knee + pi/2).
   The figures of a previous report in the output directory (its summary.json's
-  ``figures``, only those) are removed first, so ``--no-figures`` leaves none stale.
+  ``figures``, only those) are removed, so ``--no-figures`` leaves none stale.
+
+The new report is written into a staging folder in the output directory
+(``.exoapp-report-staging``) and only once it is whole replaces the old one there (its
+figures removed, each new file moved in, ``summary.json`` last; signals held meanwhile):
+a Ctrl-C or a full disk while the report is drawn leaves the previous report as it was
+(it deleted the old figures first: the old report.md then pointed at missing files).
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ from pathlib import Path
 from exoapp.errors import InputError
 from exoapp.session import perturbation
 from exoapp.session.analysis import analyze
+from exoapp.session.batch_signals import signals_deferred
 from exoapp.session.extract import SetData, extract_sets, planned_keys, target_muscle
 from exoapp.session.manifest import jsonable
 from exoapp.session.outcome import session_outcome
@@ -186,18 +193,39 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
                           "combined": comb})
     made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    stage = out / STAGING
     try:
-        return _write(out, path, batch, figures, sessions, extracted, per_session, groups,
-                      pooled_groups, group_out, pert, pairs, bins, equal_var)
-    except BaseException:       # Ctrl-C, a full disk: no half report left in a new folder
-        if made:
+        shutil.rmtree(stage, ignore_errors=True)        # a killed run's
+        stage.mkdir()
+        summary = _write(stage, path, batch, figures, sessions, extracted, per_session,
+                         groups, pooled_groups, group_out, pert, pairs, bins, equal_var)
+        with signals_deferred():        # the swap is not cut in half (raised after it)
+            _commit(stage, out, summary["figures"])
+        return summary
+    except BaseException:       # Ctrl-C, a full disk: the old report stays as it was, and
+        if made:                # no half report is left in a new folder
             shutil.rmtree(out, ignore_errors=True)
         raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+#: the folder in the output directory the new report is written into first
+STAGING = ".exoapp-report-staging"
+
+
+def _commit(stage: Path, out: Path, figures: list[str]) -> None:
+    """The whole report in ``stage`` replaces the one in ``out``: the old figures go,
+    the new files move in (each a rename within ``out``), summary.json last."""
+    _remove_old_figures(out)
+    for rel in [*figures, "report.md", "summary.json"]:
+        dest = out / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        (stage / rel).replace(dest)
 
 
 def _write(out, path, batch, figures, sessions, extracted, per_session, groups,
            pooled_groups, group_out, pert, pairs, bins, equal_var) -> dict:
-    _remove_old_figures(out)
     fig_files: list[str] = []
     if figures:
         for s, sets, res in zip(sessions, extracted, per_session):

@@ -321,3 +321,43 @@ def test_figure_links_work_for_session_folders_with_spaces_and_brackets(tmp_path
     assert len(srcs) == len(summary["figures"])
     for src in srcs:
         assert (rep / unquote(src)).is_file(), src
+
+
+def test_an_interrupted_rewrite_leaves_the_previous_report_whole(tmp_path, monkeypatch):
+    """Ctrl-C while the new report was drawn: the old report's figures were already
+    deleted and its report.md pointed at missing files. Now the new report is staged and
+    swapped in only when whole."""
+    import hashlib
+
+    from exoapp.session import report as report_mod
+
+    rng = np.random.default_rng(8)
+    for name in ("S01", "S02"):
+        write_session(tmp_path / name, [SetSpec(1, "table4_set1", "direct", 200.0, 2.0,
+                                                _noise(rng, 0.2))])
+    out = tmp_path / "rep"
+    write_report(tmp_path, out)
+
+    def snapshot():
+        return {str(p.relative_to(out)): hashlib.md5(p.read_bytes()).hexdigest()
+                for p in out.rglob("*") if p.is_file()}
+
+    before = snapshot()
+    assert "force_by_set_all.png" in before and "S02/force_by_set.png" in before
+    real, calls = report_mod.draw_figures, []
+
+    def interrupted(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(report_mod, "draw_figures", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_report(tmp_path, out)
+    assert snapshot() == before                        # every file as it was
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        {k.split("/")[0] for k in before})             # no staging folder left
+    monkeypatch.setattr(report_mod, "draw_figures", real)
+    write_report(tmp_path, out)                        # and the next run replaces it
+    assert set(snapshot()) == set(before)
