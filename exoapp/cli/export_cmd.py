@@ -58,7 +58,8 @@ def _run(args) -> int:
     except OSError as e:   # each file is whole or untouched; say which ones were written
         done = f" (written before it: {', '.join(w['path'] for w in written)})" \
             if written else " (nothing written)"
-        raise InputError(f"cannot write the export: {e}{done}") from e
+        where = f" {e.filename}" if e.filename else ""
+        raise InputError(f"cannot write the export{where}: {e.strerror or e}{done}") from e
     if args.json:
         print_json({"session": str(s.directory), "complete": s.complete,
                     "written": written})
@@ -106,6 +107,10 @@ def _write(args, s, written: list[dict]) -> None:
             targets = {kinds[0]: Path(args.out)}
             _refuse_existing(args, targets.values())
         else:
+            if d.exists() and not d.is_dir():
+                raise InputError(f"--out {args.out}: a file, not a directory: an sto "
+                                 f"export writes its tables into a directory; give one, "
+                                 f"or a .sto name with --which forces|angles")
             targets = {k: d / STO_NAMES[k] for k in kinds}
             _refuse_existing(args, targets.values())
             d.mkdir(parents=True, exist_ok=True)

@@ -123,7 +123,12 @@ def run(args) -> int:
     elif not args.no_report:
         from exoapp.session.report import write_report
 
-        summary = write_report(target)
+        try:
+            summary = write_report(target)
+        except KeyboardInterrupt:       # the sessions are done and kept: say so, and how
+            print(f"exoapp: interrupted while writing the report: the sessions are "
+                  f"recorded in {out}; write it with: exoapp report {out}", file=sys.stderr)
+            return 130
         print(f"report: {summary.get('report_md') or target / 'report' / 'report.md'}")
         _print_summary(summary)
     return 0 if not bad else 4

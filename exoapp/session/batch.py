@@ -146,6 +146,25 @@ def _parent_gone() -> bool:
     return parent is not None and not parent.is_alive()
 
 
+def _writable_dir(out: Path) -> None:
+    """Make ``out`` and check a file can be written there, before any session starts (a
+    read-only one was each worker's error, exit 1, after the sessions were set up)."""
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"cannot create the output directory {out}: "
+                         f"{e.strerror or e}") from None
+    try:
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".exoapp-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise InputError(f"cannot write in the output directory {out}: "
+                         f"{e.strerror or e}") from None
+
+
 _GONE = "the batch process went away (killed)"
 
 
@@ -276,12 +295,8 @@ def _run_batch(protocol_path, subjects, seed, out_dir, realtime, perturb, worker
     cohort = _cohort(subjects, seed, perturb, body, with_nominal)
     subs = [s for s, _ in cohort]
     out = Path(out_dir)
-    try:
-        if p.recording.enabled:         # not recording: nothing is made
-            out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"cannot create the output directory {out}: "
-                         f"{e.strerror or e}") from None
+    if p.recording.enabled:             # not recording: nothing is made
+        _writable_dir(out)
     # one process per subject (up to twice the CPUs): 3 subjects on 2 cores finish in 1.5x
     # one subject's time instead of 2x with a pool of 2
     n_workers = max(1, min(workers or 2 * (os.cpu_count() or 1), len(subs)))

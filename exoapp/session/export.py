@@ -91,7 +91,11 @@ def _atomic_text(out: Path):
     real = out.resolve() if out.is_symlink() else out
     tmp = real.with_name(f".{real.name}.{os.getpid()}.tmp")
     try:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+        try:
+            f = open(tmp, "w", encoding="utf-8", newline="\n")
+        except OSError as e:      # named as the file asked for, not its temporary twin
+            raise OSError(e.errno, e.strerror, str(out)) from e
+        with f:
             yield f
         if real.exists():
             shutil.copymode(real, tmp)

@@ -84,6 +84,27 @@ def test_an_output_directory_that_cannot_be_made(tmp_path, capsys):
     assert f.read_text() == "x"
 
 
+def test_an_output_directory_that_cannot_be_written_is_refused_up_front(tmp_path, capsys,
+                                                                       monkeypatch):
+    """An existing directory on a read-only file system (as root, permissions do not stop
+    a write; read-only media do): it was each worker's error, exit 1, after the sessions
+    were set up. Now refused before any session starts, exit 2, one line."""
+    import errno
+    import tempfile
+
+    def read_only(*a, **k):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    d = tmp_path / "ro"
+    d.mkdir()
+    assert main(["run", "quick_demo", "--out", str(d), "--no-report"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [f"exoapp: error: cannot write in the output directory {d}: "
+                                "Read-only file system"]
+    assert list(d.iterdir()) == []
+
+
 def test_an_unexpected_exception_is_one_line_unless_debugging(monkeypatch, capsys):
     import argparse
 
@@ -143,6 +164,25 @@ def test_run_without_recording_says_there_is_no_report(tmp_path, capsys):
     assert "(not recorded)" in out and "report: none" in out and "recording.enabled" in out
     # nothing is made when nothing is recorded (an empty sessions/DATE_quick_demo/ was)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_ctrl_c_while_run_writes_its_report_says_the_sessions_are_kept(tmp_path, capsys,
+                                                                        monkeypatch):
+    """It said only 'exoapp: interrupted' (130): the sessions had completed and were kept,
+    and `exoapp report DIR` writes the report."""
+    from exoapp.session import report
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_report", interrupted)
+    out = tmp_path / "o"
+    assert main(["run", "quick_demo", "--out", str(out), "--quiet"]) == 130
+    cap = capsys.readouterr()
+    assert "completed" in cap.out
+    assert cap.err.strip() == (f"exoapp: interrupted while writing the report: the sessions "
+                               f"are recorded in {out}; write it with: exoapp report {out}")
+    assert len(list(out.glob("*/manifest.json"))) == 1
 
 
 def test_run_without_recording_leaves_no_empty_sessions_directory(tmp_path, capsys,

@@ -352,3 +352,19 @@ def test_an_export_through_a_link_or_to_a_pipe_writes_what_it_points_at(session,
     assert export_csv(session, fifo) == rows
     reader.join(10)
     assert got and got[0].startswith("t_s,") and stat.S_ISFIFO(fifo.stat().st_mode)
+
+
+def test_an_export_that_cannot_be_written_names_the_file_asked_for(session, tmp_path, capsys):
+    """It named its temporary twin ('.x.csv.18357.tmp') or gave a raw errno ('[Errno 17]
+    File exists') for an sto export into an existing file."""
+    bad = tmp_path / "nodir" / "x.csv"
+    assert main(["export", str(session), "--format", "csv", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"exoapp: error: cannot write the export {bad}: No such file or "
+                   f"directory (nothing written)"), err
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    assert main(["export", str(session), "--format", "sto", "--out", str(afile)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--out {afile}: a file, not a directory" in err
+    assert "Errno" not in err and afile.read_text() == "mine"
