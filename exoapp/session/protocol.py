@@ -74,6 +74,9 @@ _TOP = ("name", "description", "subject", "model", "device", "calibration", "bac
         "backend_options", "target_muscle", "constrained_joints", "range_rad",
         "knee_velocity_rad_s", "loop_rate_Hz", "inverse_method", "profile_dirs", "controller",
         "emg", "timing", "limits", "recording", "sets", "bank")
+#: the longest rest between sets (s): rests are 30 s to a few minutes; 1000 was 1 s in ms
+MAX_REST_S = 900.0
+_REST_HINT = "looks like ms: give seconds (2 min = 120)"
 _SET = ("profile", "label", "mode", "repetitions", "parameters", "rest_s",
         "knee_velocity_rad_s", "range_rad", "threshold_frac_mvc", "indirect_reference_rad")
 _DEG_HINT = "looks like deg/s: give rad/s (45 deg/s = 0.785 rad/s)"
@@ -170,7 +173,8 @@ def protocol_from_dict(data: dict[str, Any], source: str = "<protocol>", digest:
                   r.number(emg_t, "hold_s", "emg", REQUIRED, lo=0.0, hi=60.0, unit="s"))
     tim = r.table(data, "timing", required=True, allowed=("rest_s", "dither_s",
                                                           "rest_action"))
-    rest = r.number(tim, "rest_s", "timing", REQUIRED, lo=0.0, hi=3600.0, unit="s")
+    rest = r.number(tim, "rest_s", "timing", REQUIRED, lo=0.0, hi=MAX_REST_S, unit="s",
+                    hint_hi=_REST_HINT)
     dither = r.number(tim, "dither_s", "timing", 1.0, lo=0.0, hi=60.0, unit="s")
     rest_action = r.string(tim, "rest_action", "timing", "zero_force",
                            choices=("zero_force", "hold"))
@@ -293,7 +297,8 @@ def _set(r: Reader, t: dict, i: int, R, dirs, model, device, muscle: str, rng, v
         label=r.string(t, "label", pre, default_label(i + 1, prof.name, mode.name.lower())),
         label_given="label" in t,
         mode=mode, repetitions=reps, parameters=params,
-        rest_s=r.number(t, "rest_s", pre, rest, lo=0.0, hi=3600.0, unit="s"),
+        rest_s=r.number(t, "rest_s", pre, rest, lo=0.0, hi=MAX_REST_S, unit="s",
+                        hint_hi=_REST_HINT),
         knee_velocity_rad_s=svel, range_rad=srng,
         threshold_frac_mvc=_threshold(r, t, pre, emg.threshold_frac_mvc),
         indirect_reference_rad=ref_knee, profile_impl=prof)

@@ -186,6 +186,9 @@ def test_an_empty_protocol_file_says_it_is_empty(tmp_path, text):
     ({"range_rad": [-90, -45]}, "range_rad", "-90", "degrees"),
     ({"knee_velocity_rad_s": 20}, "knee_velocity_rad_s", "20.0", "deg/s"),
     ({"sets__0__threshold_frac_mvc": 5}, "sets[0].threshold_frac_mvc", "5.0", "0.10"),
+    # a rest in ms (it ran: a 17-minute rest, said only by `protocol check`)
+    ({"timing__rest_s": 1000}, "timing.rest_s", "1000.0", "looks like ms"),
+    ({"sets__0__rest_s": 120000}, "sets[0].rest_s", "120000.0", "looks like ms"),
 ])
 def test_wrong_unit(tmp_path, demo_data, change, key, value, hint):
     _refused(tmp_path, _with(demo_data, **change), key, value, hint)
