@@ -22,12 +22,14 @@ def register(sub) -> None:
     st.add_argument("--kp", type=positive_float, required=True, help="Kp (V/N, > 0)")
     st.add_argument("--ki", type=positive_float, required=True, help="Ki (V/(N s), > 0)")
     st.add_argument("--tau", type=positive_float, default=None,
-                    help="plant time constant (s; default 0.1, the thesis' value)")
+                    help="plant lag in series with the force integrator (s; default: the "
+                         "--device's valve spool lag, else 0.1, the thesis' value)")
     st.add_argument("--k", type=positive_float, default=None,
                     help="plant gain k (N/(V s)) for poles and phase margin "
                          "(default: estimated from --device, else 1000)")
     st.add_argument("--device", default=None, metavar="FILE|NAME",
-                    help="estimate k (and tau if not given) from this device")
+                    help="estimate k (and, if not given, tau: its valves' spool lag) "
+                         "from this device")
     st.add_argument("--plot", metavar="FILE.png",
                     help="draw the root locus (PNG; refused if it exists, unless --force)")
     st.add_argument("--force", action="store_true",
@@ -55,11 +57,19 @@ def _stability(args) -> int:
     from exoapp.control.stability import (DEFAULT_PLANT_GAIN_N_Vs, DEFAULT_TAU_S, analyze,
                                           plot_root_locus)
     check_output_file(args.plot, "--plot", overwrite=args.force, suffixes=PLOT_SUFFIXES)
-    tau, k = args.tau, args.k
+    tau, k, note = args.tau, args.k, None
     if args.device is not None and (tau is None or k is None):
         from exoapp.control.plant import plant_estimate
         est = plant_estimate(args.device)
-        tau = est.tau_s if tau is None else tau
+        if tau is None:
+            # the lag behind the valves' force-rate gain is their spool's: the apparent
+            # time constant of a pressure step (the thesis' 0.1 s, Fig. 4) is the chamber
+            # filling, i.e. that integrator itself - in series with it, it was counted
+            # twice (a 3.9 deg phase margin for the loop the simulator tracks with)
+            tau = est.spool_tau_s
+            note = (f"tau: the valves' spool lag ({tau:g} s); the apparent time constant "
+                    f"of a pressure step ({est.tau_s:.3g} s, the thesis' tau) is the "
+                    f"chamber filling, already the integrator: give --tau to use it")
         k = est.gain_N_Vs if k is None else k
     rep = analyze(args.kp, args.ki, DEFAULT_TAU_S if tau is None else tau,
                   DEFAULT_PLANT_GAIN_N_Vs if k is None else k)
@@ -76,6 +86,8 @@ def _stability(args) -> int:
         print_json(_clean(d))
     else:
         print("\n".join(rep.lines()))
+        if note:
+            print(note)
         if args.plot:
             print(f"root locus written to {args.plot}")
     return 0 if rep.stable else 1

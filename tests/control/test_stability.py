@@ -102,3 +102,29 @@ def test_the_ki_headroom_line_reads_right_both_ways(capsys):
     assert "Ki must fall to x0.1 of its value for stability" in out and "may grow" not in out
     assert main(["control", "stability", "--kp", "0.02", "--ki", "0.1"]) == 0
     assert "Ki may grow x2 before instability" in capsys.readouterr().out
+
+
+def test_with_a_device_the_lag_is_the_spool_and_the_simulator_agrees(capsys):
+    """`--device` used the apparent time constant of a pressure step (the thesis' tau,
+    0.08 s on sim_rig) as a lag behind the force integrator: the shipped Table 4 gains
+    (crossover 90 rad/s) read 3.9 deg of phase margin at 33 rad/s, i.e. a closed-loop
+    peak of about +23 dB near 5 Hz. That lag is the chamber filling - the integrator
+    itself; the lag behind it is the spool's (0.01 s): 46 deg at 73 rad/s. The simulated
+    rig (rod clamped) peaks at under +3 dB."""
+    import json
+
+    kp, ki = "0.0102303", "0.102303"
+    assert main(["control", "stability", "--kp", kp, "--ki", ki, "--device", "sim_rig",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["tau_s"] == pytest.approx(0.01) and rep["phase_margin_deg"] > 40
+    assert main(["control", "stability", "--kp", kp, "--ki", ki, "--device", "sim_rig",
+                 "--tau", "0.0797503", "--json"]) == 0       # the thesis' way, on request
+    assert json.loads(capsys.readouterr().out)["phase_margin_deg"] < 5
+    peaks = []
+    for f in ("5.3", "12"):
+        assert main(["track", "--controller", "pi", "--param", f"kp_V_N={kp}",
+                     "--param", f"ki_V_Ns={ki}", "--param", "dither_amplitude_N=0",
+                     "--freq", f, "--low", "0.45", "--high", "0.55", "--json"]) == 0
+        peaks.append(json.loads(capsys.readouterr().out)["amplitude_ratio"])
+    assert max(peaks) < 10 ** (3 / 20), peaks
