@@ -59,6 +59,10 @@ def posture_text(posture_rad) -> str:
 DEFAULT = "default"
 
 
+#: which problem a one-line summary names first (lower first)
+_SEVERITY = {"evaluation": 0, "declaration": 1, "muscle": 2, "device": 3, "smoothness": 4}
+
+
 @dataclass(frozen=True)
 class CheckPoint:
     """One sampled state where the check failed, and why (``kind``: evaluation | muscle |
@@ -120,8 +124,10 @@ class CheckReport:
                       for f in self.failures if f.knee_rad is not None})
         what = f" ({states} of {self.points_checked} points unattainable or unsafe)" \
             if states else ""
+        # the worst first: a profile that raises or asks beyond f_max before a rough one
+        first = min(self.failures, key=lambda f: _SEVERITY.get(f.kind, len(_SEVERITY)))
         return (f"profile '{self.profile}' fails its check: {n} problem(s){what}; first: "
-                f"{self.failures[0].describe()}")
+                f"{first.describe()}")
 
     def lines(self, max_failures: int | None = 12) -> list[str]:
         """The human report; at most ``max_failures`` failing points are listed (None:

@@ -375,8 +375,10 @@ def feasibility(r: Reader, sets, mdl, subj, dev, lim, joint_set) -> None:
                                     hip_rad=SEATED_HIP_RAD, ankle_rad=SEATED_ANKLE_RAD)
         rep = done[k]
         if not rep.ok:
-            raise r.fail(f"sets[{s.index}].profile", f"not feasible on device '{dev.name}' "
-                         f"(force limit {lim.max_force_N:g} N): {rep.summary()}", s.profile)
+            # the muscle's f_max, the profile's own error or the device: the summary says
+            raise r.fail(f"sets[{s.index}].profile", f"not feasible (model {rep.model}, "
+                         f"device '{dev.name}', force limit {lim.max_force_N:g} N): "
+                         f"{rep.summary()}", s.profile)
 
 
 #: what a session sets on the simulator itself, and the protocol key (or option) to use

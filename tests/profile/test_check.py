@@ -215,3 +215,15 @@ def test_a_two_muscle_check_reports_each_muscle_peak_not_zero():
     one = check_profile(load_profile("table4_set1"), device=None, n_angles=3, n_speeds=1)
     assert one.peak_forces_N == (("rectus_femoris", pytest.approx(200.0)),)
     assert "peak desired force 200.0 N; peak actuator torque +" in one.lines()[2]
+
+
+def test_the_summary_names_the_worst_problem_first():
+    """A profile both rough and beyond the muscle's f_max was summarized by its
+    roughness (the first found), the f_max violation out of sight."""
+    from exoapp.profile.check import CheckPoint, CheckReport
+
+    rep = CheckReport("p", "file", "thesis", None, "sim_rig", 10, (
+        CheckPoint("smoothness", "jumps 900 N between samples"),
+        CheckPoint("muscle", "desired 4500 N exceeds f_max 1000 N", knee_rad=-1.2,
+                   knee_velocity_rad_s=0.5)))
+    assert "first: [muscle]" in rep.summary() and "f_max" in rep.summary()
