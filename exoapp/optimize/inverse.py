@@ -224,9 +224,21 @@ class InverseSolver:
             i = _nearest(taus, fj - target)
             lam = lams[i]
             if abs(fj[i] - target) > 1e-6:
-                # refine to the exact nearest end of the attainable range
+                # refine between the samples around it (the sample itself was 0.2 N short
+                # of the nearest force in a test case), then exactly at that force
+                from scipy.optimize import minimize_scalar
+
+                tau_fixed = -p[so.rows]
+                r = minimize_scalar(
+                    lambda t: abs(self._optimum_at(ac, j, tau_fixed, t)[0] - target),
+                    bounds=(taus[max(i - 1, 0)], taus[min(i + 1, len(taus) - 1)]),
+                    method="bounded", options={"xatol": 1e-10})
+                f_r, lam_r = self._optimum_at(ac, j, tau_fixed, float(r.x))
+                # only a real gain (a flat stretch keeps its least torque)
                 best = float(fj[i])
-                lam2 = solve_multi(so, self.k_act, ac, j, best, -p[so.rows])
+                if abs(f_r - target) < abs(best - target) - 1e-6:
+                    best, lam = f_r, lam_r
+                lam2 = solve_multi(so, self.k_act, ac, j, best, tau_fixed)
                 lam = lam2 if lam2 is not None else lam
         f = so.forces(arms, lam)
         return f, (OK if abs(f[j] - f_d) <= 1e-6 else UNATTAINABLE), 0
@@ -241,15 +253,20 @@ class InverseSolver:
         taus = _grid(lo, hi, n)
         fj, lams = [], []
         for t in taus:
-            tc = tau_fixed.copy()
-            tc[self.k_act] = t
-            lam = _newton(ac, self.so.half_inv_w, self.so.f_max, tc)
-            if lam is None:
-                lam = np.zeros(ac.shape[0])
+            f, lam = self._optimum_at(ac, j, tau_fixed, t)
             lams.append(lam)
-            fj.append(float(np.clip((ac[:, j] @ lam) * self.so.half_inv_w[j], 0,
-                                    self.so.f_max[j])))
+            fj.append(f)
         return taus, np.array(fj), lams
+
+    def _optimum_at(self, ac, j, tau_fixed, t: float) -> tuple[float, np.ndarray]:
+        """(f_j, multipliers) of the optimum with the actuated row's torque at ``t``."""
+        tc = tau_fixed.copy()
+        tc[self.k_act] = t
+        lam = _newton(ac, self.so.half_inv_w, self.so.f_max, tc)
+        if lam is None:
+            lam = np.zeros(ac.shape[0])
+        return float(np.clip((ac[:, j] @ lam) * self.so.half_inv_w[j], 0,
+                             self.so.f_max[j])), lam
 
     def _actuated_range(self, ac, tau_c):
         """Attainable muscle torque at the actuated row with the other rows fixed."""

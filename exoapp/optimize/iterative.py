@@ -66,6 +66,7 @@ def iterative_solve(self, j, f_d, arms, p):
                    maxiter=200)
     return qp_at(tau_m), status, count[0]
 
+
 def _scan(self, j, f_d, lo, hi, qp_at, count, n: int = 41):
     """Several constrained joints: f_j(tau) need not be monotone, so scan then refine."""
     from scipy.optimize import brentq
@@ -80,6 +81,15 @@ def _scan(self, j, f_d, lo, hi, qp_at, count, n: int = 41):
     if cands:
         best = min(cands, key=abs)
         return qp_at(best), OK, count[0]
+    # unattainable: the nearest force, refined between the grid point's neighbours (the
+    # grid point itself was 1.8 N short of the exact method's nearest force)
+    from scipy.optimize import minimize_scalar
+
     i = _nearest(taus, g)
-    return fs[i], UNATTAINABLE, count[0]
+    r = minimize_scalar(lambda t: abs(qp_at(t)[j] - f_d),
+                        bounds=(taus[max(i - 1, 0)], taus[min(i + 1, len(taus) - 1)]),
+                        method="bounded", options={"xatol": 1e-9})
+    f = qp_at(float(r.x))
+    # only a real gain (a flat stretch keeps its least torque)
+    return (f if abs(f[j] - f_d) < abs(g[i]) - 1e-6 else fs[i]), UNATTAINABLE, count[0]
 

@@ -77,6 +77,28 @@ def test_unattainable_returns_nearest(model):
     assert r.status == "unattainable" and r.achieved_force_N == pytest.approx(0, abs=1e-6)
 
 
+def test_unattainable_with_two_constrained_joints_is_the_nearest_force_both_ways(model, leg):
+    """Beyond what the hip and knee rows let the target muscle have, both methods return
+    the nearest attainable force: the exact method returned the best of its 401 samples
+    (0.2 N short), the iterative one the best of its 41 (2 N short): 132.55 vs 130.72 N
+    for 375 N of rectus femoris at the seated posture, 90 deg knee."""
+    two = InverseSolver(model, leg, constrained_joints=("hip", "knee"))
+    q = [math.pi / 2, -math.pi / 2, 0.0]
+    a = two.solve("rectus_femoris", 375.0, q, method="exact")
+    b = two.solve("rectus_femoris", 375.0, q, method="iterative")
+    assert a.status == b.status == "unattainable"
+    assert a.achieved_force_N == pytest.approx(b.achieved_force_N, abs=0.01)
+    assert a.actuator_torque_Nm == pytest.approx(b.actuator_torque_Nm, abs=0.05)
+    # ... and nothing nearer exists: no torque of a fine sweep gives more
+    so = StaticOptimizer(model, constrained_joints=("hip", "knee"))
+    j = model.index("rectus_femoris")
+    best = 0.0
+    for tau_act in np.linspace(a.actuator_torque_Nm - 2.0, a.actuator_torque_Nm + 2.0, 81):
+        tau_m = -a.passive_torque_Nm - np.array([0.0, tau_act, 0.0])
+        best = max(best, so.solve(q, tau_m).forces_N[j])
+    assert best <= a.achieved_force_N + 1e-3
+
+
 def test_fast_path_equals_full_solve(model, leg):
     inv = InverseSolver(model, leg)
     j = model.index("rectus_femoris")
