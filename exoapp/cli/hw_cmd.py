@@ -275,11 +275,16 @@ def _print(r: dict) -> None:
 
 # ---------------------------------------------------------------------- can-box
 def _faults(specs) -> list[tuple[str, float, float | None, float | None]]:
+    from exoapp.sim.canbox_faults import FAULT_KINDS
+
     out = []
     for spec in specs:
         m = _FAULT.match(spec)
         if not m:
             raise InputError(f"--fault {spec!r}: expected KIND[:PROB][@START][+DURATION]")
+        if m["kind"] not in FAULT_KINDS:    # it said "key 'fault'"
+            raise InputError(f"--fault {spec!r}: unknown box fault {m['kind']!r} (kinds: "
+                             f"{', '.join(FAULT_KINDS)})")
         out.append((m["kind"], float(m["p"] or 1.0),
                     float(m["start"]) if m["start"] else None,
                     float(m["dur"]) if m["dur"] else None))

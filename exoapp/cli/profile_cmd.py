@@ -14,7 +14,7 @@ from exoapp.model.leg import SEATED_ANKLE_RAD, SEATED_HIP_RAD
 _TOML_TEMPLATE = '''\
 # Muscle profile "{name}" for exoapp -- the guide is docs/profiles.md.
 # Units are SI (N, rad, s) unless a key says otherwise (_deg = degrees).
-# Try it:  exoapp profile check {name}.toml    exoapp profile preview {name}.toml --plot {name}.png
+# Try it:  exoapp profile check {path}    exoapp profile preview {path} --plot {name}.png
 
 [profile]
 name = "{name}"
@@ -312,7 +312,7 @@ def _preview(args) -> int:
         print(f"preview of {data.profile} written to {path}")
         return 0
     print(f"preview of {data.profile}: model {data.model}, "
-          f"{data.subject or 'massless leg'}, device {data.device or 'none'}; "
+          f"subject {data.subject or 'none (massless leg)'}, device {data.device or 'none'}; "
           f"{posture_text(data.posture_rad)}")
     for c in data.curves:
         print(f"{c.label}:")
@@ -347,7 +347,7 @@ def _new(args) -> int:
                          f"runs instead of it; choose another name (or --force)")
     cls = "".join(w.capitalize() for w in args.name.split("_")) + "Profile"
     text = (_PY_TEMPLATE if args.python else _TOML_TEMPLATE).format(
-        name=args.name, muscle=args.muscle, cls=cls)
+        name=args.name, muscle=args.muscle, cls=cls, path=path.as_posix())
     try:
         path.write_text(text, encoding="utf-8")
     except OSError as e:

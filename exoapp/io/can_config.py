@@ -132,7 +132,8 @@ def bus_config(bt: Table, config: Mapping[str, Any]) -> dict[str, Any] | None:
     except can.CanInterfaceNotImplementedError as e:
         check_typos(merged, fail)
         raise BackendUnavailable(
-            f"backend 'can': no usable CAN interface configured ({e}); set "
+            f"backend 'can': no usable CAN interface configured"
+            f"{'' if 'None' in str(e) else f' ({e})'}; set "
             f"bus.interface and bus.channel in {bt.file} or in the backend options, or "
             f"python-can's configuration (~/.canrc, CAN_INTERFACE/CAN_CHANNEL); "
             f"{install_hint(e)}") from e
@@ -161,7 +162,9 @@ def check_config(config: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def bus_label(cfg: Mapping[str, Any]) -> str:
-    return f"interface {cfg.get('interface')!r} channel {cfg.get('channel')!r}"
+    ch = cfg.get("channel")
+    return f"interface {cfg.get('interface')!r} " + (
+        f"channel {ch!r}" if ch is not None else "(its default channel)")
 
 
 def open_bus(bt: Table, config: Mapping[str, Any]):

@@ -126,7 +126,9 @@ def _section(res: dict, title: str, outcome: str | None = None) -> list[str]:
             continue
         h1 = {"less": f"{t['a']} < {t['b']}", "greater": f"{t['a']} > {t['b']}"}.get(
             t["alternative"], "differ")
-        conf = "n/a" if t["confidence"] is None else f"{100 * t['confidence']:.1f}%"
+        c = t["confidence"]
+        # 1 - p: "100.0%" for p = 9e-5 claimed certainty
+        conf = "n/a" if c is None else (">99.9%" if c > 0.999 else f"{100 * c:.1f}%")
         L.append(f"| {pair_label(t)} | {t['measure']} | {h1} | "
                  f"{t['n_a']}/{t['n_b']} | {fmt(t['mean_a'])}/{fmt(t['mean_b'])} | "
                  f"{fmt(t['t'])} | {fmt(t['p'])} | {conf} |")

@@ -61,7 +61,9 @@ def test_can_box_bad_fault_spec_is_one_line_error(capsys):
     assert "KIND[:PROB]" in capsys.readouterr().err
     assert main(["can-box", "--interface", "virtual", "--channel", _channel(),
                  "--fault", "explode", "--duration", "0.01"]) == 2
-    assert "unknown box fault 'explode'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown box fault 'explode'" in err and "--fault 'explode'" in err, err
+    assert "key 'fault'" not in err                 # the option, not a file's key
 
 
 def test_hw_check_can_reads_everything_and_moves_nothing(capsys):
