@@ -17,8 +17,11 @@ integration: the integrator does not integrate while the output is saturated in 
 direction the error pushes, and its own contribution is clamped to the output limit.
 
 The gains must satisfy the root-locus condition of Sec. 5.2.1, ``0 < Ki/Kp < 1/tau`` for the
-apparent plant time constant ``plant_tau_s`` (checked at construction,
-:func:`exoapp.control.stability.check_gains`; ConfigError otherwise).
+lag ``plant_tau_s`` behind the force integrator - the valves' spool lag (not the thesis'
+apparent 0.1 s, which is the chamber filling, i.e. the integrator itself:
+:mod:`exoapp.control.plant`) - checked at construction
+(:func:`exoapp.control.stability.check_gains`; ConfigError otherwise), as
+``exoapp control stability --device`` checks them.
 """
 
 from __future__ import annotations
@@ -58,8 +61,8 @@ class PIParams:
     dither_fade_speed_m_s: rod speed at which the dither has faded to zero (m/s, >= 0; 0 =
         constant amplitude).
     viscous_coefficient_N_s_m: C_v of the viscous compensation (N s/m, >= 0; 0 = off).
-    plant_tau_s: apparent plant time constant for the stability check (s, > 0; None: the
-        device's Fig. 4 time constant).
+    plant_tau_s: the lag behind the force integrator for the stability check (s, > 0;
+        None: the device's spool lag, :attr:`PlantEstimate.design_tau_s`).
     """
 
     kp_V_N: float | None = None
@@ -92,7 +95,7 @@ class PIParams:
             if self.ki_V_Ns is None:
                 object.__setattr__(self, "ki_V_Ns", self.ki_kp_ratio * self.kp_V_N)
             if self.plant_tau_s is None:
-                object.__setattr__(self, "plant_tau_s", est.tau_s)
+                object.__setattr__(self, "plant_tau_s", est.design_tau_s)
         for key in ("kp_V_N", "ki_V_Ns", "effort_limit_V", "dither_amplitude_N",
                     "dither_frequency_Hz", "dither_fade_speed_m_s", "viscous_coefficient_N_s_m",
                     "plant_tau_s"):

@@ -62,11 +62,9 @@ def _stability(args) -> int:
         from exoapp.control.plant import plant_estimate
         est = plant_estimate(args.device)
         if tau is None:
-            # the lag behind the valves' force-rate gain is their spool's: the apparent
-            # time constant of a pressure step (the thesis' 0.1 s, Fig. 4) is the chamber
-            # filling, i.e. that integrator itself - in series with it, it was counted
-            # twice (a 3.9 deg phase margin for the loop the simulator tracks with)
-            tau = est.spool_tau_s
+            # the lag behind the valves' force-rate gain is their spool's (control/plant.py:
+            # the apparent time constant of a pressure step is the integrator itself)
+            tau = est.design_tau_s
             note = (f"tau: the valves' spool lag ({tau:g} s); the apparent time constant "
                     f"of a pressure step ({est.tau_s:.3g} s, the thesis' tau) is the "
                     f"chamber filling, already the integrator: give --tau to use it")

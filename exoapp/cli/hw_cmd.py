@@ -307,7 +307,7 @@ def _can_box(args) -> int:
     # the [bus] keys checked as the backend checks them (a typo was dropped by python-can)
     cfg = bus_config(root.table("bus", required=False), {"bus": bus_options(args)})
     try:
-        bus = can.Bus(**cfg)
+        bus = can.Bus(**{**cfg, "ignore_config": True})   # as checked (can_config)
     except (can.CanError, OSError, ImportError, ValueError) as e:
         raise BackendUnavailable(f"can-box: cannot open the CAN bus: {e}; "
                                  f"{install_hint(e)}") from e

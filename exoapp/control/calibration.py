@@ -124,10 +124,11 @@ class _AbortWatch:
 
 def _run(backend: Backend, controller: Controller, duration_s: float, device,
          realtime: bool, stop=None, abort: Callable[[], str | None] | None = None,
-         durations: list[float] | None = None) -> np.ndarray:
+         durations: list[float] | None = None, **limits_overrides) -> np.ndarray:
     cfg = LoopConfig(lockstep=not realtime, stop_on_fault=True,
                      velocity_filter_s=CALIBRATION_VELOCITY_FILTER_S)
-    limits = SafetyLimits.for_running(device, cfg.rate_hz, max_rod_velocity_m_s=None)
+    limits = SafetyLimits.for_running(device, cfg.rate_hz, max_rod_velocity_m_s=None,
+                                      **limits_overrides)
     sup = SafetySupervisor(limits, time_base="calibration")
     # the sweeps' position loop damps on the rod velocity: filtered over several periods
     # of a 120 Hz tracker (a 10 ms filter passes its quantized steps into the force)
@@ -380,7 +381,10 @@ def calibrate_valve(backend: Backend, device=None, *, voltages=(7.0, 8.5, 10.0),
         raise ConfigError(f"must be 'a' or 'b', got {chamber!r}", key="chamber", value=chamber)
     dev = resolve_device(device)
     ctrl = _Steps(voltages, vent_s, hold_s, chamber)
-    d = _run(backend, ctrl, len(ctrl.voltages) * ctrl.period, dev, realtime)
+    # the rod held: a clamp between the cylinder and the load cell takes the chambers'
+    # force, so the load cell may read nothing of it (no force_mismatch check here)
+    d = _run(backend, ctrl, len(ctrl.voltages) * ctrl.period, dev, realtime,
+             force_mismatch_s=0.0)
     t = d[:, COL["t_sample_s"]]
     tl = d[:, COL["deadline_s"]]
     p = d[:, COL[f"pressure_{chamber}_Pa"]]

@@ -15,8 +15,10 @@ force, 1 % of range error on each pressure sensor over the piston, 5x the load c
 noise and 50 N; a quarter of the force for the line pressure drop of a fast flow and the
 scale errors; the seals' viscous friction) - for longer than ``force_mismatch_s`` (10 ms in
 a session or calibration) this is a ``force_mismatch`` fault (either sensor is wrong: a
-dead pressure sensor gives it too). Not checked within ``end_margin_m`` of the rod limits
-(the stroke's ends), where the end cap, not the load cell, takes the chamber force.
+dead pressure sensor gives it too). Not checked within ``end_margin_m`` (15 mm) of the rod
+limits, which lie 5 mm beyond the stroke: 10 mm from each end, where the end cap, not the
+load cell, takes the chamber force. Not in the valve calibration either (the rod held:
+a clamp between the cylinder and the load cell takes the force).
 
 In the simulated Table 4 sessions (sim_rig_pfc, whose bound is 220 N + 25 %) the two differ
 by 20 N (median), 90 N at the 99.9th percentile and 116 N at most, and by more than 17 N

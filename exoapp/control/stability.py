@@ -1,7 +1,8 @@
 """Stability of the PI force loop (thesis Sec. 5.2.1) and its root locus.
 
-Plant at a fixed rod position: ``G(s) = k / (s (tau s + 1))`` (valve lag ``tau`` and the
-integration of the force rate; ``k`` in N/(V s)). PI: ``C(s) = Kp + Ki/s``. Open loop
+Plant at a fixed rod position: ``G(s) = k / (s (tau s + 1))`` (valve lag ``tau`` - the
+spool's, :mod:`exoapp.control.plant` - and the integration of the force rate; ``k`` in
+N/(V s)). PI: ``C(s) = Kp + Ki/s``. Open loop
 ``L = k (Kp s + Ki) / (s^2 (tau s + 1))``: poles at 0, 0, -1/tau; zero at -Ki/Kp (erratum 5:
 the zero is at -7.5 for the thesis' Ki/Kp = 7.5, not at +7.5).
 
@@ -29,7 +30,9 @@ from exoapp.errors import ConfigError
 __all__ = ["StabilityReport", "analyze", "check_gains", "root_locus", "plot_root_locus",
            "DEFAULT_PLANT_GAIN_N_Vs", "DEFAULT_TAU_S"]
 
-#: apparent plant time constant of the thesis (s)
+#: the thesis' plant time constant (s), the default without a device: its apparent pressure
+#: step time, which is the chamber filling - a device's design lag is its spool's
+#: (:attr:`exoapp.control.plant.PlantEstimate.design_tau_s`)
 DEFAULT_TAU_S = 0.1
 #: order-of-magnitude force-rate gain of the thesis cylinder at 6 bar (N/(V s)); only the
 #: poles and the phase margin depend on it, not the stability verdict

@@ -32,9 +32,11 @@ spool. The device files therefore give the spool a fast lag (``time_constant_s``
 the M5 valve: Festo quotes millisecond-scale step responses for the MPYE, and 5 ms is a
 conservative first-order stand-in), and
 :func:`pressure_step_t63` reproduces the thesis' apparent ~0.1 s (and slower at lower
-voltage, as Fig. 4). Use the *apparent* time constant from :func:`pressure_step_t63` for the
-root-locus design of Sec. 5.2.1 (plant k/(s (tau s + 1))). Setting ``time_constant_s`` to
-0.1 s reproduces the thesis' Eq. 10 literally (slower than the measured rig).
+voltage, as Fig. 4). The apparent time constant is the chamber filling, i.e. the
+force integrator itself: the root-locus design of Sec. 5.2.1 (plant k/(s (tau s + 1)))
+takes the spool's lag as ``tau`` (:mod:`exoapp.control.plant`; the apparent one counted it
+twice). Setting ``time_constant_s`` to 0.1 s reproduces the thesis' Eq. 10 literally
+(slower than the measured rig).
 
 Safe state
 ----------

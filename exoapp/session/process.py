@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import queue
 from dataclasses import dataclass
 from pathlib import Path
@@ -200,15 +201,23 @@ def run_child(spec, ring_name: str, capacity: int, conn, load, make_hook,
         ring.close()
 
 
-def calibration_abort(estop, stop_request):
+def calibration_abort(estop, stop_request, orphan: tuple[str, str] | None = None):
     """The in-session stiction test's stop check, asked every tick (its loop reads no
     inbox): the e-stop flag (:data:`ESTOP_REASON`: a fault) or a front end's stop
-    (``"abort:<reason>"``: :meth:`SessionProcess.stop` wrote the reason)."""
+    (``"abort:<reason>"``: :meth:`SessionProcess.stop` wrote the reason); with ``orphan``
+    = (cause, reason), the parent's death too (``"gone:<cause>:<reason>"``,
+    :mod:`exoapp.session.unattended`)."""
+    ppid = os.getppid()
+
     def check() -> str | None:
         if estop.is_set():
             return ESTOP_REASON
         r = stop_request.value
-        return f"abort:{r.decode('utf-8', 'replace')}" if r else None
+        if r:
+            return f"abort:{r.decode('utf-8', 'replace')}"
+        if orphan is not None and os.getppid() != ppid:
+            return f"gone:{orphan[0]}:{orphan[1]}"
+        return None
     return check
 
 

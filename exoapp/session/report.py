@@ -194,6 +194,7 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
     made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     stage = out / STAGING
+    committed = False
     try:
         shutil.rmtree(stage, ignore_errors=True)        # a killed run's
         stage.mkdir()
@@ -201,10 +202,11 @@ def write_report(path, out_dir=None, *, pairs=None, bins: int = 15,
                          groups, pooled_groups, group_out, pert, pairs, bins, equal_var)
         with signals_deferred():        # the swap is not cut in half (raised after it)
             _commit(stage, out, summary["figures"])
+            committed = True
         return summary
     except BaseException:       # Ctrl-C, a full disk: the old report stays as it was, and
-        if made:                # no half report is left in a new folder
-            shutil.rmtree(out, ignore_errors=True)
+        if made and not committed:      # no half report is left in a new folder (a
+            shutil.rmtree(out, ignore_errors=True)  # signal held over the swap: kept)
         raise
     finally:
         shutil.rmtree(stage, ignore_errors=True)

@@ -242,7 +242,11 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
         if why and why.startswith("gone:"):   # its front end was killed (unattended.py)
             cause, _, reason = why[5:].partition(":")
             machine.fire("abort", reason=f"{reason} (during the stiction test)")
-            return "interrupted", ({"t_s": ctx.now_s, "cause": cause, "reason": reason},)
+            faults = ({"t_s": ctx.now_s, "cause": cause, "reason": reason},)
+            f = getattr(e, "fault", None)      # a safety fault before it stays on record
+            if f is not None and not f.message.startswith("gone:"):
+                faults = ({"t_s": 0.0, "cause": f.cause, "reason": str(f)},) + faults
+            return "interrupted", faults
         if isinstance(e, CalibrationInterrupted):   # Ctrl-C etc.: vented, kept
             machine.fire("abort", reason=f"interrupted during the stiction test ({e})")
             return "interrupted", ()

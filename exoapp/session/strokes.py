@@ -10,7 +10,8 @@ A stroke is a rise of the knee angle by more than :data:`~exoapp.session.repetit
 EDGE_TOL_RAD` from a valley to the following peak (that much hysteresis, so the direction
 estimate's flicker at a reversal or a seal's stick-slip is no turn); it *turned back
 short* if its peak is below the repetition's reach (``lo + REACH_FRACTION (hi - lo)``)
-and another stroke of the same repetition follows it.
+and it comes before the repetition's first stroke that reaches it (bumps of the return to
+flexion, or a short push after the full stroke, are not "started again": they stay in).
 """
 
 from __future__ import annotations
@@ -55,13 +56,13 @@ def turned_back_strokes(knee_rad: np.ndarray, rep_id: np.ndarray, finished: np.n
     for r in np.unique(rep_id[(rep_id >= 0) & finished]):
         ix = np.flatnonzero(rep_id == r)
         ix = ix[np.isfinite(knee_rad[ix])]
-        if ix.size < 3:
+        if ix.size < 3 or not np.isfinite(set_index[ix[0]]):
             continue
         lo, hi = ranges.get(int(set_index[ix[0]]), default_range)
         reach = lo + REACH_FRACTION * (hi - lo)
-        strokes = extension_strokes(knee_rad[ix])
-        for a, b in strokes[:-1]:
-            if knee_rad[ix[b]] < reach:
-                out[ix[a]:ix[b] + 1] = n
-                n += 1
+        for a, b in extension_strokes(knee_rad[ix])[:-1]:    # the last one stays in
+            if knee_rad[ix[b]] >= reach:        # the full stroke: what follows stays in
+                break
+            out[ix[a]:ix[b] + 1] = n
+            n += 1
     return out

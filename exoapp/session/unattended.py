@@ -21,17 +21,21 @@ __all__ = ["end_unattended"]
 def end_unattended(engine, cause: str, reason: str, why: str) -> str | None:
     """End ``engine``'s session (see the module doc): ``reason`` goes with the fault,
     ``why`` with the abort (or the ``end`` event). Returns the outcome, or None if it had
-    ended or is ending."""
-    if engine.finished or engine.end_as == "interrupted":
+    ended or its abort is on its way. Call it again until the session has ended: a fault
+    that latched before the abort came due refuses it (FAULT is left by a reset only),
+    and the next call ends the session there."""
+    if engine.finished:
         return None
     t = engine.ctx.now_s
-    engine.faults.append({"t_s": t, "cause": cause, "reason": reason})
-    engine.end_as = outcome = "interrupted"
-    if engine.state is not State.FAULT:
-        engine.request("abort", reason=why)
-        return outcome
-    outcome = "fault"                   # a FAULT is left by a reset only: it ends here
-    engine.finished, engine.outcome = True, outcome
+    if engine.end_as != "interrupted":          # the first call: on record, then the abort
+        engine.faults.append({"t_s": t, "cause": cause, "reason": reason})
+        engine.end_as = "interrupted"
+        if engine.state is not State.FAULT:
+            engine.request("abort", reason=why)
+            return "interrupted"
+    elif engine.state is not State.FAULT:
+        return None                             # the abort is on its way
+    engine.finished, engine.outcome = True, "fault"
     if engine.recorder is not None:
-        engine.recorder.event("end", t, outcome=outcome, reason=why)
-    return outcome
+        engine.recorder.event("end", t, outcome="fault", reason=why)
+    return "fault"

@@ -115,6 +115,7 @@ def _path_or_name(ref: str) -> str:
 
 
 _OPERATOR_WAITS = (State.PAUSED, State.FAULT, State.IDLE)
+CONSOLE_GONE = "the console went away (killed or crashed)"
 
 
 class _OperatorHook(UiHook):
@@ -160,8 +161,7 @@ class _OperatorHook(UiHook):
             self._operator()
         if self.k % 250 == 0 and os.getppid() != self._ppid and not self.e.finished:
             # nobody can stop it now: it ends itself, vented (session/unattended.py)
-            end_unattended(self.e, "console", "the console went away (killed or crashed)",
-                           "the console went away")
+            end_unattended(self.e, "console", CONSOLE_GONE, "the console went away")
         e = self.e
         if self.hold and e.state is State.WAIT_EMG:
             e.ctx.emg_above_since_s = None
@@ -263,7 +263,8 @@ def _console_child(spec: ConsoleSpec, ring_name: str, capacity: int, inbox, outb
                   pace_waits=not spec.realtime),
               max_duration_s=lambda p: (expected_duration_s(p) * 3 + 120.0
                                         + spec.operator_slack_s),
-              abort_calibration=calibration_abort(estop, stop_request))
+              abort_calibration=calibration_abort(
+                  estop, stop_request, orphan=("console", CONSOLE_GONE)))
 
 
 class ConsoleSession(SessionProcess):

@@ -96,7 +96,9 @@ def test_pi_automatic_gains_follow_the_device():
     a, b = PIParams(), PIParams(device="thesis_rig")
     assert a.ki_V_Ns / a.kp_V_N == pytest.approx(7.5)
     assert b.kp_V_N > 5 * a.kp_V_N                # smaller cylinder -> higher V/N
-    assert 0.05 < b.plant_tau_s < 0.15            # the thesis' ~0.1 s apparent lag
+    # the lag of the stability check is the spool's (5 ms for the thesis rig's M5 valve),
+    # not the thesis' ~0.1 s apparent lag (the chamber filling: control/plant.py)
+    assert b.plant_tau_s == pytest.approx(0.005)
 
 
 def test_base_owns_step_and_checks_output():

@@ -128,3 +128,19 @@ def test_with_a_device_the_lag_is_the_spool_and_the_simulator_agrees(capsys):
                      "--freq", f, "--low", "0.45", "--high", "0.55", "--json"]) == 0
         peaks.append(json.loads(capsys.readouterr().out)["amplitude_ratio"])
     assert max(peaks) < 10 ** (3 / 20), peaks
+
+
+def test_a_device_with_an_ideal_spool_has_the_loops_tick_as_its_lag(tmp_path, capsys):
+    """time_constant_s = 0 (allowed: an ideal spool) made `--device` fail with "key 'tau':
+    must be > 0 s" though no --tau was given."""
+    import json
+
+    from exoapp.model.device import DEVICES_DIR
+
+    text = (DEVICES_DIR / "sim_rig.toml").read_text()
+    assert text.count("time_constant_s = 0.01") == 2
+    dev = tmp_path / "ideal.toml"
+    dev.write_text(text.replace("time_constant_s = 0.01", "time_constant_s = 0.0"))
+    assert main(["control", "stability", "--kp", "0.01", "--ki", "0.1", "--device", str(dev),
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["tau_s"] == pytest.approx(1e-3)

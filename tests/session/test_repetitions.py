@@ -185,3 +185,14 @@ def test_extension_strokes_segmentation():
     assert extension_strokes(k) == [(0, 4), (6, 8)]
     assert extension_strokes([0.0, 0.01, 0.02]) == []       # never rose past hysteresis
     assert extension_strokes([]) == []
+
+
+def test_bumps_after_the_full_stroke_are_not_turned_back_strokes(tmp_path):
+    """Only strokes before the one that reached the end were started again: a bump of
+    the return to flexion (or a short push after the full stroke) stays in."""
+    # two bumps on the way back (each more than the hysteresis): the first was flagged
+    full = _ramp(LO, HI) + _ramp(HI, -1.2, 100)[1:] + _ramp(-1.2, -1.1, 20)[1:] \
+        + _ramp(-1.1, -1.3, 40)[1:] + _ramp(-1.3, -1.2, 20)[1:] + _ramp(-1.2, LO, 100)[1:]
+    s = _strokes_session(tmp_path, [full, full])
+    (d,) = extract_sets(s)
+    assert d.turned_back_strokes == 0

@@ -64,3 +64,43 @@ def test_killed_batch_while_tracking(tmp_path, monkeypatch):
     assert d.column("state")[-1] == int(State.ABORTED)
     assert d.column("valve_a_V")[-1] == 0.0 and d.column("valve_b_V")[-1] == 0.0
     assert (d.column("state") == int(State.TRACK)).any()
+
+
+def test_a_fault_latched_before_the_abort_came_due_still_ends_the_session():
+    """The abort end_unattended queues is refused if a fault latches first (FAULT is left
+    by a reset only): a console session (no stop at FAULT) then stayed in FAULT until its
+    time cap, outcome 'timeout'. The next check ends it there."""
+    from types import SimpleNamespace
+
+    from exoapp.session.unattended import end_unattended
+
+    asked = []
+    e = SimpleNamespace(finished=False, end_as="aborted", state=State.TRACK, faults=[],
+                        ctx=SimpleNamespace(now_s=3.0), recorder=None,
+                        outcome="running", request=lambda *a, **k: asked.append(a))
+    assert end_unattended(e, "console", "gone", "the console went away") == "interrupted"
+    assert asked == [("abort",)] and [f["cause"] for f in e.faults] == ["console"]
+    assert end_unattended(e, "console", "gone", "the console went away") is None
+    e.state = State.FAULT                   # the supervisor latched; the abort refused
+    assert end_unattended(e, "console", "gone", "the console went away") == "fault"
+    assert e.finished and e.outcome == "fault" and len(e.faults) == 1 and len(asked) == 1
+    assert end_unattended(e, "console", "gone", "the console went away") is None
+
+
+def test_the_consoles_stiction_test_check_sees_its_parent_die(monkeypatch):
+    """The console's orphan guard did not cover the in-session stiction test: a console
+    killed then went unnoticed until the session's loop began."""
+    import os
+    from types import SimpleNamespace
+
+    from exoapp.session import process
+
+    estop = SimpleNamespace(is_set=lambda: False)
+    stop = SimpleNamespace(value=b"")
+    ppid = {"v": 4242}
+    monkeypatch.setattr(os, "getppid", lambda: ppid["v"])
+    check = process.calibration_abort(estop, stop, orphan=("console", "gone away"))
+    plain = process.calibration_abort(estop, stop)
+    assert check() is None and plain() is None
+    ppid["v"] = 1                                   # re-parented: the console died
+    assert check() == "gone:console:gone away" and plain() is None
