@@ -48,13 +48,14 @@ from dataclasses import dataclass
 
 from exoapp.control.estimate import VelocityEstimator
 from exoapp.control.force_check import ForceCheck
-from exoapp.control.safety_limits import (NO_PRESSURE_S, SENSOR_STALE_S, SafetyLimits,
-                                          stale_ticks_for)
+from exoapp.control.safety_limits import (FORCE_MISMATCH_S, NO_PRESSURE_S, SENSOR_STALE_S,
+                                          SafetyLimits, stale_ticks_for)
 from exoapp.errors import SafetyFault
 from exoapp.io.channels import SAFE_COMMAND, VALVE_MAX_V, Command, Sample
 
 __all__ = ["SafetyLimits", "Fault", "SafetySupervisor", "CAUSES", "cause_code",
-           "loggable", "NO_PRESSURE_S", "SENSOR_STALE_S", "stale_ticks_for"]
+           "loggable", "NO_PRESSURE_S", "SENSOR_STALE_S", "FORCE_MISMATCH_S",
+           "stale_ticks_for"]
 
 CAUSES = ("plugin_error", "plugin_output", "plugin_budget", "overrun", "sensor_nonfinite",
           "sensor_stale", "sensor_range", "sensor_stuck", "force_limit", "pressure_limit",

@@ -306,7 +306,8 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     from exoapp.session.protocol import LimitsSpec
 
     t = r.table(data, "limits", allowed=("max_force_N", "max_pressure_Pa",
-                                         "max_knee_velocity_rad_s", "sensor_stale_s"))
+                                         "max_knee_velocity_rad_s", "sensor_stale_s",
+                                         "force_mismatch_N", "force_mismatch_s"))
     dl, sup = dev.limits, dev.supply
     f = r.number(t, "max_force_N", "limits", dl.max_force_N, lo=0.0, lo_open=True, unit="N")
     if f > dl.max_force_N:
@@ -328,12 +329,21 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     if v < fastest_rad_s:
         raise r.fail("limits.max_knee_velocity_rad_s", f"below the fastest set's intended "
                      f"{fastest_rad_s:.4g} rad/s", v)
-    from exoapp.control.safety import SENSOR_STALE_S
+    from exoapp.control.safety import FORCE_MISMATCH_S, SENSOR_STALE_S, SafetyLimits
 
     stale = r.number(t, "sensor_stale_s", "limits", SENSOR_STALE_S, lo=0.0, lo_open=True, hi=0.05,
                      unit="s", hint_hi="beyond 50 ms a dead sensor goes unnoticed too "
                                        "long (ms? 5 ms = 0.005 s)")
-    return LimitsSpec(f, p, v, stale)
+    # the load cell against the pressures (control/force_check.py): a rig's commissioning
+    # may widen the device's bound (its sensors' data sheets), never beyond its force limit
+    mis = r.number(t, "force_mismatch_N", "limits",
+                   SafetyLimits.for_device(dev).force_mismatch_N, lo=0.0, lo_open=True,
+                   hi=dl.max_force_N, unit="N")
+    mis_s = r.number(t, "force_mismatch_s", "limits", FORCE_MISMATCH_S, lo=0.0,
+                     lo_open=True, hi=0.1, unit="s",
+                     hint_hi="a dead load cell unseen that long lets the force run away "
+                             "(ms? 10 ms = 0.01 s)")
+    return LimitsSpec(f, p, v, stale, mis, mis_s)
 
 
 def recording(r: Reader, data: dict, mdl, muscle: str):

@@ -145,7 +145,10 @@ def session_supervisor(p, device):
                                       max_force_N=p.limits.max_force_N,
                                       max_pressure_Pa=p.limits.max_pressure_Pa + p_margin,
                                       max_knee_velocity_rad_s=p.limits.max_knee_velocity_rad_s,
-                                      velocity_filter_s=supervisor_velocity_filter_s(device))
+                                      velocity_filter_s=supervisor_velocity_filter_s(device),
+                                      force_mismatch_s=p.limits.force_mismatch_s,
+                                      **({} if p.limits.force_mismatch_N is None else
+                                         {"force_mismatch_N": p.limits.force_mismatch_N}))
     return SafetySupervisor(limits, linkage=device.linkage, time_base="session")
 
 

@@ -85,6 +85,10 @@ class LimitsSpec:
     #: how long the sensors may go without a new sample before ``sensor_stale`` (a CAN
     #: box's frames jitter against the loop's ticks; at least one tick)
     sensor_stale_s: float = 0.005
+    #: the load cell against the chamber pressures (``force_mismatch``): the difference
+    #: allowed beyond a quarter of the force (None: the device's) and for how long
+    force_mismatch_N: float | None = None
+    force_mismatch_s: float = 0.01
 
 
 @dataclass(frozen=True)

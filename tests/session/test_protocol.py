@@ -302,6 +302,10 @@ def test_a_bad_subject_file_names_both_files_and_its_own_key(tmp_path, demo_data
     ({"limits__max_knee_velocity_rad_s": 0.1}, "limits.max_knee_velocity_rad_s", "0.1", ()),
     ({"limits__sensor_stale_s": 5.0}, "limits.sensor_stale_s", "5.0", ("5 ms = 0.005 s",)),
     ({"limits__sensor_stale_s": 0.0}, "limits.sensor_stale_s", "0.0", ()),
+    ({"limits__force_mismatch_s": 10}, "limits.force_mismatch_s", "10.0",
+     ("10 ms = 0.01 s",)),
+    ({"limits__force_mismatch_N": 5000.0}, "limits.force_mismatch_N", "5000.0", ("3000",)),
+    ({"limits__force_mismatch_N": 0.0}, "limits.force_mismatch_N", "0.0", ()),
     ({"range_rad": [-1.9, -0.8]}, "range_rad", "-1.9", ("device 'sim_rig'",)),
     ({"range_rad": [-0.5, -0.8]}, "range_rad", "-0.5", ("below high",)),
     ({"range_rad": [-1.6, -0.8]}, "range_rad", "-1.6", ("profile 'table4_set1'",)),
@@ -504,3 +508,24 @@ def test_the_supervisor_allows_sensor_stale_s_without_a_new_sample(tmp_path, dem
     for k in range(ticks - 1):            # the same sample again: tolerated ...
         assert not sup.filter(s, cmd).is_safe() and sup.fault is None, k
     assert sup.filter(s, cmd).is_safe() and sup.fault.cause == "sensor_stale"   # ... then not
+
+
+def test_the_force_mismatch_bound_is_the_devices_unless_the_protocol_widens_it(
+        tmp_path, demo_data):
+    """A rig's commissioning sets the load-cell-vs-pressures bound from its sensors' data
+    sheets ([limits] force_mismatch_N, force_mismatch_s); it could not be set at all."""
+    from exoapp.control.safety import SafetyLimits
+    from exoapp.model.device import load_device
+    from exoapp.session.assemble import session_supervisor
+
+    p = load_protocol(_write(tmp_path, demo_data), check_feasibility=False)
+    dev = load_device(p.device)
+    sup = session_supervisor(p, dev)
+    assert sup.limits.force_mismatch_N == SafetyLimits.for_device(dev).force_mismatch_N
+    assert sup.limits.force_mismatch_s == 0.01
+    f = tmp_path / "wide.toml"
+    f.write_bytes(tomli_w.dumps(_with(demo_data, limits__force_mismatch_N=400.0,
+                                      limits__force_mismatch_s=0.05)).encode())
+    p = load_protocol(f, check_feasibility=False)
+    sup = session_supervisor(p, dev)
+    assert (sup.limits.force_mismatch_N, sup.limits.force_mismatch_s) == (400.0, 0.05)
