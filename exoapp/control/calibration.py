@@ -105,26 +105,30 @@ class _PistonForceLoop:
 
 class _AbortWatch:
     """Tick hook: the reference unchanged, and an external stop request (``abort()``
-    returns its reason) latches an ``external`` fault: the safe command, the end."""
+    returns its reason) latches an ``external`` fault: the safe command, the end. Each
+    tick goes to ``on_tick(t, sample, output, timing, fault)`` (a session's recording)."""
 
     finished = False
 
-    def __init__(self, supervisor: SafetySupervisor, abort: Callable[[], str | None]) -> None:
-        self.sup, self.abort = supervisor, abort
+    def __init__(self, supervisor: SafetySupervisor, abort: Callable[[], str | None] | None,
+                 on_tick=None) -> None:
+        self.sup, self.abort, self.on_tick = supervisor, abort, on_tick
 
     def before(self, t, s, v):
-        why = self.abort()
+        why = self.abort() if self.abort is not None else None
         if why and not self.sup.latched:
             self.sup.trip("external", str(why), s.t_s, s.seq, loop_t_s=t)
         return 0.0, 0.0, None
 
-    def after(self, *args) -> None:
-        pass
+    def after(self, t, s, cmd, out, timing, fault) -> None:
+        if self.on_tick is not None:
+            self.on_tick(t, s, out, timing, fault)
 
 
 def _run(backend: Backend, controller: Controller, duration_s: float, device,
          realtime: bool, stop=None, abort: Callable[[], str | None] | None = None,
-         durations: list[float] | None = None, **limits_overrides) -> np.ndarray:
+         durations: list[float] | None = None, on_tick=None,
+         **limits_overrides) -> np.ndarray:
     cfg = LoopConfig(lockstep=not realtime, stop_on_fault=True,
                      velocity_filter_s=CALIBRATION_VELOCITY_FILTER_S)
     limits = SafetyLimits.for_running(device, cfg.rate_hz, max_rod_velocity_m_s=None,
@@ -133,7 +137,8 @@ def _run(backend: Backend, controller: Controller, duration_s: float, device,
     # the sweeps' position loop damps on the rod velocity: filtered over several periods
     # of a 120 Hz tracker (a 10 ms filter passes its quantized steps into the force)
     loop = ControlLoop(backend, controller, ConstantReference(0.0), supervisor=sup,
-                       config=cfg, hook=_AbortWatch(sup, abort) if abort is not None else None)
+                       config=cfg, hook=_AbortWatch(sup, abort, on_tick)
+                       if abort is not None or on_tick is not None else None)
     if stop is not None:
         controller.loop = loop
     res = loop.run(duration_s=duration_s)
@@ -212,12 +217,14 @@ def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None 
                        teeth: int = 6, threshold_m: float = 0.002, rest_s: float = 0.5,
                        max_N: float | None = None, realtime: bool = False,
                        abort: Callable[[], str | None] | None = None,
-                       durations: list[float] | None = None) -> StictionResult:
+                       durations: list[float] | None = None,
+                       on_tick=None) -> StictionResult:
     """Saw-tooth breakaway test (module doc). ``rate_N_s`` default: 2% of the supply force
     per second; ``max_N`` default 30% of it. ``abort()``, asked every tick, returns a
     reason to stop (an operator's emergency stop): the test ends vented with a
     :class:`CalibrationError`. ``durations``, a list, gets the test's loop time (s)
-    appended, also when it stops on a fault."""
+    appended, also when it stops on a fault. ``on_tick(t, sample, output, timing, fault)``
+    sees every tick (a session records them)."""
     dev = resolve_device(device)
     fs = dev.max_push_force_N()
     rate = rate_N_s or 0.02 * fs
@@ -225,7 +232,7 @@ def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None 
     ctrl = _SawTooth(dev, rate, fmax, rest_s, threshold_m, teeth)
     per_tooth = fmax / rate + rest_s
     _run(backend, ctrl, teeth * per_tooth * 1.5 + 1.0, dev, realtime, stop=True, abort=abort,
-         durations=durations)
+         durations=durations, on_tick=on_tick)
     # classify by the tooth's direction, not the force's sign: with an external load (a
     # leg on the rod) a pull tooth can break away at a positive piston force
     ev = np.array([ctrl.onset_force(hist, x0) for _, hist, x0 in ctrl.events])

@@ -221,15 +221,22 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
     either way, the recording kept)."""
     from exoapp.control.calibration import (CalibrationError, CalibrationInterrupted,
                                             calibrate_stiction)
+    from exoapp.session.stiction_rows import StictionTicks
 
     ctx, machine, recorder = engine.ctx, engine.machine, engine.recorder
     machine.fire("calibrate", reason="no valid calibration")
     if vsubj is not None and backend.plant.intent is not None:
         backend.plant.intent.relax()
+    ticks = StictionTicks(engine)      # recorded once it has ended (stiction_rows.py)
     try:
-        res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2, threshold_m=0.006,
-                                 max_N=min(400.0, 0.5 * p.limits.max_force_N),
-                                 realtime=realtime, abort=abort_calibration, durations=cal_s)
+        try:
+            res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2,
+                                     threshold_m=0.006,
+                                     max_N=min(400.0, 0.5 * p.limits.max_force_N),
+                                     realtime=realtime, abort=abort_calibration,
+                                     durations=cal_s, on_tick=ticks)
+        finally:
+            ticks.flush()
         ctx.stiction_N = res.stiction_N
         if recorder is not None:
             recorder.update_manifest(calibration={"stiction_N": res.stiction_N,
