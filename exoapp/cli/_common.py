@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 import warnings
 
-from exoapp.errors import InputError
+from exoapp.errors import ConfigError, InputError
 
 
 def finite_float(text: str) -> float:
@@ -195,6 +196,21 @@ def bus_options(args) -> dict:
     """The bus options given (:func:`add_bus_args`), for the backend's ``bus`` option."""
     return {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
                               ("bitrate", args.bitrate)) if v is not None}
+
+
+@contextlib.contextmanager
+def bus_option_errors(args):
+    """A bus option of the command line the backend refuses is named as that option (it
+    was "key 'backend.bus.interface'", a key the user never wrote)."""
+    try:
+        yield
+    except ConfigError as e:
+        k = e.key or ""
+        name = k[len("backend.bus."):] if k.startswith("backend.bus.") else None
+        if name is None or name not in bus_options(args):
+            raise
+        why = str(e).split(f"key '{k}': ", 1)[-1]
+        raise InputError(f"--{name}: {why}") from None
 
 
 def hardware_config(args) -> dict:

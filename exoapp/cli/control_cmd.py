@@ -7,8 +7,9 @@ import math
 import signal
 import sys
 
-from exoapp.cli._common import (PLOT_SUFFIXES, add_bus_args, bus_options, check_output_file,
-                               hardware_config, nonneg_int, positive_float, print_json)
+from exoapp.cli._common import (PLOT_SUFFIXES, add_bus_args, bus_option_errors, bus_options,
+                               check_output_file, hardware_config, nonneg_int, positive_float,
+                               print_json)
 from exoapp.errors import InputError
 
 #: how each calibration drives the simulator (a free rod moves; the valve test holds it)
@@ -122,7 +123,8 @@ def _calibrate(args) -> int:
         cfg = hardware_config(args)
     fn = {"stiction": cal.calibrate_stiction, "viscous": cal.calibrate_viscous,
           "valve": cal.calibrate_valve}[args.what]
-    backend = open_backend(args.backend, cfg)
+    with bus_option_errors(args):
+        backend = open_backend(args.backend, cfg)
     try:
         if not args.realtime and not backend.supports_lockstep:   # said "key 'lockstep'"
             raise InputError(f"backend '{args.backend}' runs in real time only: add "

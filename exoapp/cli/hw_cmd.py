@@ -25,7 +25,8 @@ import signal
 import sys
 import time
 
-from exoapp.cli._common import add_bus_args, bus_options, hardware_config, nonneg_int
+from exoapp.cli._common import (add_bus_args, bus_option_errors, bus_options, hardware_config,
+                                nonneg_int)
 from exoapp.control.signals import LoopTerminated, actuating
 from exoapp.errors import InputError
 
@@ -183,7 +184,8 @@ def _check(args) -> int:
                              f"centre 5 V and at most {MOVE_MAX_V:g} V")
         if not (math.isfinite(d) and 0.0 < d <= MOVE_MAX_S):
             raise InputError(f"--move-s {d:g}: must be > 0 and at most {MOVE_MAX_S:g} s")
-    b = open_backend(args.backend, _config(args))
+    with bus_option_errors(args):
+        b = open_backend(args.backend, _config(args))
     try:
         dev = _device(args, b)
         samples, t = _acquire(b, args.samples, 0.0)
@@ -305,7 +307,8 @@ def _can_box(args) -> int:
     faults = _faults(args.fault)
     proto, root = load_protocol(args.hardware)
     # the [bus] keys checked as the backend checks them (a typo was dropped by python-can)
-    cfg = bus_config(root.table("bus", required=False), {"bus": bus_options(args)})
+    with bus_option_errors(args):
+        cfg = bus_config(root.table("bus", required=False), {"bus": bus_options(args)})
     try:
         bus = can.Bus(**{**cfg, "ignore_config": True})   # as checked (can_config)
     except (can.CanError, OSError, ImportError, ValueError) as e:

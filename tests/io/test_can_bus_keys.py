@@ -183,3 +183,17 @@ def test_the_bus_opens_with_the_configuration_file_chosen_not_python_cans_defaul
         assert bus.receive_own_messages is False
     finally:
         bus.shutdown()
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["hw", "check", "--backend", "can", "--interface", "bogus"], "--interface"),
+    (["can-box", "--interface", "virtual", "--bitrate", "-5", "--duration", "0.01"],
+     "--bitrate"),
+    (["calibrate", "stiction", "--backend", "can", "--interface", "bogus"], "--interface"),
+])
+def test_a_bus_option_of_the_command_line_is_named_as_that_option(argv, option, capsys):
+    """It was "key 'backend.bus.interface'": a key the user never wrote."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"exoapp: error: {option}: "), err
+    assert "backend.bus" not in err
