@@ -218,13 +218,15 @@ def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None 
                        max_N: float | None = None, realtime: bool = False,
                        abort: Callable[[], str | None] | None = None,
                        durations: list[float] | None = None,
-                       on_tick=None) -> StictionResult:
+                       on_tick=None, **limits_overrides) -> StictionResult:
     """Saw-tooth breakaway test (module doc). ``rate_N_s`` default: 2% of the supply force
     per second; ``max_N`` default 30% of it. ``abort()``, asked every tick, returns a
     reason to stop (an operator's emergency stop): the test ends vented with a
     :class:`CalibrationError`. ``durations``, a list, gets the test's loop time (s)
     appended, also when it stops on a fault. ``on_tick(t, sample, output, timing, fault)``
-    sees every tick (a session records them)."""
+    sees every tick (a session records them). ``limits_overrides`` go to the supervisor's
+    :meth:`SafetyLimits.for_running` (a session's protocol limits: ``stale_s``,
+    ``force_mismatch_N``, ...)."""
     dev = resolve_device(device)
     fs = dev.max_push_force_N()
     rate = rate_N_s or 0.02 * fs
@@ -232,7 +234,7 @@ def calibrate_stiction(backend: Backend, device=None, *, rate_N_s: float | None 
     ctrl = _SawTooth(dev, rate, fmax, rest_s, threshold_m, teeth)
     per_tooth = fmax / rate + rest_s
     _run(backend, ctrl, teeth * per_tooth * 1.5 + 1.0, dev, realtime, stop=True, abort=abort,
-         durations=durations, on_tick=on_tick)
+         durations=durations, on_tick=on_tick, **limits_overrides)
     # classify by the tooth's direction, not the force's sign: with an external load (a
     # leg on the rod) a pull tooth can break away at a positive piston force
     ev = np.array([ctrl.onset_force(hist, x0) for _, hist, x0 in ctrl.events])

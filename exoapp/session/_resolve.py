@@ -186,7 +186,7 @@ def controller(r: Reader, data: dict, device_ref: str, loop_rate_Hz: float | Non
         kwargs["device"] = device_ref      # automatic gains for the protocol's device
     try:
         params = cls.Params(**kwargs)
-        _check_pi_gains(params)
+        _check_pi_gains(params, device_ref)
     except ExoError as e:
         k = getattr(e, "key", None)
         names = cls.parameter_names()
@@ -203,16 +203,16 @@ def controller(r: Reader, data: dict, device_ref: str, loop_rate_Hz: float | Non
     return ControllerSpec(name, MappingProxyType(gains), MappingProxyType(resolved))
 
 
-def _check_pi_gains(params) -> None:
+def _check_pi_gains(params, device_ref) -> None:
     """Run the root-locus check on any plugin with PI gains (kp_V_N, ki_V_Ns)."""
     kp, ki = getattr(params, "kp_V_N", None), getattr(params, "ki_V_Ns", None)
     if kp is None or ki is None:
         return
-    try:
-        from exoapp.control.stability import DEFAULT_TAU_S, check_gains
-    except ImportError:  # pragma: no cover
-        return
-    tau = getattr(params, "plant_tau_s", None) or DEFAULT_TAU_S
+    from exoapp.control.plant import plant_estimate
+    from exoapp.control.stability import check_gains
+
+    # a plugin that gives no lag: the protocol's device's (the spool's, control/plant.py)
+    tau = getattr(params, "plant_tau_s", None) or plant_estimate(device_ref).design_tau_s
     check_gains(kp, ki, tau)
 
 
@@ -339,8 +339,8 @@ def limits(r: Reader, data: dict, dev, fastest_rad_s: float):
     mis = r.number(t, "force_mismatch_N", "limits",
                    SafetyLimits.for_device(dev).force_mismatch_N, lo=0.0, lo_open=True,
                    hi=dl.max_force_N, unit="N")
-    mis_s = r.number(t, "force_mismatch_s", "limits", FORCE_MISMATCH_S, lo=0.0,
-                     lo_open=True, hi=0.1, unit="s",
+    mis_s = r.number(t, "force_mismatch_s", "limits", FORCE_MISMATCH_S, lo=0.001,
+                     hi=0.1, unit="s",
                      hint_hi="a dead load cell unseen that long lets the force run away "
                              "(ms? 10 ms = 0.01 s)")
     return LimitsSpec(f, p, v, stale, mis, mis_s)

@@ -227,14 +227,21 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
     machine.fire("calibrate", reason="no valid calibration")
     if vsubj is not None and backend.plant.intent is not None:
         backend.plant.intent.relax()
-    ticks = StictionTicks(engine)      # recorded once it has ended (stiction_rows.py)
+    from exoapp.control.loop import LoopConfig
+
+    # its ticks, recorded once it has ended (stiction_rows.py); its loop runs at the default
+    ticks = StictionTicks(engine, LoopConfig().period_s)
+    lim = p.limits          # the protocol's sensor and load-cell limits hold here too
+    limits = dict(stale_s=lim.sensor_stale_s, force_mismatch_s=lim.force_mismatch_s,
+                  **({} if lim.force_mismatch_N is None else
+                     {"force_mismatch_N": lim.force_mismatch_N}))
     try:
         try:
             res = calibrate_stiction(backend, device, rate_N_s=100.0, teeth=2,
                                      threshold_m=0.006,
                                      max_N=min(400.0, 0.5 * p.limits.max_force_N),
                                      realtime=realtime, abort=abort_calibration,
-                                     durations=cal_s, on_tick=ticks)
+                                     durations=cal_s, on_tick=ticks, **limits)
         finally:
             ticks.flush()
         ctx.stiction_N = res.stiction_N
@@ -252,7 +259,8 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
             faults = ({"t_s": ctx.now_s, "cause": cause, "reason": reason},)
             f = getattr(e, "fault", None)      # a safety fault before it stays on record
             if f is not None and not f.message.startswith("gone:"):
-                faults = ({"t_s": 0.0, "cause": f.cause, "reason": str(f)},) + faults
+                faults = ({"t_s": _fault_t(ticks, f), "cause": f.cause, "reason": str(f)},
+                          ) + faults
             return "interrupted", faults
         if isinstance(e, CalibrationInterrupted):   # Ctrl-C etc.: vented, kept
             machine.fire("abort", reason=f"interrupted during the stiction test ({e})")
@@ -268,12 +276,19 @@ def _stiction_test(p, engine, backend, device, vsubj, realtime, abort_calibratio
         machine.fire("calibration_failed", reason=str(e))
         f = getattr(e, "fault", None)   # the supervisor stopped it: on record
         return "calibration_failed", \
-            ({"t_s": 0.0, "cause": f.cause, "reason": str(f)},) if f is not None else ()
+            ({"t_s": _fault_t(ticks, f), "cause": f.cause, "reason": str(f)},) \
+            if f is not None else ()
     except ExoError as e:   # the backend failed during the test: vented, a fault
         ctx.fault_cause = "backend_io"
         machine.fire("fault", reason=f"{e} (during the stiction test)", cause="backend_io")
         return "fault", tuple(engine.faults) or ({"cause": "backend_io", "reason": str(e)},)
     return None
+
+
+def _fault_t(ticks, fault) -> float:
+    """A stiction-test fault's time on the recording's clock (its rows' times)."""
+    t = fault.loop_t_s
+    return ticks.session_time(t) if t == t else 0.0
 
 
 class _ProgressHook:

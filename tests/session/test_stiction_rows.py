@@ -8,6 +8,7 @@ import os
 import signal
 
 import numpy as np
+import pytest
 
 from exoapp.session.codes import State
 from exoapp.session.protocol import load_protocol
@@ -53,3 +54,59 @@ def test_an_interrupted_stiction_test_keeps_its_ticks(tmp_path):
     st = d.column("state")
     assert len(d) >= 290 and (st == int(State.CALIBRATE_STICTION)).all()
     assert d.column("t_s")[-1] < 0.0 and np.all(np.diff(d.column("t_s")) > 0)
+
+
+def test_what_the_session_has_not_begun_is_nan_and_the_sto_keeps_to_the_session(tmp_path):
+    """The planner's and estimator's columns read 0 in the test's rows (an sto export
+    then held 2301 rows of all-zero 'predicted' forces before the session)."""
+    from exoapp.session.export import export_sto
+
+    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1)
+    d = read_session(res.directory)
+    cal = d.column("state") == int(State.CALIBRATE_STICTION)
+    for c in ("knee_angle_rad", "desired_muscle_force_N", "predicted_muscle_force_N",
+              "desired_actuator_force_N", "f_pred_rectus_femoris", "emg_env_rectus_femoris"):
+        assert np.isnan(d.column(c)[cal]).all(), c
+        assert np.isfinite(d.column(c)[~cal]).any(), c
+    assert np.isfinite(d.column("force_N")[cal]).all()         # what was measured stays
+    n_forces = export_sto(d, tmp_path / "f.sto", "forces")
+    n_angles = export_sto(d, tmp_path / "a.sto", "angles")
+    assert n_forces == n_angles == int((~cal).sum())
+
+
+def _offset_load_cell_session(tmp_path, limits: str):
+    """quick_demo on a simulator whose load cell reads 400 N too much (an offset), with
+    ``limits`` added to its [limits] table."""
+    from pathlib import Path
+
+    from tests.session.quick import sim_backend
+
+    text = Path(load_protocol("quick_demo").source).read_text()
+    assert "\n[limits]\n" in text
+    tmp_path.mkdir()
+    proto = tmp_path / "p.toml"
+    proto.write_text(text.replace("\n[limits]\n", f"\n[limits]\n{limits}\n"))
+    p = load_protocol(proto)
+    backend = sim_backend(p)
+    backend.plant.inject_fault("force_N", "spike", start_s=0.0, duration_s=1e6,
+                               magnitude=400.0, probability=1.0)
+    try:
+        return run_session(p, backend=backend, out_dir=tmp_path / "out", seed=1,
+                           max_duration_s=3.0)
+    finally:
+        backend.close()
+
+
+def test_the_protocols_load_cell_bound_holds_in_the_stiction_test_too(tmp_path):
+    """[limits] force_mismatch_N reached the session's supervisor only: a rig whose
+    commissioning widened it still failed the stiction test on the device's bound."""
+    res = _offset_load_cell_session(tmp_path / "a", "")
+    assert res.outcome == "calibration_failed"
+    assert [f["cause"] for f in res.faults] == ["force_mismatch"]
+    d = read_session(res.directory)
+    flagged = d.column("t_s")[d.column("safety_flags") > 0]
+    # the fault's time is the recording's: that of its first flagged row
+    assert res.faults[0]["t_s"] == pytest.approx(flagged[0], abs=1.5e-3)
+    res = _offset_load_cell_session(tmp_path / "b", "force_mismatch_N = 1000.0")
+    assert res.outcome != "calibration_failed", res
+
