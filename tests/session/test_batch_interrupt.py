@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from exoapp.session import batch
@@ -281,6 +282,12 @@ def test_a_ctrl_c_in_the_stiction_test_is_an_interrupted_session(tmp_path):
     assert d.manifest["outcome"] == "interrupted" and d.manifest["ended_cleanly"]
     dests = [e["dest"] for e in d.events if e["kind"] == "transition"]
     assert dests[-1] == "aborted"
+    # its ticks up to the interrupt are kept (stiction_rows.py), before the session's t = 0
+    from exoapp.session.codes import State
+
+    st, t = d.column("state"), d.column("t_s")
+    assert len(d) >= 290 and (st == int(State.CALIBRATE_STICTION)).all()
+    assert t[-1] < 0.0 and np.all(np.diff(t) > 0)
 
 
 def test_a_ctrl_c_while_a_session_sets_up_is_recorded_as_interrupted(tmp_path):

@@ -4,9 +4,6 @@ no sample ever had state CALIBRATE_STICTION)."""
 
 from __future__ import annotations
 
-import os
-import signal
-
 import numpy as np
 import pytest
 
@@ -36,24 +33,6 @@ def test_the_stiction_tests_ticks_precede_the_session_at_negative_times(tmp_path
     assert np.abs(d.column("force_N")[cal]).max() > 20.0
     assert np.isfinite(d.column("f_true_rectus_femoris")[cal]).all()   # ground truth too
     assert d.complete and not d.problems
-
-
-def test_an_interrupted_stiction_test_keeps_its_ticks(tmp_path):
-    ticks = {"n": 0}
-
-    def abort():
-        ticks["n"] += 1
-        if ticks["n"] == 300:
-            os.kill(os.getpid(), signal.SIGINT)
-        return None
-
-    res = run_session(load_protocol("quick_demo"), out_dir=tmp_path, seed=1,
-                      abort_calibration=abort)
-    assert res.outcome == "interrupted"
-    d = read_session(res.directory)
-    st = d.column("state")
-    assert len(d) >= 290 and (st == int(State.CALIBRATE_STICTION)).all()
-    assert d.column("t_s")[-1] < 0.0 and np.all(np.diff(d.column("t_s")) > 0)
 
 
 def test_what_the_session_has_not_begun_is_nan_and_the_sto_keeps_to_the_session(tmp_path):
