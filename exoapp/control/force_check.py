@@ -37,23 +37,26 @@ class ForceCheck:
     """The load cell against the pressures (see the module doc); one per supervisor."""
 
     def __init__(self, limits) -> None:
-        self.limits = limits
+        self.limits = limits            # frozen: what a tick needs is taken out once
+        self._areas = limits.chamber_areas_m2
+        self._atm_rod_N = limits.atmosphere_Pa * self._areas[2]
+        m = limits.end_margin_m
+        self._lo_m = -math.inf if limits.rod_min_m is None else limits.rod_min_m + m
+        self._hi_m = math.inf if limits.rod_max_m is None else limits.rod_max_m - m
+        self._bound = (limits.force_mismatch_N, limits.force_mismatch_frac,
+                       limits.force_mismatch_N_s_m)
         self._since = math.nan
 
     def update(self, s, rod_velocity_m_s: float) -> tuple[str, str] | None:
         """A ``force_mismatch`` (cause, message) once the sample ``s`` and those before it
         disagreed for ``force_mismatch_s``, else None."""
-        lim = self.limits
-        a_a, a_b, a_rod = lim.chamber_areas_m2
-        x, margin = s.rod_position_m, lim.end_margin_m
-        lo = -math.inf if lim.rod_min_m is None else lim.rod_min_m + margin
-        hi = math.inf if lim.rod_max_m is None else lim.rod_max_m - margin
-        if not lo < x < hi:
+        if not self._lo_m < s.rod_position_m < self._hi_m:
             self._since = math.nan          # at an end: the cap takes the chamber force
             return None
-        f_p = s.pressure_a_Pa * a_a - s.pressure_b_Pa * a_b - lim.atmosphere_Pa * a_rod
-        bound = (lim.force_mismatch_N + lim.force_mismatch_frac * abs(f_p)
-                 + lim.force_mismatch_N_s_m * abs(rod_velocity_m_s))
+        a_a, a_b, _ = self._areas
+        f_p = s.pressure_a_Pa * a_a - s.pressure_b_Pa * a_b - self._atm_rod_N
+        n, frac, viscous = self._bound
+        bound = n + frac * abs(f_p) + viscous * abs(rod_velocity_m_s)
         if abs(f_p - s.force_N) <= bound:
             self._since = math.nan
             return None
@@ -61,7 +64,7 @@ class ForceCheck:
         if t0 != t0:                        # NaN: starts now
             self._since = s.t_s
             return None
-        if s.t_s - t0 < lim.force_mismatch_s:
+        if s.t_s - t0 < self.limits.force_mismatch_s:
             return None
         return "force_mismatch", (
             f"channel 'force_N' reads {s.force_N:.0f} N but the chamber pressures give "
